@@ -1,0 +1,9 @@
+//! Freespace capture: produces rectified stereo pairs on `stereo/frame`.
+//!
+//! Sources: `sim` renders a scenario world from the chair's odometry pose, `dir` replays a
+//! folder of PNG pairs, `v4l2` (cargo feature) reads a side-by-side UVC stereo camera.
+
+pub mod dir;
+pub mod render;
+pub mod scenario;
+pub mod texture;

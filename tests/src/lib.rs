@@ -1,0 +1,3 @@
+//! Helpers shared by the process tests and their fixture binaries.
+
+pub mod joystick_emulator;
