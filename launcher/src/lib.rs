@@ -1,3 +1,13 @@
 //! The `freespace` launcher: starts, supervises, restarts and swaps the services of a run.
+//!
+//! - [`supervisor`]: the lifecycle as a pure state machine `(state, input, now) -> actions`;
+//! - [`run`]: the executor that spawns, signals and reaps, and publishes `system/health`;
+//! - [`control`]: the client of the launcher's request-response control service;
+//! - [`config`]: the run's config file, validated whole before anything starts;
+//! - [`events`]: the JSON-lines events log.
 
+pub mod config;
+pub mod control;
+pub mod events;
+pub mod run;
 pub mod supervisor;

@@ -1,1 +1,249 @@
-fn main() {}
+//! `freespace`: run the wheelchair stack and talk to a running one.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use ipc_types::{ControlKind, FaultKind};
+use launcher::config::LauncherSection;
+use launcher::control;
+use launcher::run::{run, RunOptions};
+use service_runtime::{init_tracing, ConfigError, EXIT_CONFIG, EXIT_OK, EXIT_RUNTIME};
+
+/// Freespace: free-space estimation and shared control for a semi-autonomous power
+/// wheelchair with a stereo camera.
+///
+/// `freespace run` starts every service of the config as its own process, supervises them
+/// (restarts a crashed or hung stage while the actuator holds the chair stopped), and with
+/// the default config runs the closed-loop simulation: no camera needed.
+#[derive(Debug, Parser)]
+#[command(version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Fault {
+    /// SIGKILL the service
+    Crash,
+    /// SIGSTOP the service (detected by its missed heartbeats)
+    Hang,
+    /// SIGCONT a hung service
+    Resume,
+    /// SIGTERM the service
+    Term,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Start every service of the config and supervise them until Ctrl-C.
+    Run {
+        /// The run's config file.
+        #[arg(long, default_value = "config/freespace.toml")]
+        config: PathBuf,
+        /// Scenario to simulate: a name from config/scenarios/ or a path.
+        #[arg(long)]
+        scenario: Option<String>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Write the events log (JSON lines, mono_ns = CLOCK_MONOTONIC ns) here.
+        #[arg(long)]
+        events: Option<PathBuf>,
+        /// iceoryx2 prefix for this run (default: a fresh one per run).
+        #[arg(long)]
+        prefix: Option<String>,
+        /// No status line.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Show the state of every service of the running launcher.
+    Status {
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Restart one service.
+    Restart {
+        /// The service.
+        service: String,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Replace one service's binary while the others keep running.
+    Swap {
+        /// The service.
+        service: String,
+        /// The new binary.
+        #[arg(long)]
+        bin: PathBuf,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Inject a fault into one service (testing and demonstrations).
+    Fault {
+        /// The service.
+        service: String,
+        /// What to do to it.
+        kind: Fault,
+        #[command(flatten)]
+        target: Target,
+    },
+    /// Stop the run (the chair stops, every service exits).
+    Stop {
+        #[command(flatten)]
+        target: Target,
+    },
+    /// List the scenarios in a folder.
+    Scenarios {
+        /// The folder.
+        #[arg(long, default_value = "config/scenarios")]
+        dir: PathBuf,
+    },
+}
+
+/// Which running launcher to talk to.
+#[derive(Debug, Clone, clap::Args)]
+struct Target {
+    /// iceoryx2 prefix of the run (default: the most recent run on this machine).
+    #[arg(long)]
+    prefix: Option<String>,
+    /// How long to wait for the answer, ms.
+    #[arg(long, default_value_t = 2000)]
+    timeout_ms: u64,
+}
+
+fn control_cmd(
+    target: &Target,
+    kind: ControlKind,
+    service: &str,
+    fault: Option<FaultKind>,
+    bin: Option<&std::path::Path>,
+) -> anyhow::Result<i32> {
+    let prefix = match &target.prefix {
+        Some(p) => p.clone(),
+        None => control::discover_prefix(&LauncherSection::default().run_dir)?,
+    };
+    let req = control::build_request(kind, service, fault, bin)?;
+    let resp = control::send(&prefix, req, Duration::from_millis(target.timeout_ms))?;
+    if kind == ControlKind::Status {
+        match serde_json::from_str::<serde_json::Value>(resp.text()) {
+            Ok(v) => println!("{}", format_status(&v)),
+            Err(_) => println!("{}", resp.text()),
+        }
+    } else {
+        println!("{}", resp.text());
+    }
+    Ok(if resp.ok == 1 { EXIT_OK } else { EXIT_RUNTIME })
+}
+
+fn format_status(v: &serde_json::Value) -> String {
+    let mut out = format!(
+        "run {} up {:.1} s\n{:<16} {:<11} {:>8} {:>8} {:>10} {:>8}\n",
+        v["prefix"].as_str().unwrap_or("?"),
+        v["uptime_s"].as_f64().unwrap_or(0.0),
+        "SERVICE",
+        "STATE",
+        "PID",
+        "RESTARTS",
+        "HEARTBEAT",
+        "REQUIRED"
+    );
+    for s in v["services"].as_array().into_iter().flatten() {
+        out.push_str(&format!(
+            "{:<16} {:<11} {:>8} {:>8} {:>10} {:>8}\n",
+            s["name"].as_str().unwrap_or("?"),
+            s["state"].as_str().unwrap_or("?"),
+            s["pid"].as_u64().map_or("-".into(), |p| p.to_string()),
+            s["restarts"].as_u64().unwrap_or(0),
+            s["heartbeat_age_ms"].as_u64().map_or("-".into(), |a| format!("{a} ms")),
+            if s["required"].as_bool().unwrap_or(false) { "yes" } else { "no" },
+        ));
+    }
+    out.trim_end().to_owned()
+}
+
+fn main_inner(cli: Cli) -> anyhow::Result<i32> {
+    match cli.command {
+        Cmd::Run {
+            config,
+            scenario,
+            duration,
+            events,
+            prefix,
+            quiet,
+        } => {
+            let outcome = run(&RunOptions {
+                config,
+                scenario,
+                duration_s: duration,
+                events,
+                prefix,
+                quiet,
+            })?;
+            if !outcome.leftover_files.is_empty() {
+                eprintln!(
+                    "warning: {} shared-memory file(s) of the run were left behind and removed",
+                    outcome.leftover_files.len()
+                );
+            }
+            if outcome.failed_services.is_empty() {
+                Ok(EXIT_OK)
+            } else {
+                eprintln!("failed services: {}", outcome.failed_services.join(", "));
+                Ok(EXIT_RUNTIME)
+            }
+        }
+        Cmd::Status { target } => control_cmd(&target, ControlKind::Status, "", None, None),
+        Cmd::Restart { service, target } => {
+            control_cmd(&target, ControlKind::Restart, &service, None, None)
+        }
+        Cmd::Swap {
+            service,
+            bin,
+            target,
+        } => control_cmd(&target, ControlKind::Swap, &service, None, Some(&bin)),
+        Cmd::Fault {
+            service,
+            kind,
+            target,
+        } => {
+            let fault = match kind {
+                Fault::Crash => FaultKind::Crash,
+                Fault::Hang => FaultKind::Hang,
+                Fault::Resume => FaultKind::Resume,
+                Fault::Term => FaultKind::Term,
+            };
+            control_cmd(&target, ControlKind::Fault, &service, Some(fault), None)
+        }
+        Cmd::Stop { target } => control_cmd(&target, ControlKind::Stop, "", None, None),
+        Cmd::Scenarios { dir } => {
+            let list = capture::scenario::list_scenarios(&dir)?;
+            for (name, description, _) in list {
+                println!("{name:<16} {description}");
+            }
+            Ok(EXIT_OK)
+        }
+    }
+}
+
+fn main() {
+    let cli = Cli::parse();
+    init_tracing("freespace");
+    let code = match main_inner(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let is_config = |c: &(dyn std::error::Error + 'static)| {
+                c.downcast_ref::<ConfigError>().is_some()
+                    || c.downcast_ref::<capture::scenario::ScenarioError>().is_some()
+            };
+            if e.chain().any(is_config) {
+                EXIT_CONFIG
+            } else {
+                EXIT_RUNTIME
+            }
+        }
+    };
+    std::process::exit(code);
+}

@@ -7,3 +7,4 @@
 pub mod drivers;
 pub mod gate;
 pub mod joystick_protocol;
+pub mod service;

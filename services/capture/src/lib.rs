@@ -7,3 +7,6 @@ pub mod dir;
 pub mod render;
 pub mod scenario;
 pub mod texture;
+pub mod service;
+#[cfg(feature = "v4l2")]
+pub mod v4l2;

@@ -1,0 +1,302 @@
+//! The run's config file: the launcher's own section, the services it starts, and every
+//! service's section, all validated before anything starts.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use service_runtime::config::{check_range, read_table, section_from_table};
+use service_runtime::{ConfigError, Validate};
+
+use crate::supervisor::Policy;
+
+/// The `[launcher]` section.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LauncherSection {
+    /// period of the supervision loop, ms (child exits and heartbeats are seen this often)
+    pub tick_ms: u64,
+    /// period of `system/health` when nothing changes, ms
+    pub health_period_ms: u64,
+    /// period of the iceoryx2 dead-node scan (the backstop behind waitpid), ms
+    pub node_scan_period_ms: u64,
+    /// how long a shutdown may take before the remaining children are killed, ms
+    pub shutdown_timeout_ms: u64,
+    /// folder where a running launcher leaves its address for `freespace status` and friends
+    pub run_dir: PathBuf,
+    /// print a status line about once a second
+    pub status_line: bool,
+}
+
+impl Default for LauncherSection {
+    fn default() -> Self {
+        Self {
+            tick_ms: 5,
+            health_period_ms: 100,
+            node_scan_period_ms: 50,
+            shutdown_timeout_ms: 6000,
+            run_dir: std::env::temp_dir().join("freespace-runs"),
+            status_line: true,
+        }
+    }
+}
+
+impl Validate for LauncherSection {
+    fn problems(&self) -> Vec<String> {
+        let mut p = Vec::new();
+        check_range(&mut p, "tick_ms", self.tick_ms, 1, 20);
+        check_range(&mut p, "health_period_ms", self.health_period_ms, 10, 200);
+        check_range(&mut p, "node_scan_period_ms", self.node_scan_period_ms, 10, 1000);
+        check_range(&mut p, "shutdown_timeout_ms", self.shutdown_timeout_ms, 100, 60_000);
+        p
+    }
+}
+
+/// One `[[service]]` entry: a process the launcher starts and supervises.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServiceEntry {
+    /// name (heartbeats, health, CLI)
+    pub name: String,
+    /// the binary: a bare name is looked up next to the `freespace` binary, a path is
+    /// taken as it is (relative to the config file)
+    pub bin: String,
+    /// extra arguments after `--config FILE`
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// the config section the service reads; the launcher validates it before starting.
+    /// Default: the service's name. `""` for a binary with no section.
+    #[serde(default)]
+    pub section: Option<String>,
+    /// leave the entry in the file but do not start it
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// supervision policy
+    #[serde(default)]
+    pub policy: Policy,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl ServiceEntry {
+    /// The config section this service reads, if any.
+    pub fn section(&self) -> Option<&str> {
+        match self.section.as_deref() {
+            Some("") => None,
+            Some(s) => Some(s),
+            None => Some(self.name.as_str()),
+        }
+    }
+}
+
+/// A validated run config.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    /// the file it came from (absolute)
+    pub path: PathBuf,
+    /// `[launcher]`
+    pub launcher: LauncherSection,
+    /// the enabled services, in start order
+    pub services: Vec<ServiceEntry>,
+    /// `[capture]`, when present
+    pub capture: Option<capture::service::CaptureConfig>,
+    /// `[actuation]`, when present
+    pub actuation: Option<actuation::service::ActuationConfig>,
+}
+
+/// Sections this launcher knows how to validate. Any other top-level key is an error (a
+/// typo must not silently fall back to defaults).
+pub const KNOWN_SECTIONS: [&str; 4] = ["launcher", "service", "capture", "actuation"];
+
+fn collect<T>(problems: &mut Vec<String>, r: Result<T, ConfigError>) -> Option<T> {
+    match r {
+        Ok(v) => Some(v),
+        Err(ConfigError::Invalid {
+            problems: list, section, ..
+        }) => {
+            problems.extend(list.into_iter().map(|p| format!("[{section}] {p}")));
+            None
+        }
+        Err(ConfigError::Parse { message, .. }) => {
+            problems.push(message);
+            None
+        }
+        Err(e) => {
+            problems.push(e.to_string());
+            None
+        }
+    }
+}
+
+impl RunConfig {
+    /// Loads and validates the whole file, reporting every problem at once.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let path = std::path::absolute(path).unwrap_or_else(|_| path.to_owned());
+        let table = read_table(&path)?;
+        let mut problems = Vec::new();
+        for key in table.keys() {
+            if !KNOWN_SECTIONS.contains(&key.as_str()) {
+                problems.push(format!(
+                    "unknown section [{key}] (known: {})",
+                    KNOWN_SECTIONS.join(", ")
+                ));
+            }
+        }
+        let launcher = if table.contains_key("launcher") {
+            collect(&mut problems, section_from_table(&table, &path, "launcher"))
+        } else {
+            Some(LauncherSection::default())
+        };
+        let services: Vec<ServiceEntry> = match table.get("service") {
+            None => {
+                problems.push("no [[service]] entries: nothing to start".into());
+                Vec::new()
+            }
+            Some(v) => match v.clone().try_into::<Vec<ServiceEntry>>() {
+                Ok(s) => s,
+                Err(e) => {
+                    problems.push(format!("[[service]]: {e}"));
+                    Vec::new()
+                }
+            },
+        };
+        let services: Vec<ServiceEntry> = services.into_iter().filter(|s| s.enabled).collect();
+        for (i, s) in services.iter().enumerate() {
+            if s.name.is_empty() || s.name.len() >= ipc_types::NAME_CAPACITY {
+                problems.push(format!(
+                    "service[{i}].name = {:?} must be 1..{} bytes",
+                    s.name,
+                    ipc_types::NAME_CAPACITY - 1
+                ));
+            }
+            if !s.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+                problems.push(format!(
+                    "service[{i}].name = {:?} may only hold letters, digits, '-' and '_'",
+                    s.name
+                ));
+            }
+            if services[..i].iter().any(|o| o.name == s.name) {
+                problems.push(format!("service name {:?} appears twice", s.name));
+            }
+            problems.extend(s.policy.validate(&s.name));
+            if let Some(section) = s.section() {
+                if !table.contains_key(section) {
+                    problems.push(format!(
+                        "service {:?} reads section [{section}], which the file does not have",
+                        s.name
+                    ));
+                }
+            }
+        }
+        if services.len() > ipc_types::MAX_SERVICES {
+            problems.push(format!(
+                "{} services enabled; at most {} fit in system/health",
+                services.len(),
+                ipc_types::MAX_SERVICES
+            ));
+        }
+        let capture = if table.contains_key("capture") {
+            collect(&mut problems, section_from_table(&table, &path, "capture"))
+        } else {
+            None
+        };
+        let actuation = if table.contains_key("actuation") {
+            collect(&mut problems, section_from_table(&table, &path, "actuation"))
+        } else {
+            None
+        };
+        match launcher {
+            Some(launcher) if problems.is_empty() => Ok(Self {
+                path,
+                launcher,
+                services,
+                capture,
+                actuation,
+            }),
+            _ => Err(ConfigError::Invalid {
+                path,
+                section: "all".into(),
+                problems,
+            }),
+        }
+    }
+
+    /// Resolves a service's binary: a bare name next to the running `freespace` binary,
+    /// a path relative to the config file.
+    pub fn resolve_bin(&self, bin: &str) -> Result<PathBuf, String> {
+        let candidate = if bin.contains('/') {
+            let p = PathBuf::from(bin);
+            if p.is_absolute() {
+                p
+            } else {
+                self.path.parent().unwrap_or(Path::new(".")).join(p)
+            }
+        } else {
+            let exe = std::env::current_exe().map_err(|e| format!("cannot find own binary: {e}"))?;
+            exe.parent().unwrap_or(Path::new(".")).join(bin)
+        };
+        if candidate.is_file() {
+            Ok(candidate)
+        } else {
+            Err(format!(
+                "binary {bin:?} not found at {} (build it with `cargo build --release --workspace`)",
+                candidate.display()
+            ))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load(text: &str) -> Result<RunConfig, ConfigError> {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("f.toml");
+        std::fs::write(&path, text).expect("write");
+        RunConfig::load(&path)
+    }
+
+    #[test]
+    fn every_problem_is_listed() {
+        let text = r#"
+[launcher]
+tick_ms = 0
+[bogus]
+x = 1
+[[service]]
+name = "capture"
+bin = "freespace-capture"
+[service.policy]
+backoff_factor = 0.5
+[[service]]
+name = "capture"
+bin = "x"
+section = ""
+[capture]
+source = "sim"
+fps = 0
+[actuation]
+driver = "serial"
+"#;
+        let err = load(text).expect_err("invalid").to_string();
+        for needle in [
+            "[launcher] tick_ms = 0",
+            "unknown section [bogus]",
+            "appears twice",
+            "fps = 0",
+            "needs an [actuation.serial] section",
+            "backoff_factor",
+        ] {
+            assert!(err.contains(needle), "missing {needle:?} in:\n{err}");
+        }
+    }
+
+    #[test]
+    fn shipped_default_config_is_valid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/freespace.toml");
+        let cfg = RunConfig::load(&path).expect("config/freespace.toml must be valid");
+        assert!(cfg.services.iter().any(|s| s.name == "actuation"));
+    }
+}

@@ -1,0 +1,723 @@
+//! `freespace run`: the executor around the [`Supervisor`] state machine.
+//!
+//! It spawns, signals and reaps the children, feeds heartbeats, exits and dead nodes into
+//! the supervisor, carries out its actions, publishes `system/health`, serves control
+//! requests, writes the events log, and on the way out leaves no shared memory behind.
+
+use std::collections::HashMap;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+use ipc_types::{
+    decode_name, ChairState, ControlKind, ControlRequest, ControlResponse, FaultKind, GateState,
+    Header, Heartbeat, StopReason, SystemHealth, CHAIR_STATE, LAUNCHER_CONTROL, MAX_SERVICES,
+    NS_PER_MS, SYSTEM_HEALTH, SYSTEM_HEARTBEAT,
+};
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use serde_json::{json, Value};
+use service_runtime::{apply_qos, iox2_config, monotonic_ns};
+
+use service_runtime::cleanup::{fresh_prefix, remove_run_files, unexpected_leftovers};
+use crate::config::RunConfig;
+use crate::events::EventLog;
+use crate::supervisor::{
+    Action, ExitStatusInfo, Input, ServiceSpec, Sig, Supervisor, SupervisorEvent,
+};
+
+/// Environment variable with the run's start (CLOCK_MONOTONIC ns), for scenario time.
+pub const ENV_RUN_START_NS: &str = "FREESPACE_RUN_START_NS";
+/// Environment variable with the chair's start pose `x_m,y_m,yaw_rad`.
+pub const ENV_START_POSE: &str = "FREESPACE_START_POSE";
+
+/// What `freespace run` was asked to do.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// the config file
+    pub config: PathBuf,
+    /// scenario name or path (overrides `[capture.sim] scenario`)
+    pub scenario: Option<String>,
+    /// stop after this many seconds
+    pub duration_s: Option<f64>,
+    /// JSON-lines events log
+    pub events: Option<PathBuf>,
+    /// iceoryx2 prefix (default: a fresh one)
+    pub prefix: Option<String>,
+    /// no status line
+    pub quiet: bool,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// services that ended `failed`
+    pub failed_services: Vec<String>,
+    /// shared-memory files of the run found after shutdown (and removed)
+    pub leftover_files: Vec<PathBuf>,
+    /// the prefix the run used
+    pub prefix: String,
+}
+
+/// The address a running launcher leaves for `freespace status` and friends.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RunFile {
+    /// iceoryx2 prefix of the run
+    pub prefix: String,
+    /// the launcher's pid
+    pub pid: u32,
+    /// the config file
+    pub config: PathBuf,
+}
+
+/// The file that names the most recent run in `run_dir`.
+pub fn current_run_file(run_dir: &Path) -> PathBuf {
+    run_dir.join("current.json")
+}
+
+struct ScenarioEnv {
+    path: PathBuf,
+    start_pose: String,
+}
+
+fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<ScenarioEnv>> {
+    let Some(capture) = &cfg.capture else {
+        return Ok(None);
+    };
+    if capture.source != capture::service::SourceKind::Sim {
+        return Ok(None);
+    }
+    let base = cfg.path.parent().unwrap_or(Path::new("."));
+    let dir = base.join(&capture.sim.scenarios_dir);
+    let name = opts.scenario.clone().unwrap_or_else(|| capture.sim.scenario.clone());
+    let path = capture::scenario::resolve_scenario(&name, &dir);
+    let path = std::path::absolute(&path).unwrap_or(path);
+    let scenario = capture::scenario::load_scenario(&path)
+        .with_context(|| format!("scenario {name:?}"))?;
+    let p = scenario.start;
+    Ok(Some(ScenarioEnv {
+        path,
+        start_pose: format!("{},{},{}", p.x_m, p.y_m, p.yaw_rad),
+    }))
+}
+
+fn sig_of(s: Sig) -> Signal {
+    match s {
+        Sig::Term => Signal::SIGTERM,
+        Sig::Kill => Signal::SIGKILL,
+        Sig::Stop => Signal::SIGSTOP,
+        Sig::Cont => Signal::SIGCONT,
+    }
+}
+
+fn send_signal(pid: u32, signal: Signal) -> Result<(), nix::Error> {
+    kill(Pid::from_raw(pid as i32), signal)
+}
+
+/// Turns a supervisor event into a log line with the service's name instead of its index.
+fn event_json(ev: &SupervisorEvent, names: &[String]) -> (String, Value) {
+    let mut v = serde_json::to_value(ev).unwrap_or_else(|e| json!({"event": "unserializable", "error": e.to_string()}));
+    let kind = v
+        .get("event")
+        .and_then(Value::as_str)
+        .unwrap_or("unknown")
+        .to_owned();
+    if let Some(obj) = v.as_object_mut() {
+        obj.remove("event");
+        if let Some(idx) = obj.get("service").and_then(Value::as_u64) {
+            let name = names.get(idx as usize).cloned().unwrap_or_default();
+            obj.insert("service".into(), json!(name));
+        }
+    }
+    (kind, v)
+}
+
+/// The executor's side of the run.
+struct Executor {
+    cfg: RunConfig,
+    prefix: String,
+    names: Vec<String>,
+    children: HashMap<u32, (usize, Child)>,
+    supervisor: Supervisor,
+    events: EventLog,
+    scenario: Option<ScenarioEnv>,
+    run_start_ns: u64,
+    iox_cfg: Config,
+    /// health must go out now (a death, a hang), not at the next period
+    publish_now: bool,
+}
+
+impl Executor {
+    fn spawn(&mut self, service: usize, bin: &Path) -> Result<u32, String> {
+        let entry = &self.cfg.services[service];
+        let mut cmd = Command::new(bin);
+        cmd.arg("--config")
+            .arg(&self.cfg.path)
+            .args(&entry.args)
+            .env(ipc_types::ENV_IOX2_PREFIX, &self.prefix)
+            .env(ipc_types::ENV_SERVICE_NAME, &entry.name)
+            .env(ipc_types::ENV_CONFIG, &self.cfg.path)
+            .env(ENV_RUN_START_NS, self.run_start_ns.to_string())
+            .stdin(Stdio::null())
+            // Own process group: a Ctrl-C in the terminal reaches only the launcher, which
+            // then stops the children in order (no restart race).
+            .process_group(0);
+        if let Some(s) = &self.scenario {
+            cmd.env(ipc_types::ENV_SCENARIO, &s.path)
+                .env(ENV_START_POSE, &s.start_pose);
+        }
+        // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
+        unsafe {
+            cmd.pre_exec(|| {
+                // If the launcher dies, every child gets SIGTERM: the actuator ramps the chair
+                // to a stop and no stage runs unsupervised.
+                nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)
+            });
+        }
+        let child = cmd
+            .spawn()
+            .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
+        let pid = child.id();
+        self.children.insert(pid, (service, child));
+        Ok(pid)
+    }
+
+    fn cleanup_dead_nodes(&self, pid: Option<u32>) -> usize {
+        let mut dead = Vec::new();
+        let r = Node::<ipc::Service>::list(&self.iox_cfg, |state| {
+            if let NodeState::Dead(view) = state {
+                let node_pid = view
+                    .details()
+                    .as_ref()
+                    .map(|d| d.process_id().value() as u32);
+                if pid.is_none() || node_pid == pid {
+                    dead.push(view);
+                }
+            }
+            CallbackProgression::Continue
+        });
+        if let Err(e) = r {
+            tracing::warn!(error = ?e, "cannot list iceoryx2 nodes");
+        }
+        let mut removed = 0;
+        for view in dead {
+            match view.try_remove_stale_resources() {
+                Ok(()) => removed += 1,
+                Err(e) => tracing::warn!(error = ?e, "stale iceoryx2 resources not removed"),
+            }
+        }
+        removed
+    }
+
+    fn dead_node_pids(&self) -> Vec<u32> {
+        let mut pids = Vec::new();
+        let _ = Node::<ipc::Service>::list(&self.iox_cfg, |state| {
+            if let NodeState::Dead(view) = state {
+                if let Some(d) = view.details().as_ref() {
+                    pids.push(d.process_id().value() as u32);
+                }
+            }
+            CallbackProgression::Continue
+        });
+        pids
+    }
+
+    /// Carries out actions; returns true when health must be published now.
+    fn execute(&mut self, actions: Vec<Action>, now_ns: u64) -> bool {
+        let mut publish = false;
+        let mut queue: std::collections::VecDeque<Action> = actions.into();
+        while let Some(action) = queue.pop_front() {
+            match action {
+                Action::Spawn { service, bin, .. } => {
+                    let input = match self.spawn(service, &bin) {
+                        Ok(pid) => Input::Spawned { service, pid },
+                        Err(error) => {
+                            tracing::error!(service = %self.names[service], %error, "spawn failed");
+                            Input::SpawnFailed { service, error }
+                        }
+                    };
+                    queue.extend(self.supervisor.handle(input, monotonic_ns()));
+                }
+                Action::Signal { pid, signal, service } => {
+                    if let Err(e) = send_signal(pid, sig_of(signal)) {
+                        tracing::debug!(service = %self.names[service], pid, ?signal, error = %e, "signal not delivered");
+                    }
+                }
+                Action::CleanupDeadNodes { pid, .. } => {
+                    self.cleanup_dead_nodes(Some(pid));
+                }
+                Action::PublishHealth => publish = true,
+                Action::Event(ev) => {
+                    let (kind, fields) = event_json(&ev, &self.names);
+                    match &ev {
+                        SupervisorEvent::ServiceExited { .. }
+                        | SupervisorEvent::ServiceHung { .. }
+                        | SupervisorEvent::ServiceFailed { .. }
+                        | SupervisorEvent::SpawnFailed { .. }
+                        | SupervisorEvent::SwapFailed { .. } => {
+                            tracing::warn!(event = %kind, details = %fields, "service event")
+                        }
+                        _ => tracing::info!(event = %kind, details = %fields, "service event"),
+                    }
+                    self.events.emit(now_ns, &kind, fields);
+                }
+            }
+        }
+        publish
+    }
+
+    fn reap(&mut self) -> Vec<Input> {
+        let mut inputs = Vec::new();
+        let mut gone = Vec::new();
+        for (&pid, (service, child)) in self.children.iter_mut() {
+            match child.try_wait() {
+                Ok(Some(status)) => {
+                    let status = match (status.code(), status.signal()) {
+                        (Some(c), _) => ExitStatusInfo::Code(c),
+                        (None, Some(s)) => ExitStatusInfo::Signal(s),
+                        (None, None) => ExitStatusInfo::Code(-1),
+                    };
+                    inputs.push(Input::Exited {
+                        service: *service,
+                        pid,
+                        status,
+                    });
+                    gone.push(pid);
+                }
+                Ok(None) => {}
+                Err(e) => tracing::warn!(pid, error = %e, "waitpid failed"),
+            }
+        }
+        for pid in gone {
+            self.children.remove(&pid);
+        }
+        inputs
+    }
+
+    fn health_message(&self, seq: u64, now_ns: u64) -> SystemHealth {
+        let mut h = SystemHealth {
+            header: Header::new(seq, now_ns, 0),
+            service_count: 0,
+            shutting_down: u32::from(self.supervisor.is_shutting_down()),
+            ..Default::default()
+        };
+        for (i, e) in self.supervisor.health(now_ns).iter().take(MAX_SERVICES).enumerate() {
+            h.services[i] = e.to_wire();
+            h.service_count = i as u32 + 1;
+        }
+        h
+    }
+
+    fn status_json(&self, now_ns: u64) -> Value {
+        let services: Vec<Value> = self
+            .supervisor
+            .health(now_ns)
+            .iter()
+            .map(|e| {
+                json!({
+                    "name": e.name,
+                    "state": e.state.as_str(),
+                    "required": e.required,
+                    "pid": e.pid,
+                    "restarts": e.restarts,
+                    "heartbeat_age_ms": if e.last_heartbeat_ns == 0 { Value::Null } else { json!(now_ns.saturating_sub(e.last_heartbeat_ns) / NS_PER_MS) },
+                })
+            })
+            .collect();
+        json!({"prefix": self.prefix, "uptime_s": now_ns.saturating_sub(self.run_start_ns) as f64 * 1e-9, "services": services})
+    }
+
+    fn handle_control(&mut self, req: &ControlRequest, now_ns: u64, stop: &mut bool) -> ControlResponse {
+        let Some(kind) = ControlKind::from_code(req.kind) else {
+            return ControlResponse::new(false, &format!("unknown request kind {}", req.kind));
+        };
+        let service_name = decode_name("service", &req.service).unwrap_or("");
+        let service = self.supervisor.service_index(service_name);
+        let need_service = || {
+            ControlResponse::new(
+                false,
+                &format!(
+                    "no service {service_name:?}; services: {}",
+                    self.names.join(", ")
+                ),
+            )
+        };
+        match kind {
+            ControlKind::Status => {
+                ControlResponse::new(true, &self.status_json(now_ns).to_string())
+            }
+            ControlKind::Stop => {
+                *stop = true;
+                ControlResponse::new(true, "stopping the run")
+            }
+            ControlKind::Restart => {
+                let Some(service) = service else { return need_service() };
+                let actions = self.supervisor.handle(Input::RestartRequest { service }, now_ns);
+                if self.execute(actions, now_ns) {
+                    self.publish_now = true;
+                }
+                ControlResponse::new(true, &format!("restarting {service_name}"))
+            }
+            ControlKind::Swap => {
+                let Some(service) = service else { return need_service() };
+                let bin = decode_name("bin_path", &req.bin_path).unwrap_or("");
+                let path = PathBuf::from(bin);
+                if !path.is_file() {
+                    return ControlResponse::new(false, &format!("binary {bin:?} does not exist"));
+                }
+                let actions = self
+                    .supervisor
+                    .handle(Input::SwapRequest { service, bin: path }, now_ns);
+                if self.execute(actions, now_ns) {
+                    self.publish_now = true;
+                }
+                ControlResponse::new(true, &format!("swapping {service_name} to {bin}"))
+            }
+            ControlKind::Fault => {
+                let Some(service) = service else { return need_service() };
+                let Some(fault) = FaultKind::from_code(req.fault) else {
+                    return ControlResponse::new(false, &format!("unknown fault kind {}", req.fault));
+                };
+                let pid = self
+                    .supervisor
+                    .health(now_ns)
+                    .get(service)
+                    .and_then(|e| e.pid);
+                let Some(pid) = pid else {
+                    return ControlResponse::new(false, &format!("{service_name} has no running process"));
+                };
+                let (signal, name) = match fault {
+                    FaultKind::Crash => (Signal::SIGKILL, "crash"),
+                    FaultKind::Hang => (Signal::SIGSTOP, "hang"),
+                    FaultKind::Resume => (Signal::SIGCONT, "resume"),
+                    FaultKind::Term => (Signal::SIGTERM, "term"),
+                };
+                let mono = monotonic_ns();
+                match send_signal(pid, signal) {
+                    Ok(()) => {
+                        self.events.emit(
+                            mono,
+                            "fault_injected",
+                            json!({"service": service_name, "kind": name, "pid": pid}),
+                        );
+                        tracing::warn!(service = service_name, pid, kind = name, "fault injected");
+                        ControlResponse::new(true, &format!("{name} injected into {service_name} (pid {pid})"))
+                    }
+                    Err(e) => ControlResponse::new(false, &format!("signal to pid {pid} failed: {e}")),
+                }
+            }
+        }
+    }
+}
+
+/// Runs the services of `opts.config` until Ctrl-C, SIGTERM, `freespace stop`, or the
+/// duration ends.
+pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
+    let cfg = RunConfig::load(&opts.config)?;
+    let scenario = scenario_env(&cfg, opts)?;
+    let mut problems = Vec::new();
+    let mut specs = Vec::new();
+    for s in &cfg.services {
+        match cfg.resolve_bin(&s.bin) {
+            Ok(bin) => specs.push(ServiceSpec {
+                name: s.name.clone(),
+                bin,
+                policy: s.policy.clone(),
+            }),
+            Err(e) => problems.push(format!("service {:?}: {e}", s.name)),
+        }
+    }
+    if !problems.is_empty() {
+        anyhow::bail!("cannot start the run:\n  - {}", problems.join("\n  - "));
+    }
+    let prefix = opts.prefix.clone().unwrap_or_else(fresh_prefix);
+    let iox_cfg = iox2_config(&prefix)?;
+    let node = NodeBuilder::new()
+        .name(&"launcher".try_into()?)
+        .config(&iox_cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("create the launcher's iceoryx2 node: {e:?}"))?;
+
+    let hb_svc = apply_qos(
+        node.service_builder(&SYSTEM_HEARTBEAT.name.try_into()?)
+            .publish_subscribe::<Heartbeat>(),
+        &SYSTEM_HEARTBEAT,
+    )
+    .open_or_create()
+    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", SYSTEM_HEARTBEAT.name))?;
+    let hb_sub = hb_svc
+        .subscriber_builder()
+        .buffer_size(SYSTEM_HEARTBEAT.subscriber_buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe heartbeats: {e:?}"))?;
+    let health_svc = apply_qos(
+        node.service_builder(&SYSTEM_HEALTH.name.try_into()?)
+            .publish_subscribe::<SystemHealth>(),
+        &SYSTEM_HEALTH,
+    )
+    .open_or_create()
+    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", SYSTEM_HEALTH.name))?;
+    let health_pub = health_svc
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("publish health: {e:?}"))?;
+    let state_svc = apply_qos(
+        node.service_builder(&CHAIR_STATE.name.try_into()?)
+            .publish_subscribe::<ChairState>(),
+        &CHAIR_STATE,
+    )
+    .open_or_create()
+    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", CHAIR_STATE.name))?;
+    let state_sub = state_svc
+        .subscriber_builder()
+        .buffer_size(CHAIR_STATE.subscriber_buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe chair/state: {e:?}"))?;
+    let control_svc = node
+        .service_builder(&LAUNCHER_CONTROL.try_into()?)
+        .request_response::<ControlRequest, ControlResponse>()
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("open {LAUNCHER_CONTROL}: {e:?}"))?;
+    let control = control_svc
+        .server_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("control server: {e:?}"))?;
+
+    let stop_flag = Arc::new(AtomicBool::new(false));
+    {
+        let flag = Arc::clone(&stop_flag);
+        ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+            .context("install the Ctrl-C / SIGTERM handler")?;
+    }
+
+    std::fs::create_dir_all(&cfg.launcher.run_dir)
+        .with_context(|| format!("create run dir {}", cfg.launcher.run_dir.display()))?;
+    let run_file = RunFile {
+        prefix: prefix.clone(),
+        pid: std::process::id(),
+        config: cfg.path.clone(),
+    };
+    let current = current_run_file(&cfg.launcher.run_dir);
+    std::fs::write(&current, serde_json::to_string(&run_file)?)
+        .with_context(|| format!("write {}", current.display()))?;
+
+    let events = EventLog::open(opts.events.as_deref())
+        .with_context(|| format!("open events log {:?}", opts.events))?;
+    let names: Vec<String> = specs.iter().map(|s| s.name.clone()).collect();
+    let run_start_ns = monotonic_ns();
+    let mut ex = Executor {
+        supervisor: Supervisor::new(specs),
+        cfg,
+        prefix: prefix.clone(),
+        names,
+        children: HashMap::new(),
+        events,
+        scenario,
+        run_start_ns,
+        iox_cfg,
+        publish_now: false,
+    };
+    tracing::info!(prefix = %prefix, services = %ex.names.join(", "), "run starting");
+    ex.events.emit(run_start_ns, "run_started", json!({"prefix": prefix, "config": ex.cfg.path}));
+
+    let tick = Duration::from_millis(ex.cfg.launcher.tick_ms);
+    let health_period_ns = ex.cfg.launcher.health_period_ms * NS_PER_MS;
+    let scan_period_ns = ex.cfg.launcher.node_scan_period_ms * NS_PER_MS;
+    let deadline_ns = opts
+        .duration_s
+        .map(|s| run_start_ns + (s.max(0.0) * 1e9) as u64);
+    let status_line = ex.cfg.launcher.status_line && !opts.quiet;
+    let mut health_seq = 0u64;
+    let mut last_health_ns = 0u64;
+    let mut last_scan_ns = 0u64;
+    let mut last_status_ns = run_start_ns;
+    let mut shutdown_started: Option<u64> = None;
+    let mut last_gate: Option<(GateState, StopReason)> = None;
+    let mut last_chair: Option<ChairState> = None;
+
+    let actions = ex.supervisor.handle(Input::Start, monotonic_ns());
+    ex.publish_now |= ex.execute(actions, monotonic_ns());
+
+    loop {
+        let now = monotonic_ns();
+        let mut inputs = ex.reap();
+        loop {
+            match hb_sub.receive() {
+                Ok(Some(sample)) => {
+                    let hb = *sample;
+                    if let Err(e) = hb.validate() {
+                        tracing::warn!(error = %e, "rejected heartbeat");
+                        continue;
+                    }
+                    let name = decode_name("service", &hb.service).unwrap_or("");
+                    if let Some(service) = ex.supervisor.service_index(name) {
+                        inputs.push(Input::Heartbeat {
+                            service,
+                            pid: hb.pid,
+                            seq: hb.header.seq,
+                        });
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "heartbeat receive failed");
+                    break;
+                }
+            }
+        }
+        if now.saturating_sub(last_scan_ns) >= scan_period_ns {
+            last_scan_ns = now;
+            for pid in ex.dead_node_pids() {
+                if let Some((service, _)) = ex.children.get(&pid) {
+                    inputs.push(Input::DeadNode {
+                        service: *service,
+                        pid,
+                    });
+                }
+            }
+        }
+        let stop_requested = stop_flag.load(Ordering::SeqCst)
+            || deadline_ns.is_some_and(|d| now >= d);
+        while let Ok(Some(active)) = control.receive() {
+            let mut stop = false;
+            let resp = ex.handle_control(&active, now, &mut stop);
+            if let Err(e) = active.send_copy(resp) {
+                tracing::warn!(error = ?e, "control response not sent");
+            }
+            if stop {
+                stop_flag.store(true, Ordering::SeqCst);
+            }
+        }
+        if stop_requested && shutdown_started.is_none() {
+            tracing::info!("stopping the run");
+            shutdown_started = Some(now);
+            inputs.push(Input::Shutdown);
+        }
+        inputs.push(Input::Tick);
+        for input in inputs {
+            let actions = ex.supervisor.handle(input, monotonic_ns());
+            ex.publish_now |= ex.execute(actions, monotonic_ns());
+        }
+
+        let now = monotonic_ns();
+        if ex.publish_now || now.saturating_sub(last_health_ns) >= health_period_ns {
+            let msg = ex.health_message(health_seq, now);
+            match health_pub.send_copy(msg) {
+                Ok(_) => {
+                    health_seq += 1;
+                    last_health_ns = now;
+                    ex.publish_now = false;
+                }
+                Err(e) => tracing::warn!(error = ?e, "system/health not sent"),
+            }
+        }
+
+        while let Ok(Some(sample)) = state_sub.receive() {
+            let s = *sample;
+            if s.validate().is_err() {
+                continue;
+            }
+            let gate = GateState::from_code(s.gate_state).unwrap_or(GateState::Stopped);
+            let reason = StopReason::from_code(s.stop_reason).unwrap_or(StopReason::None);
+            if last_gate != Some((gate, reason)) {
+                let down = decode_name("down_service", &s.down_service).unwrap_or("");
+                ex.events.emit(
+                    s.header.stamp_ns,
+                    "actuator_state",
+                    json!({"state": gate.as_str(), "reason": reason.as_str(), "speed_mps": s.applied_speed_mps, "down_service": down}),
+                );
+                last_gate = Some((gate, reason));
+            }
+            last_chair = Some(s);
+        }
+
+        if status_line && now.saturating_sub(last_status_ns) >= 1_000_000_000 {
+            last_status_ns = now;
+            eprintln!("{}", status_text(&ex, last_chair.as_ref(), now));
+        }
+
+        if let Some(started) = shutdown_started {
+            if ex.supervisor.is_finished() {
+                break;
+            }
+            if now.saturating_sub(started) > ex.cfg.launcher.shutdown_timeout_ms * NS_PER_MS {
+                tracing::error!("shutdown timed out; killing the remaining children");
+                for (pid, (_, child)) in ex.children.iter_mut() {
+                    let _ = send_signal(*pid, Signal::SIGCONT);
+                    let _ = child.kill();
+                    let _ = child.wait();
+                }
+                ex.children.clear();
+                break;
+            }
+        }
+        std::thread::sleep(tick);
+    }
+
+    // Final health: everything stopped (a leftover subscriber sees the run end).
+    let now = monotonic_ns();
+    let _ = health_pub.send_copy(ex.health_message(health_seq, now));
+    let failed_services: Vec<String> = ex
+        .supervisor
+        .health(now)
+        .iter()
+        .filter(|e| e.state == ipc_types::ServiceState::Failed)
+        .map(|e| e.name.clone())
+        .collect();
+    ex.cleanup_dead_nodes(None);
+    ex.events.emit(now, "run_stopped", json!({"failed_services": failed_services}));
+    let _ = std::fs::remove_file(&current);
+    drop(control);
+    drop(control_svc);
+    drop(state_sub);
+    drop(state_svc);
+    drop(health_pub);
+    drop(health_svc);
+    drop(hb_sub);
+    drop(hb_svc);
+    drop(node);
+    let (found, failed) = remove_run_files(&prefix);
+    let leftovers = unexpected_leftovers(&found);
+    if !leftovers.is_empty() {
+        let names: Vec<String> = leftovers.iter().map(|f| f.display().to_string()).collect();
+        tracing::warn!(files = %names.join(", "), "shared-memory files of the run were left behind; removed them");
+    }
+    for (f, e) in failed {
+        tracing::error!(file = %f.display(), error = %e, "cannot remove a shared-memory file of the run");
+    }
+    Ok(RunOutcome {
+        failed_services,
+        leftover_files: leftovers,
+        prefix,
+    })
+}
+
+fn status_text(ex: &Executor, chair: Option<&ChairState>, now_ns: u64) -> String {
+    let t = now_ns.saturating_sub(ex.run_start_ns) as f64 * 1e-9;
+    let chair = match chair {
+        Some(c) => {
+            let gate = GateState::from_code(c.gate_state).map_or("?", GateState::as_str);
+            let reason = StopReason::from_code(c.stop_reason).map_or("?", StopReason::as_str);
+            if c.gate_state == GateState::Driving as u32 {
+                format!("chair {gate} {:+.2} m/s {:+.2} rad/s", c.applied_speed_mps, c.applied_yaw_rate_radps)
+            } else {
+                format!("chair {gate} ({reason}) {:+.2} m/s", c.applied_speed_mps)
+            }
+        }
+        None => "chair: no state yet".into(),
+    };
+    let services: Vec<String> = ex
+        .supervisor
+        .health(now_ns)
+        .iter()
+        .map(|e| format!("{} {}{}", e.name, e.state.as_str(), if e.restarts > 0 { format!(" r{}", e.restarts) } else { String::new() }))
+        .collect();
+    format!("[{t:7.1} s] {chair} | {}", services.join(" | "))
+}

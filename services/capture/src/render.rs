@@ -1,0 +1,1218 @@
+//! Ray-cast stereo renderer for the simulator.
+//!
+//! Renders the rectified left and right RGB8 images of a [`Scenario`] seen from a chair
+//! pose, and the left camera's ground truth (disparity and depth), into caller-owned
+//! buffers. The cameras are ideal pinholes with identical orientation; the right camera
+//! sits `baseline_m` to the left camera's +x (the chair's right), so a surface point at
+//! depth Z seen at left pixel (u, v) is at right pixel (u - fx * B / Z, v).
+//!
+//! Pixel centres are at integer coordinates: the ray of pixel (u, v) goes through
+//! ((u - cx) / fx, (v - cy) / fy, 1) in the camera frame, the convention the point-map
+//! stage uses (`X = (u - c_x) Z / f`).
+//!
+//! Geometry: the floor plane z = 0 with drop-off rectangles cut into it (their bottoms and
+//! vertical step faces are drawn), every box of [`Scenario::for_each_obstacle_at`] (slab
+//! test in the box's own frame), and either a flat ceiling (`world.ceiling_height_m`) or a
+//! textured sky at infinity, so no region is flat. Shading is Lambert with a fixed light
+//! (view-independent, so both cameras see the same colour) times the surface texture.
+//!
+//! Speed: the ray direction is the same for both cameras and separable in the base frame
+//! (x and z depend only on the row, y only on the column), so it is precomputed per row and
+//! per column and turned by the chair's yaw per pixel; the ray parameter is the depth along
+//! the optical axis, so ground truth needs no extra work. Per frame each box gets its
+//! camera-relative origin and its bounding rectangle on the image (corners projected, clipped
+//! at the near plane), so a pixel tests only the boxes that can cover it. Rows render in
+//! parallel with rayon; nothing is allocated per frame.
+
+use rayon::prelude::*;
+
+use crate::scenario::{OrientedBox, Scenario, MAX_DROPS, MAX_OBSTACLES};
+use crate::texture;
+
+/// The largest image side the renderer accepts, pixels.
+pub const MAX_SIDE_PX: u32 = 4096;
+/// Rays travelling farther than this (depth, metres) see the sky.
+pub const MAX_DEPTH_M: f64 = 1000.0;
+/// Hits nearer than this depth (metres) are ignored (the near plane).
+const NEAR_M: f64 = 1e-3;
+/// The sky is textured as if on a cube this far away (metres), at infinite depth.
+const SKY_DISTANCE_M: f64 = 20.0;
+/// Shading: ambient share and the fixed light direction (unit, world frame, towards it).
+const AMBIENT: f64 = 0.42;
+const DIFFUSE: f64 = 0.58;
+const LIGHT_DIR: [f64; 3] = [-0.3152, 0.5254, 0.7901];
+/// The footprint's incidence term is clamped here so grazing surfaces keep some detail.
+const MIN_INCIDENCE: f64 = 0.05;
+
+/// Intrinsics of the rectified stereo pair (both cameras share them).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraModel {
+    /// image width, pixels
+    pub width_px: u32,
+    /// image height, pixels
+    pub height_px: u32,
+    /// focal length along x, pixels
+    pub fx_px: f64,
+    /// focal length along y, pixels
+    pub fy_px: f64,
+    /// principal point x, pixels
+    pub cx_px: f64,
+    /// principal point y, pixels
+    pub cy_px: f64,
+    /// distance from the left to the right camera centre, metres
+    pub baseline_m: f64,
+}
+
+impl Default for CameraModel {
+    /// 640x480, f = 493 px, c = (320, 240), B = 0.12 m (Bumblebee2 with a 3.8 mm lens).
+    fn default() -> Self {
+        Self {
+            width_px: 640,
+            height_px: 480,
+            fx_px: 493.0,
+            fy_px: 493.0,
+            cx_px: 320.0,
+            cy_px: 240.0,
+            baseline_m: 0.12,
+        }
+    }
+}
+
+impl CameraModel {
+    /// Pixels per image.
+    pub fn pixel_count(&self) -> usize {
+        self.width_px as usize * self.height_px as usize
+    }
+
+    /// Bytes of one RGB8 image.
+    pub fn rgb_len(&self) -> usize {
+        self.pixel_count() * 3
+    }
+}
+
+/// Where the left camera sits on the chair: `base_from_camera`, with the base frame x
+/// forward, y left, z up, origin on the floor between the drive wheels, and the camera's
+/// optical frame z forward, x right, y down. The camera looks along base +x, pitched down.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraMount {
+    /// height of the left camera centre above the floor, metres
+    pub height_m: f64,
+    /// distance of the camera centre ahead of the axle, metres
+    pub forward_m: f64,
+    /// downward pitch of the optical axis, radians
+    pub pitch_down_rad: f64,
+}
+
+impl Default for CameraMount {
+    /// 1.00 m high, 0.30 m ahead of the axle, pitched 10 degrees down.
+    fn default() -> Self {
+        Self {
+            height_m: 1.0,
+            forward_m: 0.3,
+            pitch_down_rad: 10f64.to_radians(),
+        }
+    }
+}
+
+impl CameraMount {
+    /// Rotation base_from_camera as columns: the camera's x, y and z axes in the base frame.
+    pub fn rotation_columns(&self) -> [[f64; 3]; 3] {
+        let (s, c) = self.pitch_down_rad.sin_cos();
+        [[0.0, -1.0, 0.0], [-s, 0.0, -c], [c, 0.0, -s]]
+    }
+
+    /// The left camera's pose in the base frame (`base_from_camera * p_in_camera`).
+    pub fn base_from_left_camera(&self) -> nalgebra::Isometry3<f64> {
+        let [x, y, z] = self.rotation_columns();
+        let m = nalgebra::Matrix3::from_columns(&[
+            nalgebra::Vector3::from(x),
+            nalgebra::Vector3::from(y),
+            nalgebra::Vector3::from(z),
+        ]);
+        let rotation =
+            nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m));
+        nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(self.forward_m, 0.0, self.height_m),
+            rotation,
+        )
+    }
+
+    /// The right camera's pose in the base frame: `baseline_m` along the camera's +x.
+    pub fn base_from_right_camera(&self, baseline_m: f64) -> nalgebra::Isometry3<f64> {
+        let left = self.base_from_left_camera();
+        left * nalgebra::Translation3::new(baseline_m, 0.0, 0.0)
+    }
+}
+
+/// The chair's base pose in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ChairPose {
+    /// metres
+    pub x_m: f64,
+    /// metres
+    pub y_m: f64,
+    /// heading, radians, counter-clockwise from world +x
+    pub yaw_rad: f64,
+}
+
+/// Errors of the renderer.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    /// The camera model or mount is unusable; every problem is listed.
+    #[error("invalid camera setup:\n{}", .problems.iter().map(|p| format!("  - {p}")).collect::<Vec<_>>().join("\n"))]
+    InvalidSetup {
+        /// one message per problem, naming the field and value
+        problems: Vec<String>,
+    },
+    /// A caller buffer has the wrong length.
+    #[error("{buffer} buffer has {found} elements, expected {expected}")]
+    BufferSize {
+        /// which buffer ("left_rgb", "right_rgb", "disparity_px", "depth_m")
+        buffer: &'static str,
+        /// the length the camera model needs
+        expected: usize,
+        /// the length given
+        found: usize,
+    },
+    /// The scenario holds more boxes than the renderer's fixed per-frame table.
+    #[error("scenario '{scenario}' has {count} boxes, the renderer holds at most {max}")]
+    TooManyObstacles {
+        /// scenario name
+        scenario: String,
+        /// boxes after expansion
+        count: usize,
+        /// [`MAX_OBSTACLES`]
+        max: usize,
+    },
+    /// The scenario holds more drop-offs than the renderer's fixed per-frame table.
+    #[error("scenario '{scenario}' has {count} drops, the renderer holds at most {max}")]
+    TooManyDrops {
+        /// scenario name
+        scenario: String,
+        /// drops in the world
+        count: usize,
+        /// [`MAX_DROPS`]
+        max: usize,
+    },
+    /// The pose or time is not a finite number.
+    #[error("{what} is {value}, must be finite")]
+    NonFinite {
+        /// which input ("pose.x_m", "pose.y_m", "pose.yaw_rad", "t_s")
+        what: &'static str,
+        /// its value
+        value: f64,
+    },
+}
+
+/// A ray-cast stereo renderer for one camera model and mount.
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    camera: CameraModel,
+    mount: CameraMount,
+    /// per row: the (x, z) base-frame components of the ray (y is 0 for the row part)
+    row_xz: Vec<[f64; 2]>,
+    /// per column: the y base-frame component of the ray
+    col_y: Vec<f64>,
+}
+
+/// One box prepared for one camera in one frame.
+#[derive(Debug, Clone, Copy, Default)]
+struct FrameBox {
+    /// ray origin in the box's frame (centre at the box centre)
+    o: [f64; 3],
+    /// half sizes
+    h: [f64; 3],
+    /// box yaw in the world
+    cos: f64,
+    sin: f64,
+    /// yaw is 0 (after folding quarter turns into the sizes): local and world axes agree
+    aligned: bool,
+    /// inclusive pixel rectangle that may show the box (empty when u0 > u1 or v0 > v1)
+    u0: i32,
+    u1: i32,
+    v0: i32,
+    v1: i32,
+    seed: u64,
+}
+
+/// One drop-off prepared for a frame.
+#[derive(Debug, Clone, Copy, Default)]
+struct FrameDrop {
+    min: [f64; 2],
+    max: [f64; 2],
+    depth: f64,
+    seed: u64,
+}
+
+/// What a ray hit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Surface {
+    Sky,
+    Floor,
+    Ceiling,
+    /// index into the frame's boxes
+    Box(u16),
+    /// drop index and face: 0 = -x side, 1 = +x side, 2 = -y, 3 = +y, 4 = bottom
+    Pit(u8, u8),
+}
+
+/// Everything one camera needs for one frame.
+struct View {
+    /// camera centre, world
+    origin: [f64; 3],
+    /// chair yaw in the world
+    cos_yaw: f64,
+    sin_yaw: f64,
+    boxes: [FrameBox; MAX_OBSTACLES],
+    n_boxes: usize,
+    drops: [FrameDrop; MAX_DROPS],
+    n_drops: usize,
+    floor_seed: u64,
+    ceiling_z: Option<f64>,
+    ceiling_seed: u64,
+    fx: f64,
+}
+
+impl Renderer {
+    /// Checks the camera and mount and precomputes the pixel rays.
+    pub fn new(camera: CameraModel, mount: CameraMount) -> Result<Self, RenderError> {
+        let mut problems = Vec::new();
+        for (name, v) in [("width_px", camera.width_px), ("height_px", camera.height_px)] {
+            if v == 0 || v > MAX_SIDE_PX {
+                problems.push(format!("camera.{name}: {v} must be in 1..={MAX_SIDE_PX}"));
+            }
+        }
+        for (name, v) in [("fx_px", camera.fx_px), ("fy_px", camera.fy_px)] {
+            if !(v.is_finite() && v > 0.0) {
+                problems.push(format!("camera.{name}: {v} must be a finite number > 0"));
+            }
+        }
+        for (name, v) in [("cx_px", camera.cx_px), ("cy_px", camera.cy_px)] {
+            if !v.is_finite() {
+                problems.push(format!("camera.{name}: {v} must be finite"));
+            }
+        }
+        if !(camera.baseline_m.is_finite() && camera.baseline_m > 0.0) {
+            problems.push(format!(
+                "camera.baseline_m: {} must be a finite number > 0",
+                camera.baseline_m
+            ));
+        }
+        if !(mount.height_m.is_finite() && mount.height_m > 0.0) {
+            problems.push(format!(
+                "mount.height_m: {} must be a finite number > 0 (above the floor)",
+                mount.height_m
+            ));
+        }
+        if !mount.forward_m.is_finite() {
+            problems.push(format!("mount.forward_m: {} must be finite", mount.forward_m));
+        }
+        if !(mount.pitch_down_rad.is_finite()
+            && mount.pitch_down_rad.abs() < std::f64::consts::FRAC_PI_2)
+        {
+            problems.push(format!(
+                "mount.pitch_down_rad: {} must be finite and within (-pi/2, pi/2)",
+                mount.pitch_down_rad
+            ));
+        }
+        if !problems.is_empty() {
+            return Err(RenderError::InvalidSetup { problems });
+        }
+        let (s, c) = mount.pitch_down_rad.sin_cos();
+        // ray in base = a * x_cam + b * y_cam + z_cam with x_cam = (0,-1,0),
+        // y_cam = (-s,0,-c), z_cam = (c,0,-s): (c - b s, -a, -s - b c)
+        let row_xz = (0..camera.height_px)
+            .map(|v| {
+                let b = (f64::from(v) - camera.cy_px) / camera.fy_px;
+                [c - b * s, -s - b * c]
+            })
+            .collect();
+        let col_y = (0..camera.width_px)
+            .map(|u| -(f64::from(u) - camera.cx_px) / camera.fx_px)
+            .collect();
+        Ok(Self {
+            camera,
+            mount,
+            row_xz,
+            col_y,
+        })
+    }
+
+    /// The camera model.
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    /// The camera mount.
+    pub fn mount(&self) -> &CameraMount {
+        &self.mount
+    }
+
+    /// Renders the rectified left and right RGB8 images into caller-owned buffers (each
+    /// `width * height * 3` bytes, row-major, interleaved RGB), rayon-parallel over rows.
+    /// No allocation per frame.
+    pub fn render_into(
+        &self,
+        scenario: &Scenario,
+        pose: ChairPose,
+        t_s: f64,
+        left_rgb: &mut [u8],
+        right_rgb: &mut [u8],
+    ) -> Result<(), RenderError> {
+        let expected = self.camera.rgb_len();
+        check_len("left_rgb", expected, left_rgb.len())?;
+        check_len("right_rgb", expected, right_rgb.len())?;
+        check_inputs(scenario, pose, t_s)?;
+        let left = self.view(scenario, pose, t_s, 0.0);
+        let right = self.view(scenario, pose, t_s, self.camera.baseline_m);
+        let row_len = self.camera.width_px as usize * 3;
+        left_rgb
+            .par_chunks_mut(row_len)
+            .zip(right_rgb.par_chunks_mut(row_len))
+            .enumerate()
+            .for_each(|(v, (l, r))| {
+                self.render_row(&left, v, l);
+                self.render_row(&right, v, r);
+            });
+        Ok(())
+    }
+
+    /// Ground truth for the left camera: disparity in pixels (`fx * B / Z`, +inf where the
+    /// ray hits nothing) and depth along the optical axis Z (metres, +inf where nothing).
+    pub fn ground_truth_into(
+        &self,
+        scenario: &Scenario,
+        pose: ChairPose,
+        t_s: f64,
+        disparity_px: &mut [f32],
+        depth_m: &mut [f32],
+    ) -> Result<(), RenderError> {
+        let expected = self.camera.pixel_count();
+        check_len("disparity_px", expected, disparity_px.len())?;
+        check_len("depth_m", expected, depth_m.len())?;
+        check_inputs(scenario, pose, t_s)?;
+        let left = self.view(scenario, pose, t_s, 0.0);
+        let width = self.camera.width_px as usize;
+        let fb = self.camera.fx_px * self.camera.baseline_m;
+        disparity_px
+            .par_chunks_mut(width)
+            .zip(depth_m.par_chunks_mut(width))
+            .enumerate()
+            .for_each(|(v, (disp_row, depth_row))| {
+                let mut cand = [0u16; MAX_OBSTACLES];
+                let n = left.row_candidates(v as i32, &mut cand);
+                let cand = &cand[..n];
+                let [bx, bz] = self.row_xz[v];
+                for (u, (disp, depth)) in disp_row.iter_mut().zip(depth_row.iter_mut()).enumerate()
+                {
+                    let d = left.ray(bx, self.col_y[u], bz);
+                    let (t, surface) = left.trace(cand, u as i32, d);
+                    if surface == Surface::Sky {
+                        *disp = f32::INFINITY;
+                        *depth = f32::INFINITY;
+                    } else {
+                        *disp = (fb / t) as f32;
+                        *depth = t as f32;
+                    }
+                }
+            });
+        Ok(())
+    }
+
+    fn render_row(&self, view: &View, v: usize, out: &mut [u8]) {
+        let mut cand = [0u16; MAX_OBSTACLES];
+        let n = view.row_candidates(v as i32, &mut cand);
+        let cand = &cand[..n];
+        let [bx, bz] = self.row_xz[v];
+        for (u, px) in out.chunks_exact_mut(3).enumerate() {
+            let d = view.ray(bx, self.col_y[u], bz);
+            let (t, surface) = view.trace(cand, u as i32, d);
+            let rgb = view.shade(t, surface, d);
+            px[0] = rgb[0];
+            px[1] = rgb[1];
+            px[2] = rgb[2];
+        }
+    }
+
+    /// Prepares one camera (`offset_m` along the camera's +x from the left camera).
+    fn view(&self, scenario: &Scenario, pose: ChairPose, t_s: f64, offset_m: f64) -> View {
+        let (sin_yaw, cos_yaw) = pose.yaw_rad.sin_cos();
+        let cols = self.mount.rotation_columns();
+        // world_from_camera rotation columns: yaw applied to the base-frame columns
+        let to_world = |v: [f64; 3]| {
+            [
+                cos_yaw * v[0] - sin_yaw * v[1],
+                sin_yaw * v[0] + cos_yaw * v[1],
+                v[2],
+            ]
+        };
+        let cam_x = to_world(cols[0]);
+        let cam_y = to_world(cols[1]);
+        let cam_z = to_world(cols[2]);
+        let origin_base = [
+            self.mount.forward_m + offset_m * cols[0][0],
+            offset_m * cols[0][1],
+            self.mount.height_m + offset_m * cols[0][2],
+        ];
+        let ob = to_world(origin_base);
+        let origin = [pose.x_m + ob[0], pose.y_m + ob[1], ob[2]];
+        let w = &scenario.world;
+        let mut view = View {
+            origin,
+            cos_yaw,
+            sin_yaw,
+            boxes: [FrameBox::default(); MAX_OBSTACLES],
+            n_boxes: 0,
+            drops: [FrameDrop::default(); MAX_DROPS],
+            n_drops: 0,
+            floor_seed: w.floor_texture_seed,
+            ceiling_z: w.ceiling_height_m,
+            ceiling_seed: w.ceiling_texture_seed,
+            fx: self.camera.fx_px,
+        };
+        let projector = Projector {
+            origin,
+            axes: [cam_x, cam_y, cam_z],
+            camera: self.camera,
+        };
+        scenario.for_each_obstacle_at(t_s, |b| {
+            if view.n_boxes < MAX_OBSTACLES {
+                view.boxes[view.n_boxes] = frame_box(&b, origin, &projector);
+                view.n_boxes += 1;
+            }
+        });
+        for (i, d) in w.drops.iter().enumerate().take(MAX_DROPS) {
+            view.drops[i] = FrameDrop {
+                min: d.min,
+                max: d.max,
+                depth: d.depth_m,
+                seed: scenario.drop_texture_seed(i),
+            };
+            view.n_drops = i + 1;
+        }
+        view
+    }
+}
+
+fn check_len(buffer: &'static str, expected: usize, found: usize) -> Result<(), RenderError> {
+    if expected == found {
+        Ok(())
+    } else {
+        Err(RenderError::BufferSize {
+            buffer,
+            expected,
+            found,
+        })
+    }
+}
+
+fn check_inputs(scenario: &Scenario, pose: ChairPose, t_s: f64) -> Result<(), RenderError> {
+    for (what, value) in [
+        ("pose.x_m", pose.x_m),
+        ("pose.y_m", pose.y_m),
+        ("pose.yaw_rad", pose.yaw_rad),
+        ("t_s", t_s),
+    ] {
+        if !value.is_finite() {
+            return Err(RenderError::NonFinite { what, value });
+        }
+    }
+    let count = scenario.obstacle_count();
+    if count > MAX_OBSTACLES {
+        return Err(RenderError::TooManyObstacles {
+            scenario: scenario.info.name.clone(),
+            count,
+            max: MAX_OBSTACLES,
+        });
+    }
+    let drops = scenario.world.drops.len();
+    if drops > MAX_DROPS {
+        return Err(RenderError::TooManyDrops {
+            scenario: scenario.info.name.clone(),
+            count: drops,
+            max: MAX_DROPS,
+        });
+    }
+    Ok(())
+}
+
+/// Projects world points into one camera's image.
+struct Projector {
+    origin: [f64; 3],
+    /// camera x, y, z axes in the world
+    axes: [[f64; 3]; 3],
+    camera: CameraModel,
+}
+
+impl Projector {
+    fn to_camera(&self, p: [f64; 3]) -> [f64; 3] {
+        let r = [
+            p[0] - self.origin[0],
+            p[1] - self.origin[1],
+            p[2] - self.origin[2],
+        ];
+        let dot = |a: [f64; 3]| a[0] * r[0] + a[1] * r[1] + a[2] * r[2];
+        [dot(self.axes[0]), dot(self.axes[1]), dot(self.axes[2])]
+    }
+
+    /// The inclusive pixel rectangle covering the part of a convex solid (given by its 8
+    /// corners, index bits = which extreme per axis) in front of the near plane.
+    fn rect(&self, corners_world: &[[f64; 3]; 8]) -> (i32, i32, i32, i32) {
+        let cam = corners_world.map(|p| self.to_camera(p));
+        let mut umin = f64::INFINITY;
+        let mut umax = f64::NEG_INFINITY;
+        let mut vmin = f64::INFINITY;
+        let mut vmax = f64::NEG_INFINITY;
+        let mut add = |p: [f64; 3]| {
+            let u = self.camera.cx_px + self.camera.fx_px * p[0] / p[2];
+            let v = self.camera.cy_px + self.camera.fy_px * p[1] / p[2];
+            umin = umin.min(u);
+            umax = umax.max(u);
+            vmin = vmin.min(v);
+            vmax = vmax.max(v);
+        };
+        for (i, p) in cam.iter().enumerate() {
+            if p[2] >= NEAR_M {
+                add(*p);
+            }
+            for bit in [1usize, 2, 4] {
+                let j = i ^ bit;
+                if j > i {
+                    let q = cam[j];
+                    if (p[2] >= NEAR_M) != (q[2] >= NEAR_M) {
+                        let k = (NEAR_M - p[2]) / (q[2] - p[2]);
+                        add([
+                            p[0] + k * (q[0] - p[0]),
+                            p[1] + k * (q[1] - p[1]),
+                            NEAR_M,
+                        ]);
+                    }
+                }
+            }
+        }
+        let clamp = |x: f64, hi: u32| x.clamp(-2.0, f64::from(hi) + 2.0);
+        let w = self.camera.width_px;
+        let h = self.camera.height_px;
+        if umin > umax || vmin > vmax {
+            return (1, 0, 1, 0);
+        }
+        // one pixel of margin for rounding in the projection
+        let u0 = (clamp(umin, w).floor() as i32 - 1).max(0);
+        let u1 = (clamp(umax, w).ceil() as i32 + 1).min(w as i32 - 1);
+        let v0 = (clamp(vmin, h).floor() as i32 - 1).max(0);
+        let v1 = (clamp(vmax, h).ceil() as i32 + 1).min(h as i32 - 1);
+        (u0, u1, v0, v1)
+    }
+}
+
+fn frame_box(b: &OrientedBox, origin: [f64; 3], projector: &Projector) -> FrameBox {
+    let mut h = b.half_size_m;
+    let quarter = std::f64::consts::FRAC_PI_2;
+    let turns = (b.yaw_rad / quarter).round();
+    let aligned = (b.yaw_rad - turns * quarter).abs() < 1e-12;
+    let (sin, cos) = if aligned {
+        if (turns as i64).rem_euclid(2) == 1 {
+            h.swap(0, 1);
+        }
+        (0.0, 1.0)
+    } else {
+        b.yaw_rad.sin_cos()
+    };
+    let centre = [b.centre_xy_m[0], b.centre_xy_m[1], b.z_bottom_m + h[2]];
+    let r = [
+        origin[0] - centre[0],
+        origin[1] - centre[1],
+        origin[2] - centre[2],
+    ];
+    let o = [cos * r[0] + sin * r[1], -sin * r[0] + cos * r[1], r[2]];
+    let mut corners = [[0.0; 3]; 8];
+    for (i, c) in corners.iter_mut().enumerate() {
+        let lx = if i & 1 == 0 { -h[0] } else { h[0] };
+        let ly = if i & 2 == 0 { -h[1] } else { h[1] };
+        let lz = if i & 4 == 0 { -h[2] } else { h[2] };
+        *c = [
+            centre[0] + cos * lx - sin * ly,
+            centre[1] + sin * lx + cos * ly,
+            centre[2] + lz,
+        ];
+    }
+    let (u0, u1, v0, v1) = projector.rect(&corners);
+    FrameBox {
+        o,
+        h,
+        cos,
+        sin,
+        aligned,
+        u0,
+        u1,
+        v0,
+        v1,
+        seed: b.texture_seed,
+    }
+}
+
+impl View {
+    /// Indices of the boxes whose rectangle spans row `v`.
+    #[inline]
+    fn row_candidates(&self, v: i32, out: &mut [u16; MAX_OBSTACLES]) -> usize {
+        let mut n = 0;
+        for (i, b) in self.boxes[..self.n_boxes].iter().enumerate() {
+            if b.v0 <= v && v <= b.v1 && b.u0 <= b.u1 {
+                out[n] = i as u16;
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// World-frame ray direction from its base-frame components.
+    #[inline]
+    fn ray(&self, bx: f64, by: f64, bz: f64) -> [f64; 3] {
+        [
+            self.cos_yaw * bx - self.sin_yaw * by,
+            self.sin_yaw * bx + self.cos_yaw * by,
+            bz,
+        ]
+    }
+
+    /// Nearest hit along `origin + t d` (t = depth along the optical axis).
+    #[inline]
+    fn trace(&self, cand: &[u16], u: i32, d: [f64; 3]) -> (f64, Surface) {
+        let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
+        let mut best_t = MAX_DEPTH_M;
+        let mut best = Surface::Sky;
+        for &i in cand {
+            let Some(b) = self.boxes.get(usize::from(i)) else {
+                continue;
+            };
+            if u < b.u0 || u > b.u1 {
+                continue;
+            }
+            let (ix, iy) = if b.aligned {
+                (inv[0], inv[1])
+            } else {
+                let lx = b.cos * d[0] + b.sin * d[1];
+                let ly = -b.sin * d[0] + b.cos * d[1];
+                (1.0 / lx, 1.0 / ly)
+            };
+            let tx0 = (-b.h[0] - b.o[0]) * ix;
+            let tx1 = (b.h[0] - b.o[0]) * ix;
+            let ty0 = (-b.h[1] - b.o[1]) * iy;
+            let ty1 = (b.h[1] - b.o[1]) * iy;
+            let tz0 = (-b.h[2] - b.o[2]) * inv[2];
+            let tz1 = (b.h[2] - b.o[2]) * inv[2];
+            let near = tx0.min(tx1).max(ty0.min(ty1)).max(tz0.min(tz1));
+            let far = tx0.max(tx1).min(ty0.max(ty1)).min(tz0.max(tz1));
+            if near <= far && near > NEAR_M && near < best_t {
+                best_t = near;
+                best = Surface::Box(i);
+            }
+        }
+        let oz = self.origin[2];
+        if d[2] < 0.0 && oz > 0.0 {
+            let t_floor = -oz * inv[2];
+            if t_floor < best_t {
+                let px = self.origin[0] + t_floor * d[0];
+                let py = self.origin[1] + t_floor * d[1];
+                match self.drop_at(px, py) {
+                    None => {
+                        best_t = t_floor;
+                        best = Surface::Floor;
+                    }
+                    Some(k) => {
+                        if let Some((t, face)) = self.pit_exit(k, d, inv) {
+                            if t < best_t {
+                                best_t = t;
+                                best = Surface::Pit(k as u8, face);
+                            }
+                        }
+                    }
+                }
+            }
+        } else if d[2] > 0.0 {
+            if let Some(cz) = self.ceiling_z {
+                if cz > oz {
+                    let t_ceiling = (cz - oz) * inv[2];
+                    if t_ceiling < best_t {
+                        best_t = t_ceiling;
+                        best = Surface::Ceiling;
+                    }
+                }
+            }
+        }
+        (best_t, best)
+    }
+
+    #[inline]
+    fn drop_at(&self, x: f64, y: f64) -> Option<usize> {
+        self.drops[..self.n_drops]
+            .iter()
+            .position(|d| x >= d.min[0] && x <= d.max[0] && y >= d.min[1] && y <= d.max[1])
+    }
+
+    /// Where a ray that entered drop `k` through its top leaves the pit: (t, face).
+    #[inline]
+    fn pit_exit(&self, k: usize, d: [f64; 3], inv: [f64; 3]) -> Option<(f64, u8)> {
+        let p = self.drops.get(k)?;
+        let o = self.origin;
+        // choose the exit side by the sign of the inverse (a zero component may be -0.0)
+        let (tx, fx) = if inv[0] >= 0.0 {
+            ((p.max[0] - o[0]) * inv[0], 1)
+        } else {
+            ((p.min[0] - o[0]) * inv[0], 0)
+        };
+        let (ty, fy) = if inv[1] >= 0.0 {
+            ((p.max[1] - o[1]) * inv[1], 3)
+        } else {
+            ((p.min[1] - o[1]) * inv[1], 2)
+        };
+        let tz = (-p.depth - o[2]) * inv[2];
+        // a zero component gives an infinite (or NaN) exit along that axis: never the nearest
+        let tx = if tx.is_nan() { f64::INFINITY } else { tx };
+        let ty = if ty.is_nan() { f64::INFINITY } else { ty };
+        let mut best = (tz, 4u8);
+        if tx < best.0 {
+            best = (tx, fx);
+        }
+        if ty < best.0 {
+            best = (ty, fy);
+        }
+        Some(best)
+    }
+
+    /// Colour of a hit.
+    #[inline]
+    fn shade(&self, t: f64, surface: Surface, d: [f64; 3]) -> [u8; 3] {
+        let p = [
+            self.origin[0] + t * d[0],
+            self.origin[1] + t * d[1],
+            self.origin[2] + t * d[2],
+        ];
+        let (seed, uv, n) = match surface {
+            Surface::Sky => return self.sky(d),
+            Surface::Floor => (self.floor_seed, [p[0], p[1]], [0.0, 0.0, 1.0]),
+            Surface::Ceiling => (self.ceiling_seed, [p[0], p[1]], [0.0, 0.0, -1.0]),
+            Surface::Pit(k, face) => {
+                let Some(drop) = self.drops.get(usize::from(k)) else {
+                    return self.sky(d);
+                };
+                match face {
+                    0 => (drop.seed, [p[1], p[2]], [1.0, 0.0, 0.0]),
+                    1 => (drop.seed, [p[1], p[2]], [-1.0, 0.0, 0.0]),
+                    2 => (drop.seed, [p[0], p[2]], [0.0, 1.0, 0.0]),
+                    3 => (drop.seed, [p[0], p[2]], [0.0, -1.0, 0.0]),
+                    _ => (drop.seed ^ 0x5EED, [p[0], p[1]], [0.0, 0.0, 1.0]),
+                }
+            }
+            Surface::Box(i) => {
+                let Some(b) = self.boxes.get(usize::from(i)) else {
+                    return self.sky(d);
+                };
+                let dl = [b.cos * d[0] + b.sin * d[1], -b.sin * d[0] + b.cos * d[1], d[2]];
+                let l = [b.o[0] + t * dl[0], b.o[1] + t * dl[1], b.o[2] + t * dl[2]];
+                // the face is the axis where the point is relatively nearest the surface
+                let rx = (l[0] / b.h[0]).abs();
+                let ry = (l[1] / b.h[1]).abs();
+                let rz = (l[2] / b.h[2]).abs();
+                let (uv, nl) = if rx >= ry && rx >= rz {
+                    ([l[1], l[2]], [l[0].signum(), 0.0, 0.0])
+                } else if ry >= rz {
+                    ([l[0], l[2]], [0.0, l[1].signum(), 0.0])
+                } else {
+                    ([l[0], l[1]], [0.0, 0.0, l[2].signum()])
+                };
+                let nw = [b.cos * nl[0] - b.sin * nl[1], b.sin * nl[0] + b.cos * nl[1], nl[2]];
+                (b.seed, uv, nw)
+            }
+        };
+        let dn = (d[0] * n[0] + d[1] * n[1] + d[2] * n[2]).abs();
+        // footprint of one pixel on the surface: Z / f on a fronto-parallel plane, stretched
+        // by 1 / sqrt(|d . n|) (geometric mean of the two axes) when inclined
+        let footprint = t / (self.fx * dn.max(MIN_INCIDENCE).sqrt());
+        let albedo = texture::surface_albedo(seed, uv[0], uv[1], footprint);
+        let lambert = (n[0] * LIGHT_DIR[0] + n[1] * LIGHT_DIR[1] + n[2] * LIGHT_DIR[2]).max(0.0);
+        let k = (AMBIENT + DIFFUSE * lambert) * 255.0;
+        albedo.map(|a| to_u8(a * k))
+    }
+
+    /// The sky at infinity: a cube map of the direction, so both cameras see the same
+    /// colour for the same direction (zero disparity).
+    #[inline]
+    fn sky(&self, d: [f64; 3]) -> [u8; 3] {
+        let a = d.map(f64::abs);
+        let (face, uv) = if a[2] >= a[0] && a[2] >= a[1] {
+            (if d[2] > 0.0 { 4u64 } else { 5 }, [d[0] / a[2], d[1] / a[2]])
+        } else if a[0] >= a[1] {
+            (if d[0] > 0.0 { 0 } else { 1 }, [d[1] / a[0], d[2] / a[0]])
+        } else {
+            (if d[1] > 0.0 { 2 } else { 3 }, [d[0] / a[1], d[2] / a[1]])
+        };
+        let seed = self.ceiling_seed ^ face.wrapping_mul(0x9E37_79B9);
+        let albedo = texture::surface_albedo(
+            seed,
+            uv[0] * SKY_DISTANCE_M,
+            uv[1] * SKY_DISTANCE_M,
+            SKY_DISTANCE_M / self.fx,
+        );
+        albedo.map(|x| to_u8(x * 0.9 * 255.0))
+    }
+}
+
+#[inline]
+fn to_u8(x: f64) -> u8 {
+    // clamp then round; NaN becomes 0
+    (x.clamp(0.0, 255.0) + 0.5) as u8
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use crate::scenario::parse_scenario;
+
+    fn scenario(world: &str) -> Scenario {
+        parse_scenario(&format!("[scenario]\nname = \"test\"\n{world}"), "test").unwrap()
+    }
+
+    fn gt(r: &Renderer, s: &Scenario, pose: ChairPose, t: f64) -> (Vec<f32>, Vec<f32>) {
+        let n = r.camera().pixel_count();
+        let mut disp = vec![0.0; n];
+        let mut depth = vec![0.0; n];
+        r.ground_truth_into(s, pose, t, &mut disp, &mut depth).unwrap();
+        (disp, depth)
+    }
+
+    fn render(r: &Renderer, s: &Scenario, pose: ChairPose, t: f64) -> (Vec<u8>, Vec<u8>) {
+        let n = r.camera().rgb_len();
+        let mut left = vec![0; n];
+        let mut right = vec![0; n];
+        r.render_into(s, pose, t, &mut left, &mut right).unwrap();
+        (left, right)
+    }
+
+    fn default_renderer() -> Renderer {
+        Renderer::new(CameraModel::default(), CameraMount::default()).unwrap()
+    }
+
+    #[test]
+    fn flat_floor_has_the_analytic_disparity() {
+        let r = default_renderer();
+        let s = scenario("");
+        let (disp, depth) = gt(&r, &s, ChairPose::default(), 0.0);
+        let cam = CameraModel::default();
+        let pitch = 10f64.to_radians();
+        for (u, v) in [(320u32, 400u32), (10, 300), (600, 479), (320, 260)] {
+            let b = (f64::from(v) - 240.0) / 493.0;
+            // camera ray z in base = -sin(p) - b cos(p); the floor is 1.0 m below
+            let z = 1.0 / (pitch.sin() + b * pitch.cos());
+            let want = cam.fx_px * cam.baseline_m / z;
+            let i = (v * cam.width_px + u) as usize;
+            assert!((f64::from(disp[i]) - want).abs() < 0.01, "({u},{v}) {} vs {want}", disp[i]);
+            assert!((f64::from(depth[i]) - z).abs() < 1e-4 * z, "({u},{v})");
+        }
+        // above the horizon nothing is hit
+        let top = 5 * cam.width_px as usize + 320;
+        assert!(disp[top].is_infinite() && depth[top].is_infinite());
+    }
+
+    #[test]
+    fn wall_ahead_has_the_analytic_depth() {
+        let r = default_renderer();
+        // near face of the wall at x = 4.0 m
+        let s = scenario(
+            "[[world.boxes]]\ncentre = [4.05, 0]\nsize_m = [0.1, 20, 5]\n",
+        );
+        let (disp, depth) = gt(&r, &s, ChairPose::default(), 0.0);
+        let pitch = 10f64.to_radians();
+        for (u, v) in [(320u32, 240u32), (100, 100), (500, 260)] {
+            let b = (f64::from(v) - 240.0) / 493.0;
+            let z = (4.0 - 0.30) / (pitch.cos() - b * pitch.sin());
+            let i = (v * 640 + u) as usize;
+            assert!((f64::from(depth[i]) - z).abs() < 1e-5 * z, "({u},{v}) {} vs {z}", depth[i]);
+            let want = 493.0 * 0.12 / z;
+            assert!((f64::from(disp[i]) - want).abs() < 0.01, "({u},{v})");
+        }
+    }
+
+    #[test]
+    fn rotated_chair_sees_the_same_wall() {
+        // the same wall straight ahead of a chair turned to face +y
+        let r = default_renderer();
+        let s = scenario(
+            "[[world.boxes]]\ncentre = [0, 4.05]\nsize_m = [20, 0.1, 5]\nyaw_rad = 0.3\n\
+             [[world.boxes]]\ncentre = [1, 1.05]\nsize_m = [0.1, 0.1, 0.1]\nz_bottom_m = 3\n",
+        );
+        let s_ref = scenario("[[world.boxes]]\ncentre = [0, 4.05]\nsize_m = [20, 0.1, 5]\n");
+        let pose = ChairPose {
+            x_m: 0.0,
+            y_m: 0.0,
+            yaw_rad: std::f64::consts::FRAC_PI_2,
+        };
+        let (_, depth) = gt(&r, &s_ref, pose, 0.0);
+        let pitch = 10f64.to_radians();
+        let z = (4.0 - 0.30) / pitch.cos();
+        let i = 240 * 640 + 320;
+        assert!((f64::from(depth[i]) - z).abs() < 1e-5 * z);
+        // an oriented (non-axis-aligned) box is hit too
+        let (_, depth2) = gt(&r, &s, pose, 0.0);
+        assert!(depth2[i].is_finite());
+    }
+
+    #[test]
+    fn right_image_is_the_left_shifted_by_the_disparity() {
+        let cam = CameraModel::default();
+        let mount = CameraMount {
+            pitch_down_rad: 0.0,
+            ..CameraMount::default()
+        };
+        let r = Renderer::new(cam, mount).unwrap();
+        let d_px = 20.0;
+        let z = cam.fx_px * cam.baseline_m / d_px;
+        let near_face = mount.forward_m + z;
+        let s = scenario(&format!(
+            "[[world.boxes]]\ncentre = [{}, 0]\nsize_m = [0.2, 30, 6]\ntexture_seed = 99\n",
+            near_face + 0.1
+        ));
+        let (disp, _) = gt(&r, &s, ChairPose::default(), 0.0);
+        assert!((f64::from(disp[240 * 640 + 320]) - d_px).abs() < 1e-3);
+        let (left, right) = render(&r, &s, ChairPose::default(), 0.0);
+        let mut differ = 0;
+        let mut checked = 0;
+        for v in (10..400).step_by(23) {
+            for u in (40..620).step_by(7) {
+                let l = (v * 640 + u) * 3;
+                let rr = (v * 640 + u - 20) * 3;
+                for c in 0..3 {
+                    let a = i32::from(left[l + c]);
+                    let b = i32::from(right[rr + c]);
+                    assert!((a - b).abs() <= 1, "({u},{v}) channel {c}: {a} vs {b}");
+                    if left[l + c] != right[l + c] {
+                        differ += 1;
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        // the wall is textured: without the shift the images differ almost everywhere
+        assert!(differ * 10 > checked * 8, "{differ} of {checked}");
+    }
+
+    #[test]
+    fn mover_position_changes_with_time() {
+        let r = default_renderer();
+        let s = scenario(
+            "[[world.movers]]\nsize_m = [0.5, 0.4, 1.7]\nfrom = [3, 2]\nto = [3, -2]\nspeed_mps = 1.0\n",
+        );
+        let i = 240 * 640 + 320;
+        let (_, at0) = gt(&r, &s, ChairPose::default(), 0.0);
+        let (_, at2) = gt(&r, &s, ChairPose::default(), 2.0);
+        // at t = 0 the mover is off to the left: the centre pixel sees the floor far away
+        let pitch = 10f64.to_radians();
+        assert!((f64::from(at0[i]) - 1.0 / pitch.sin()).abs() < 1e-3);
+        // at t = 2 s it is straight ahead; its near face is at x = 2.75 m
+        let z = (2.75 - 0.30) / pitch.cos();
+        assert!((f64::from(at2[i]) - z).abs() < 1e-4, "{} vs {z}", at2[i]);
+        let (l0, _) = render(&r, &s, ChairPose::default(), 0.0);
+        let (l2, _) = render(&r, &s, ChairPose::default(), 2.0);
+        assert_ne!(l0, l2);
+    }
+
+    #[test]
+    fn drop_off_lowers_the_floor() {
+        let r = default_renderer();
+        let s = scenario("[[world.drops]]\nmin = [2, -5]\nmax = [9, 5]\ndepth_m = 0.10\n");
+        let (_, depth) = gt(&r, &s, ChairPose::default(), 0.0);
+        let pitch = 10f64.to_radians();
+        // the centre row looks at the floor about 5.7 m ahead: inside the drop
+        let i = 240 * 640 + 320;
+        let z = 1.10 / pitch.sin();
+        assert!((f64::from(depth[i]) - z).abs() < 1e-3, "{} vs {z}", depth[i]);
+        // just beyond the near edge (x = 2 m) the ray falls into the pit and meets its
+        // bottom (the near step face looks away from the camera)
+        let tan = pitch.tan();
+        let b_edge = (1.0 - 1.7 * tan) / (1.7 + tan);
+        let v_beyond = (240.0 + 493.0 * b_edge).floor() as usize - 1;
+        let bv = (v_beyond as f64 - 240.0) / 493.0;
+        let z_bottom = 1.1 / (pitch.sin() + bv * pitch.cos());
+        let j = v_beyond * 640 + 320;
+        assert!((f64::from(depth[j]) - z_bottom).abs() < 1e-4, "{} vs {z_bottom}", depth[j]);
+        // near the far edge (x = 9 m) the ray meets the step face coming back up
+        let bf = (211.0 - 240.0) / 493.0;
+        let z_face = (9.0 - 0.3) / (pitch.cos() - bf * pitch.sin());
+        let f = 211 * 640 + 320;
+        assert!((f64::from(depth[f]) - z_face).abs() < 1e-4, "{} vs {z_face}", depth[f]);
+        // floor before the drop is unchanged
+        let k = 470 * 640 + 320;
+        let bk = (470.0 - 240.0) / 493.0;
+        let zk = 1.0 / (pitch.sin() + bk * pitch.cos());
+        assert!((f64::from(depth[k]) - zk).abs() < 1e-4);
+    }
+
+    #[test]
+    fn ceiling_is_hit_when_configured() {
+        let r = default_renderer();
+        let s = scenario("[world]\nceiling_height_m = 2.5\n");
+        let (disp, depth) = gt(&r, &s, ChairPose::default(), 0.0);
+        let pitch = 10f64.to_radians();
+        let v = 10usize;
+        let b = (v as f64 - 240.0) / 493.0;
+        let z = 1.5 / (-pitch.sin() - b * pitch.cos());
+        let i = v * 640 + 320;
+        assert!((f64::from(depth[i]) - z).abs() < 1e-4, "{} vs {z}", depth[i]);
+        assert!(disp[i].is_finite());
+    }
+
+    #[test]
+    fn bar_is_seen_floating() {
+        let r = default_renderer();
+        let s = scenario("[[world.bars]]\nfrom = [3, -1]\nto = [3, 1]\nheight_m = 1.2\nthickness_m = 0.05\n");
+        let (_, depth) = gt(&r, &s, ChairPose::default(), 0.0);
+        let pitch = 10f64.to_radians();
+        // the bar's centre line (x = 3, z = 1.225) is seen at this row
+        let cam = [3.0 - 0.3, 1.225 - 1.0];
+        let zc = cam[0] * pitch.cos() - cam[1] * pitch.sin();
+        let yc = -(cam[0] * pitch.sin() + cam[1] * pitch.cos());
+        let v = (240.0 + 493.0 * yc / zc).round() as usize;
+        // its near face is at x = 2.975 m: depth (2.975 - 0.3) cos p - (z - 1) sin p
+        let d = f64::from(depth[v * 640 + 320]);
+        let want = 2.675 * pitch.cos() - 0.225 * pitch.sin();
+        assert!((d - want).abs() < 0.01, "{d} vs {want}");
+        // a few rows above and below it the floor or the sky is seen, far beyond
+        assert!(depth[(v - 6) * 640 + 320] > 4.0);
+        assert!(depth[(v + 6) * 640 + 320] > 4.0);
+    }
+
+    #[test]
+    fn parallel_rows_match_a_sequential_render() {
+        let r = default_renderer();
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config/scenarios/corridor.toml");
+        let s = crate::scenario::load_scenario(&path).unwrap();
+        let pose = ChairPose {
+            x_m: 0.5,
+            y_m: 0.1,
+            yaw_rad: 0.1,
+        };
+        let (left, right) = render(&r, &s, pose, 7.0);
+        let view_l = r.view(&s, pose, 7.0, 0.0);
+        let view_r = r.view(&s, pose, 7.0, 0.12);
+        let mut seq_l = vec![0u8; r.camera().rgb_len()];
+        let mut seq_r = vec![0u8; r.camera().rgb_len()];
+        for (v, (l, rr)) in seq_l.chunks_mut(640 * 3).zip(seq_r.chunks_mut(640 * 3)).enumerate() {
+            r.render_row(&view_l, v, l);
+            r.render_row(&view_r, v, rr);
+        }
+        assert!(left == seq_l && right == seq_r);
+        // culling by rectangles changes nothing: trace every box at every pixel
+        let all: Vec<u16> = (0..view_l.n_boxes as u16).collect();
+        let mut unculled = view_l.boxes;
+        for b in unculled.iter_mut() {
+            (b.u0, b.u1, b.v0, b.v1) = (0, 639, 0, 479);
+        }
+        let view_all = View {
+            boxes: unculled,
+            ..view_l
+        };
+        for v in (0..480).step_by(7) {
+            let [bx, bz] = r.row_xz[v];
+            for u in 0..640 {
+                let d = view_all.ray(bx, r.col_y[u], bz);
+                let a = view_all.trace(&all, u as i32, d);
+                let mut cand = [0u16; MAX_OBSTACLES];
+                let n = view_l.row_candidates(v as i32, &mut cand);
+                let b = view_l.trace(&cand[..n], u as i32, d);
+                assert_eq!(a, b, "pixel ({u},{v})");
+            }
+        }
+        // and the corridor render is textured, not flat
+        let distinct: std::collections::HashSet<&[u8]> = left.chunks(3).collect();
+        assert!(distinct.len() > 5000, "{}", distinct.len());
+    }
+
+    #[test]
+    fn buffer_sizes_are_checked() {
+        let r = default_renderer();
+        let s = scenario("");
+        let mut small = vec![0u8; 10];
+        let mut ok = vec![0u8; r.camera().rgb_len()];
+        let err = r
+            .render_into(&s, ChairPose::default(), 0.0, &mut small, &mut ok)
+            .unwrap_err();
+        assert!(
+            matches!(err, RenderError::BufferSize { buffer: "left_rgb", expected: 921_600, found: 10 }),
+            "{err}"
+        );
+        let mut ok2 = vec![0u8; r.camera().rgb_len()];
+        let err = r
+            .render_into(&s, ChairPose::default(), 0.0, &mut ok2, &mut small)
+            .unwrap_err();
+        assert!(matches!(err, RenderError::BufferSize { buffer: "right_rgb", .. }));
+        let mut d = vec![0f32; 3];
+        let mut z = vec![0f32; r.camera().pixel_count()];
+        let err = r
+            .ground_truth_into(&s, ChairPose::default(), 0.0, &mut d, &mut z)
+            .unwrap_err();
+        assert!(matches!(err, RenderError::BufferSize { buffer: "disparity_px", .. }));
+        assert!(err.to_string().contains("307200"), "{err}");
+        let mut d = vec![0f32; r.camera().pixel_count()];
+        let mut z = vec![0f32; 1];
+        let err = r
+            .ground_truth_into(&s, ChairPose::default(), 0.0, &mut d, &mut z)
+            .unwrap_err();
+        assert!(matches!(err, RenderError::BufferSize { buffer: "depth_m", .. }));
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let r = default_renderer();
+        let s = scenario("");
+        let mut l = vec![0u8; r.camera().rgb_len()];
+        let mut rr = vec![0u8; r.camera().rgb_len()];
+        let pose = ChairPose {
+            x_m: f64::NAN,
+            ..ChairPose::default()
+        };
+        let err = r.render_into(&s, pose, 0.0, &mut l, &mut rr).unwrap_err();
+        assert!(matches!(err, RenderError::NonFinite { what: "pose.x_m", .. }));
+        let err = r
+            .render_into(&s, ChairPose::default(), f64::INFINITY, &mut l, &mut rr)
+            .unwrap_err();
+        assert!(matches!(err, RenderError::NonFinite { what: "t_s", .. }));
+    }
+
+    #[test]
+    fn invalid_camera_lists_every_problem() {
+        let cam = CameraModel {
+            width_px: 0,
+            height_px: 5000,
+            fx_px: f64::NAN,
+            baseline_m: -0.1,
+            ..CameraModel::default()
+        };
+        let mount = CameraMount {
+            height_m: 0.0,
+            pitch_down_rad: 2.0,
+            ..CameraMount::default()
+        };
+        let Err(RenderError::InvalidSetup { problems }) = Renderer::new(cam, mount) else {
+            panic!("expected InvalidSetup");
+        };
+        assert_eq!(problems.len(), 6, "{problems:#?}");
+        assert!(problems[0].starts_with("camera.width_px: 0"));
+        assert!(problems.iter().any(|p| p.starts_with("camera.fx_px: NaN")));
+        assert!(problems.iter().any(|p| p.starts_with("mount.pitch_down_rad: 2")));
+    }
+
+    #[test]
+    fn mount_isometry_matches_the_rays() {
+        let mount = CameraMount::default();
+        let iso = mount.base_from_left_camera();
+        let p = iso * nalgebra::Point3::new(0.0, 0.0, 1.0);
+        let pitch = 10f64.to_radians();
+        assert!((p.x - (0.3 + pitch.cos())).abs() < 1e-12);
+        assert!((p.y - 0.0).abs() < 1e-12);
+        assert!((p.z - (1.0 - pitch.sin())).abs() < 1e-12);
+        let right = mount.base_from_right_camera(0.12) * nalgebra::Point3::origin();
+        assert!((right.y + 0.12).abs() < 1e-12 && (right.x - 0.3).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,1074 @@
+//! Scenario worlds for the simulator, read from TOML (`config/scenarios/*.toml`).
+//!
+//! A scenario names itself, places the chair (`[start]`), optionally a goal, and describes a
+//! world made of a floor, walls, boxes, bars, door frames, drop-offs and moving boxes
+//! ("movers", e.g. a person crossing). Everything is in the `world` frame: x forward, y left,
+//! z up, metres and radians, the floor at z = 0 except inside drop-offs.
+//!
+//! Loading is strict: unknown fields are errors (with the TOML line and column), and
+//! [`Scenario::validate`] reports every problem at once, each naming its field
+//! (`world.boxes[2].size_m: height -1 must be > 0`).
+//!
+//! The world model for the renderer and for a collision checker is a list of solid
+//! [`OrientedBox`]es ([`Scenario::obstacles_at`], or the allocation-free
+//! [`Scenario::for_each_obstacle_at`]) plus the floor height ([`Scenario::floor_z_at`]).
+//! Walls, bars and doors are expanded into boxes; movers are placed at the asked time.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+/// The most boxes a world may hold after walls, bars, doors (3 boxes each) and movers are
+/// expanded; the renderer keeps per-frame box data in a fixed array of this size.
+pub const MAX_OBSTACLES: usize = 256;
+/// The most drop-off rectangles a world may hold.
+pub const MAX_DROPS: usize = 32;
+
+/// Errors while loading or checking a scenario file.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file (or the scenario folder) could not be read.
+    #[error("cannot read {}: {source}", .path.display())]
+    Io {
+        /// the file or folder
+        path: PathBuf,
+        /// what the operating system said
+        source: std::io::Error,
+    },
+    /// The text is not valid TOML or does not fit the schema (unknown field, wrong type,
+    /// missing field). The message carries the line and column.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// where the text came from (a path or a label)
+        origin: String,
+        /// the TOML parser's message, with line and column
+        message: String,
+    },
+    /// The file parsed but its values are not usable; every problem is listed.
+    #[error("{origin}: {} problem(s) in the scenario:\n{}", .problems.len(), bullet_lines(.problems))]
+    Invalid {
+        /// where the text came from (a path or a label)
+        origin: String,
+        /// one message per problem, each naming its field
+        problems: Vec<String>,
+    },
+}
+
+fn bullet_lines(lines: &[String]) -> String {
+    let mut out = String::new();
+    for (i, line) in lines.iter().enumerate() {
+        if i > 0 {
+            out.push('\n');
+        }
+        out.push_str("  - ");
+        out.push_str(line);
+    }
+    out
+}
+
+/// A whole scenario file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// `[scenario]`: name and description
+    #[serde(rename = "scenario")]
+    pub info: ScenarioInfo,
+    /// `[start]`: the chair's starting pose (default: the origin, facing +x)
+    #[serde(default)]
+    pub start: StartPose,
+    /// `[goal]`: where the chair should get to (optional)
+    #[serde(default)]
+    pub goal: Option<Goal>,
+    /// `[world]`: the geometry
+    #[serde(default)]
+    pub world: World,
+}
+
+/// `[scenario]`
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioInfo {
+    /// short name, shown by `freespace scenarios`
+    pub name: String,
+    /// one or two sentences on what the scenario tests
+    #[serde(default)]
+    pub description: String,
+}
+
+/// `[start]`: the chair's base pose in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartPose {
+    /// metres
+    #[serde(default)]
+    pub x_m: f64,
+    /// metres
+    #[serde(default)]
+    pub y_m: f64,
+    /// heading, radians, counter-clockwise from +x
+    #[serde(default)]
+    pub yaw_rad: f64,
+}
+
+/// `[goal]`: a disc the chair should reach.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Goal {
+    /// metres
+    pub x_m: f64,
+    /// metres
+    pub y_m: f64,
+    /// metres (default 0.5)
+    #[serde(default = "default_goal_radius_m")]
+    pub radius_m: f64,
+}
+
+fn default_goal_radius_m() -> f64 {
+    0.5
+}
+
+/// `[world]`: floor, ceiling and the lists of things standing on the floor.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct World {
+    /// seed of the floor's procedural texture
+    #[serde(default)]
+    pub floor_texture_seed: u64,
+    /// default height of walls and door walls, metres (default 2.5)
+    #[serde(default = "default_wall_height_m")]
+    pub wall_height_m: f64,
+    /// height of a flat textured ceiling, metres; none by default (then rays that hit
+    /// nothing see a textured sky at infinity)
+    #[serde(default)]
+    pub ceiling_height_m: Option<f64>,
+    /// seed of the ceiling's (or sky's) texture
+    #[serde(default = "default_ceiling_seed")]
+    pub ceiling_texture_seed: u64,
+    /// `[[world.walls]]`
+    #[serde(default)]
+    pub walls: Vec<Wall>,
+    /// `[[world.boxes]]`
+    #[serde(default)]
+    pub boxes: Vec<BoxObstacle>,
+    /// `[[world.bars]]`
+    #[serde(default)]
+    pub bars: Vec<Bar>,
+    /// `[[world.doors]]`
+    #[serde(default)]
+    pub doors: Vec<Door>,
+    /// `[[world.drops]]`
+    #[serde(default)]
+    pub drops: Vec<DropOff>,
+    /// `[[world.movers]]`
+    #[serde(default)]
+    pub movers: Vec<Mover>,
+}
+
+fn default_wall_height_m() -> f64 {
+    2.5
+}
+
+fn default_ceiling_seed() -> u64 {
+    0xCE11_1A6E
+}
+
+impl Default for World {
+    fn default() -> Self {
+        Self {
+            floor_texture_seed: 0,
+            wall_height_m: default_wall_height_m(),
+            ceiling_height_m: None,
+            ceiling_texture_seed: default_ceiling_seed(),
+            walls: Vec::new(),
+            boxes: Vec::new(),
+            bars: Vec::new(),
+            doors: Vec::new(),
+            drops: Vec::new(),
+            movers: Vec::new(),
+        }
+    }
+}
+
+/// `[[world.walls]]`: a straight wall whose centre line runs `from` → `to` on the floor.
+/// The ends are not extended, so the outer corner where two walls meet keeps a small notch.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wall {
+    /// one end of the centre line, [x, y] metres
+    pub from: [f64; 2],
+    /// the other end, [x, y] metres
+    pub to: [f64; 2],
+    /// metres (default 0.1)
+    #[serde(default = "default_wall_thickness_m")]
+    pub thickness_m: f64,
+    /// metres (default `world.wall_height_m`)
+    #[serde(default)]
+    pub height_m: Option<f64>,
+    /// texture seed (default: derived from the wall's index)
+    #[serde(default)]
+    pub texture_seed: Option<u64>,
+}
+
+fn default_wall_thickness_m() -> f64 {
+    0.1
+}
+
+/// `[[world.boxes]]`: a solid box, rotated by `yaw_rad` about its vertical centre axis.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxObstacle {
+    /// centre of the footprint, [x, y] metres
+    pub centre: [f64; 2],
+    /// [length along its own x, width along its own y, height], metres
+    pub size_m: [f64; 3],
+    /// radians (default 0)
+    #[serde(default)]
+    pub yaw_rad: f64,
+    /// height of the box's underside, metres (default 0; > 0 floats it, e.g. a table top)
+    #[serde(default)]
+    pub z_bottom_m: f64,
+    /// texture seed (default: derived from the box's index)
+    #[serde(default)]
+    pub texture_seed: Option<u64>,
+}
+
+/// `[[world.bars]]`: a horizontal bar (square section) whose underside is at `height_m`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bar {
+    /// one end, [x, y] metres
+    pub from: [f64; 2],
+    /// the other end, [x, y] metres
+    pub to: [f64; 2],
+    /// height of the bar's underside above the floor, metres
+    pub height_m: f64,
+    /// side of the square section, metres (default 0.05)
+    #[serde(default = "default_bar_thickness_m")]
+    pub thickness_m: f64,
+    /// texture seed (default: derived from the bar's index)
+    #[serde(default)]
+    pub texture_seed: Option<u64>,
+}
+
+fn default_bar_thickness_m() -> f64 {
+    0.05
+}
+
+/// `[[world.doors]]`: a wall `wall_width_m` wide with a centred rectangular opening.
+/// `yaw_rad` is the direction one walks through the door (0: the wall runs along y and
+/// the passage along x). Expanded into two jambs and, if the opening is lower than the
+/// wall, a lintel.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Door {
+    /// centre of the opening at floor level, [x, y] metres
+    pub centre: [f64; 2],
+    /// direction of passage, radians (default 0)
+    #[serde(default)]
+    pub yaw_rad: f64,
+    /// clear width of the opening, metres
+    pub opening_width_m: f64,
+    /// clear height of the opening, metres (default 2.0)
+    #[serde(default = "default_opening_height_m")]
+    pub opening_height_m: f64,
+    /// thickness of the wall and frame along the passage, metres (default 0.1)
+    #[serde(default = "default_wall_thickness_m")]
+    pub frame_thickness_m: f64,
+    /// total width of the wall the door is in, metres
+    pub wall_width_m: f64,
+    /// metres (default `world.wall_height_m`)
+    #[serde(default)]
+    pub wall_height_m: Option<f64>,
+    /// texture seed (default: derived from the door's index)
+    #[serde(default)]
+    pub texture_seed: Option<u64>,
+}
+
+fn default_opening_height_m() -> f64 {
+    2.0
+}
+
+/// `[[world.drops]]`: an axis-aligned rectangle where the floor is `depth_m` lower
+/// (a step down; its vertical faces are drawn). Drops must not overlap.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DropOff {
+    /// smallest corner, [x, y] metres
+    pub min: [f64; 2],
+    /// largest corner, [x, y] metres
+    pub max: [f64; 2],
+    /// how much lower the floor is, metres (> 0)
+    pub depth_m: f64,
+    /// texture seed (default: derived from the drop's index)
+    #[serde(default)]
+    pub texture_seed: Option<u64>,
+}
+
+/// `[[world.movers]]`: an axis-aligned box standing on the floor that moves in a straight
+/// line `from` → `to` at `speed_mps`, starting at `start_s` (it waits at `from` before).
+/// With `repeat` it goes back and forth for ever; otherwise it stops at `to`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mover {
+    /// [size along x, size along y, height], metres
+    pub size_m: [f64; 3],
+    /// start of the path (footprint centre), [x, y] metres
+    pub from: [f64; 2],
+    /// end of the path, [x, y] metres
+    pub to: [f64; 2],
+    /// metres per second (> 0 unless `from` == `to`)
+    pub speed_mps: f64,
+    /// seconds of scenario time before it starts moving (default 0)
+    #[serde(default)]
+    pub start_s: f64,
+    /// ping-pong between `from` and `to` (default false)
+    #[serde(default)]
+    pub repeat: bool,
+    /// texture seed (default: derived from the mover's index)
+    #[serde(default)]
+    pub texture_seed: Option<u64>,
+}
+
+/// What a box of the world model came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObstacleKind {
+    /// `[[world.walls]]`
+    Wall,
+    /// `[[world.boxes]]`
+    Box,
+    /// `[[world.bars]]`
+    Bar,
+    /// a jamb or lintel of `[[world.doors]]`
+    DoorFrame,
+    /// `[[world.movers]]`, placed at the asked time
+    Mover,
+}
+
+/// A solid box of the world model: footprint centred at `centre_xy_m`, rotated by `yaw_rad`
+/// about z, spanning `z_bottom_m ..= z_bottom_m + 2 * half_size_m[2]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrientedBox {
+    /// footprint centre, world frame, metres
+    pub centre_xy_m: [f64; 2],
+    /// rotation about z, radians
+    pub yaw_rad: f64,
+    /// half of the size along the box's own x, y and z, metres
+    pub half_size_m: [f64; 3],
+    /// height of the underside, metres
+    pub z_bottom_m: f64,
+    /// texture seed
+    pub texture_seed: u64,
+    /// what it came from
+    pub kind: ObstacleKind,
+}
+
+/// An axis-aligned bounding box, world frame, metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aabb {
+    /// smallest corner [x, y, z]
+    pub min_m: [f64; 3],
+    /// largest corner [x, y, z]
+    pub max_m: [f64; 3],
+}
+
+impl OrientedBox {
+    /// Height of the top face, metres.
+    pub fn z_top_m(&self) -> f64 {
+        self.z_bottom_m + 2.0 * self.half_size_m[2]
+    }
+
+    /// The smallest axis-aligned box that holds this one.
+    pub fn aabb(&self) -> Aabb {
+        let (s, c) = self.yaw_rad.sin_cos();
+        let [hx, hy, hz] = self.half_size_m;
+        let ex = (c * hx).abs() + (s * hy).abs();
+        let ey = (s * hx).abs() + (c * hy).abs();
+        let [x, y] = self.centre_xy_m;
+        Aabb {
+            min_m: [x - ex, y - ey, self.z_bottom_m],
+            max_m: [x + ex, y + ey, self.z_bottom_m + 2.0 * hz],
+        }
+    }
+
+    /// Whether the world point lies inside (or on) the box.
+    pub fn contains(&self, point_m: [f64; 3]) -> bool {
+        let (s, c) = self.yaw_rad.sin_cos();
+        let dx = point_m[0] - self.centre_xy_m[0];
+        let dy = point_m[1] - self.centre_xy_m[1];
+        let lx = c * dx + s * dy;
+        let ly = -s * dx + c * dy;
+        lx.abs() <= self.half_size_m[0]
+            && ly.abs() <= self.half_size_m[1]
+            && point_m[2] >= self.z_bottom_m
+            && point_m[2] <= self.z_top_m()
+    }
+}
+
+/// Reads and validates a scenario file.
+pub fn load_scenario(path: &Path) -> Result<Scenario, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_scenario(&text, &path.display().to_string())
+}
+
+/// Parses and validates scenario text; `origin` (a path or a label) names it in errors.
+pub fn parse_scenario(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+    let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        origin: origin.to_string(),
+        message: e.to_string().trim_end().to_string(),
+    })?;
+    scenario.validate(origin)?;
+    Ok(scenario)
+}
+
+/// Every `*.toml` scenario in `dir`, sorted by file name, as (name, description, path).
+/// A file that does not load is an error naming that file.
+pub fn list_scenarios(dir: &Path) -> Result<Vec<(String, String, PathBuf)>, ScenarioError> {
+    let io_err = |source| ScenarioError::Io {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut paths = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(io_err)? {
+        let path = entry.map_err(io_err)?.path();
+        if path.is_file() && path.extension().is_some_and(|e| e == "toml") {
+            paths.push(path);
+        }
+    }
+    paths.sort();
+    let mut out = Vec::with_capacity(paths.len());
+    for path in paths {
+        let scenario = load_scenario(&path)?;
+        out.push((scenario.info.name, scenario.info.description, path));
+    }
+    Ok(out)
+}
+
+/// Turns a scenario name or path into a path: an existing file, or anything that looks like
+/// a path (contains a path separator or ends in `.toml`), is taken as is; a bare name such as
+/// `corridor` becomes `dir/corridor.toml`.
+pub fn resolve_scenario(name_or_path: &str, dir: &Path) -> PathBuf {
+    let as_path = Path::new(name_or_path);
+    let looks_like_path = name_or_path.contains('/')
+        || name_or_path.contains(std::path::MAIN_SEPARATOR)
+        || name_or_path.ends_with(".toml");
+    if as_path.is_file() || looks_like_path {
+        as_path.to_path_buf()
+    } else {
+        dir.join(format!("{name_or_path}.toml"))
+    }
+}
+
+/// Collects problems with field paths.
+struct Problems(Vec<String>);
+
+impl Problems {
+    fn push(&mut self, field: &str, message: impl std::fmt::Display) {
+        self.0.push(format!("{field}: {message}"));
+    }
+
+    fn finite(&mut self, field: &str, value: f64) -> bool {
+        if value.is_finite() {
+            true
+        } else {
+            self.push(field, format_args!("{value} must be a finite number"));
+            false
+        }
+    }
+
+    fn finite_all(&mut self, field: &str, values: &[f64]) -> bool {
+        let mut ok = true;
+        for v in values {
+            ok &= self.finite(field, *v);
+        }
+        ok
+    }
+
+    fn positive(&mut self, field: &str, what: &str, value: f64) {
+        if !(value.is_finite() && value > 0.0) {
+            self.push(field, format_args!("{what} {value} must be > 0"));
+        }
+    }
+
+    fn non_negative(&mut self, field: &str, what: &str, value: f64) {
+        if !(value.is_finite() && value >= 0.0) {
+            self.push(field, format_args!("{what} {value} must be >= 0"));
+        }
+    }
+}
+
+fn length_2d(from: [f64; 2], to: [f64; 2]) -> f64 {
+    (to[0] - from[0]).hypot(to[1] - from[1])
+}
+
+/// Default texture seeds: distinct per list and index, stable across runs.
+fn derived_seed(list: u64, index: usize) -> u64 {
+    crate::texture::hash_u64(list.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ index as u64)
+}
+
+const SEED_WALLS: u64 = 1;
+const SEED_BOXES: u64 = 2;
+const SEED_BARS: u64 = 3;
+const SEED_DOORS: u64 = 4;
+const SEED_DROPS: u64 = 5;
+const SEED_MOVERS: u64 = 6;
+
+impl Scenario {
+    /// Checks every value and returns all problems at once as [`ScenarioError::Invalid`].
+    pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
+        let mut p = Problems(Vec::new());
+        if self.info.name.trim().is_empty() {
+            p.push("scenario.name", "must not be empty");
+        }
+        p.finite("start.x_m", self.start.x_m);
+        p.finite("start.y_m", self.start.y_m);
+        p.finite("start.yaw_rad", self.start.yaw_rad);
+        if let Some(goal) = &self.goal {
+            p.finite("goal.x_m", goal.x_m);
+            p.finite("goal.y_m", goal.y_m);
+            p.positive("goal.radius_m", "radius", goal.radius_m);
+        }
+        let w = &self.world;
+        p.positive("world.wall_height_m", "height", w.wall_height_m);
+        if let Some(h) = w.ceiling_height_m {
+            p.positive("world.ceiling_height_m", "height", h);
+        }
+        for (i, wall) in w.walls.iter().enumerate() {
+            let f = format!("world.walls[{i}]");
+            if p.finite_all(&format!("{f}.from"), &wall.from)
+                && p.finite_all(&format!("{f}.to"), &wall.to)
+                && length_2d(wall.from, wall.to) <= 0.0
+            {
+                p.push(&f, "from and to are the same point (length 0)");
+            }
+            p.positive(&format!("{f}.thickness_m"), "thickness", wall.thickness_m);
+            if let Some(h) = wall.height_m {
+                p.positive(&format!("{f}.height_m"), "height", h);
+            }
+        }
+        for (i, b) in w.boxes.iter().enumerate() {
+            let f = format!("world.boxes[{i}]");
+            p.finite_all(&format!("{f}.centre"), &b.centre);
+            check_size(&mut p, &format!("{f}.size_m"), b.size_m);
+            p.finite(&format!("{f}.yaw_rad"), b.yaw_rad);
+            p.non_negative(&format!("{f}.z_bottom_m"), "height", b.z_bottom_m);
+        }
+        for (i, bar) in w.bars.iter().enumerate() {
+            let f = format!("world.bars[{i}]");
+            if p.finite_all(&format!("{f}.from"), &bar.from)
+                && p.finite_all(&format!("{f}.to"), &bar.to)
+                && length_2d(bar.from, bar.to) <= 0.0
+            {
+                p.push(&f, "from and to are the same point (length 0)");
+            }
+            p.non_negative(&format!("{f}.height_m"), "height", bar.height_m);
+            p.positive(&format!("{f}.thickness_m"), "thickness", bar.thickness_m);
+        }
+        for (i, d) in w.doors.iter().enumerate() {
+            let f = format!("world.doors[{i}]");
+            p.finite_all(&format!("{f}.centre"), &d.centre);
+            p.finite(&format!("{f}.yaw_rad"), d.yaw_rad);
+            p.positive(&format!("{f}.opening_width_m"), "width", d.opening_width_m);
+            p.positive(&format!("{f}.opening_height_m"), "height", d.opening_height_m);
+            p.positive(&format!("{f}.frame_thickness_m"), "thickness", d.frame_thickness_m);
+            p.positive(&format!("{f}.wall_width_m"), "width", d.wall_width_m);
+            let wall_h = d.wall_height_m.unwrap_or(w.wall_height_m);
+            if d.wall_height_m.is_some() {
+                p.positive(&format!("{f}.wall_height_m"), "height", wall_h);
+            }
+            if d.opening_width_m >= d.wall_width_m {
+                p.push(
+                    &format!("{f}.opening_width_m"),
+                    format_args!(
+                        "opening {} must be narrower than wall_width_m {}",
+                        d.opening_width_m, d.wall_width_m
+                    ),
+                );
+            }
+            if d.opening_height_m > wall_h {
+                p.push(
+                    &format!("{f}.opening_height_m"),
+                    format_args!(
+                        "opening {} must not be higher than the wall ({wall_h})",
+                        d.opening_height_m
+                    ),
+                );
+            }
+        }
+        for (i, d) in w.drops.iter().enumerate() {
+            let f = format!("world.drops[{i}]");
+            if p.finite_all(&format!("{f}.min"), &d.min)
+                && p.finite_all(&format!("{f}.max"), &d.max)
+            {
+                for (axis, name) in ["x", "y"].iter().enumerate() {
+                    if d.min[axis] >= d.max[axis] {
+                        p.push(
+                            &format!("{f}.max"),
+                            format_args!(
+                                "{name} {} must be greater than min {name} {}",
+                                d.max[axis], d.min[axis]
+                            ),
+                        );
+                    }
+                }
+            }
+            p.positive(&format!("{f}.depth_m"), "depth", d.depth_m);
+            for (j, other) in w.drops.iter().enumerate().take(i) {
+                let overlap = d.min[0] < other.max[0]
+                    && other.min[0] < d.max[0]
+                    && d.min[1] < other.max[1]
+                    && other.min[1] < d.max[1];
+                if overlap {
+                    p.push(&f, format_args!("overlaps world.drops[{j}]; drops must not overlap"));
+                }
+            }
+        }
+        for (i, m) in w.movers.iter().enumerate() {
+            let f = format!("world.movers[{i}]");
+            check_size(&mut p, &format!("{f}.size_m"), m.size_m);
+            let ends_ok = p.finite_all(&format!("{f}.from"), &m.from)
+                & p.finite_all(&format!("{f}.to"), &m.to);
+            let moves = ends_ok && length_2d(m.from, m.to) > 0.0;
+            if moves {
+                p.positive(&format!("{f}.speed_mps"), "speed", m.speed_mps);
+            } else {
+                p.non_negative(&format!("{f}.speed_mps"), "speed", m.speed_mps);
+            }
+            p.non_negative(&format!("{f}.start_s"), "time", m.start_s);
+        }
+        if w.drops.len() > MAX_DROPS {
+            p.push(
+                "world.drops",
+                format_args!("{} drops, at most {MAX_DROPS} are supported", w.drops.len()),
+            );
+        }
+        let count = self.obstacle_count();
+        if count > MAX_OBSTACLES {
+            p.push(
+                "world",
+                format_args!(
+                    "{count} boxes after expanding walls, boxes, bars, doors (up to 3 each) and \
+                     movers; at most {MAX_OBSTACLES} are supported"
+                ),
+            );
+        }
+        if p.0.is_empty() {
+            Ok(())
+        } else {
+            Err(ScenarioError::Invalid {
+                origin: origin.to_string(),
+                problems: p.0,
+            })
+        }
+    }
+
+    /// How many boxes [`Scenario::for_each_obstacle_at`] yields (the same at every time).
+    pub fn obstacle_count(&self) -> usize {
+        let w = &self.world;
+        let door_boxes: usize = w
+            .doors
+            .iter()
+            .map(|d| {
+                let lintel = d.wall_height_m.unwrap_or(w.wall_height_m) > d.opening_height_m;
+                2 + usize::from(lintel)
+            })
+            .sum();
+        w.walls.len() + w.boxes.len() + w.bars.len() + door_boxes + w.movers.len()
+    }
+
+    /// Calls `f` with every solid box of the world at scenario time `t_s` (movers placed
+    /// at that time). Allocation-free; the order is walls, boxes, bars, doors, movers.
+    pub fn for_each_obstacle_at(&self, t_s: f64, mut f: impl FnMut(OrientedBox)) {
+        let w = &self.world;
+        for (i, wall) in w.walls.iter().enumerate() {
+            let dx = wall.to[0] - wall.from[0];
+            let dy = wall.to[1] - wall.from[1];
+            let height = wall.height_m.unwrap_or(w.wall_height_m);
+            f(OrientedBox {
+                centre_xy_m: [wall.from[0] + 0.5 * dx, wall.from[1] + 0.5 * dy],
+                yaw_rad: dy.atan2(dx),
+                half_size_m: [0.5 * dx.hypot(dy), 0.5 * wall.thickness_m, 0.5 * height],
+                z_bottom_m: 0.0,
+                texture_seed: wall
+                    .texture_seed
+                    .unwrap_or_else(|| derived_seed(SEED_WALLS, i)),
+                kind: ObstacleKind::Wall,
+            });
+        }
+        for (i, b) in w.boxes.iter().enumerate() {
+            f(OrientedBox {
+                centre_xy_m: b.centre,
+                yaw_rad: b.yaw_rad,
+                half_size_m: [0.5 * b.size_m[0], 0.5 * b.size_m[1], 0.5 * b.size_m[2]],
+                z_bottom_m: b.z_bottom_m,
+                texture_seed: b.texture_seed.unwrap_or_else(|| derived_seed(SEED_BOXES, i)),
+                kind: ObstacleKind::Box,
+            });
+        }
+        for (i, bar) in w.bars.iter().enumerate() {
+            let dx = bar.to[0] - bar.from[0];
+            let dy = bar.to[1] - bar.from[1];
+            let half_t = 0.5 * bar.thickness_m;
+            f(OrientedBox {
+                centre_xy_m: [bar.from[0] + 0.5 * dx, bar.from[1] + 0.5 * dy],
+                yaw_rad: dy.atan2(dx),
+                half_size_m: [0.5 * dx.hypot(dy), half_t, half_t],
+                z_bottom_m: bar.height_m,
+                texture_seed: bar.texture_seed.unwrap_or_else(|| derived_seed(SEED_BARS, i)),
+                kind: ObstacleKind::Bar,
+            });
+        }
+        for (i, d) in w.doors.iter().enumerate() {
+            let seed = d.texture_seed.unwrap_or_else(|| derived_seed(SEED_DOORS, i));
+            let wall_h = d.wall_height_m.unwrap_or(w.wall_height_m);
+            let (s, c) = d.yaw_rad.sin_cos();
+            // door-local frame: x along the passage, y along the wall
+            let place = |local_y: f64, half: [f64; 3], z_bottom: f64, salt: u64| OrientedBox {
+                centre_xy_m: [d.centre[0] - s * local_y, d.centre[1] + c * local_y],
+                yaw_rad: d.yaw_rad,
+                half_size_m: half,
+                z_bottom_m: z_bottom,
+                texture_seed: crate::texture::hash_u64(seed ^ salt),
+                kind: ObstacleKind::DoorFrame,
+            };
+            let half_t = 0.5 * d.frame_thickness_m;
+            let jamb_w = 0.5 * (d.wall_width_m - d.opening_width_m);
+            let jamb_y = 0.5 * d.opening_width_m + 0.5 * jamb_w;
+            let jamb_half = [half_t, 0.5 * jamb_w, 0.5 * wall_h];
+            f(place(jamb_y, jamb_half, 0.0, 1));
+            f(place(-jamb_y, jamb_half, 0.0, 2));
+            if wall_h > d.opening_height_m {
+                let lintel_half = [
+                    half_t,
+                    0.5 * d.opening_width_m,
+                    0.5 * (wall_h - d.opening_height_m),
+                ];
+                f(place(0.0, lintel_half, d.opening_height_m, 3));
+            }
+        }
+        for (i, m) in w.movers.iter().enumerate() {
+            f(OrientedBox {
+                centre_xy_m: mover_xy_at(m, t_s),
+                yaw_rad: 0.0,
+                half_size_m: [0.5 * m.size_m[0], 0.5 * m.size_m[1], 0.5 * m.size_m[2]],
+                z_bottom_m: 0.0,
+                texture_seed: m.texture_seed.unwrap_or_else(|| derived_seed(SEED_MOVERS, i)),
+                kind: ObstacleKind::Mover,
+            });
+        }
+    }
+
+    /// Every solid box at scenario time `t_s`, for a collision checker. Allocates; the
+    /// renderer uses [`Scenario::for_each_obstacle_at`].
+    pub fn obstacles_at(&self, t_s: f64) -> Vec<OrientedBox> {
+        let mut out = Vec::with_capacity(self.obstacle_count());
+        self.for_each_obstacle_at(t_s, |b| out.push(b));
+        out
+    }
+
+    /// Height of the floor at a world point: 0, or `-depth_m` inside a drop-off.
+    pub fn floor_z_at(&self, x_m: f64, y_m: f64) -> f64 {
+        self.world
+            .drops
+            .iter()
+            .find(|d| x_m >= d.min[0] && x_m <= d.max[0] && y_m >= d.min[1] && y_m <= d.max[1])
+            .map_or(0.0, |d| -d.depth_m)
+    }
+
+    /// The texture seed of drop `index` (explicit or derived).
+    pub fn drop_texture_seed(&self, index: usize) -> u64 {
+        self.world
+            .drops
+            .get(index)
+            .and_then(|d| d.texture_seed)
+            .unwrap_or_else(|| derived_seed(SEED_DROPS, index))
+    }
+}
+
+fn check_size(p: &mut Problems, field: &str, size_m: [f64; 3]) {
+    for (v, what) in size_m.iter().zip(["length", "width", "height"]) {
+        p.positive(field, what, *v);
+    }
+}
+
+/// Footprint centre of a mover at scenario time `t_s`.
+pub fn mover_xy_at(m: &Mover, t_s: f64) -> [f64; 2] {
+    let length = length_2d(m.from, m.to);
+    let travelled = (t_s - m.start_s) * m.speed_mps;
+    if !(length > 0.0 && travelled > 0.0 && travelled.is_finite()) {
+        return m.from;
+    }
+    let s = if m.repeat {
+        let phase = travelled % (2.0 * length);
+        if phase > length {
+            2.0 * length - phase
+        } else {
+            phase
+        }
+    } else {
+        travelled.min(length)
+    };
+    let k = s / length;
+    [
+        m.from[0] + k * (m.to[0] - m.from[0]),
+        m.from[1] + k * (m.to[1] - m.from[1]),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    const MINIMAL: &str = r#"
+[scenario]
+name = "t"
+"#;
+
+    fn invalid_problems(err: ScenarioError) -> Vec<String> {
+        match err {
+            ScenarioError::Invalid { problems, .. } => problems,
+            other => panic!("expected Invalid, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn minimal_scenario_has_defaults() {
+        let s = parse_scenario(MINIMAL, "mem").unwrap();
+        assert_eq!(s.info.name, "t");
+        assert_eq!(s.start, StartPose::default());
+        assert!(s.goal.is_none());
+        assert_eq!(s.world.wall_height_m, 2.5);
+        assert_eq!(s.obstacle_count(), 0);
+        assert!(s.obstacles_at(0.0).is_empty());
+    }
+
+    #[test]
+    fn missing_file_names_the_path() {
+        let err = load_scenario(Path::new("/nonexistent/dir/nope.toml")).unwrap_err();
+        assert!(matches!(err, ScenarioError::Io { .. }));
+        assert!(err.to_string().contains("/nonexistent/dir/nope.toml"), "{err}");
+    }
+
+    #[test]
+    fn unknown_field_is_a_parse_error_with_line() {
+        let text = "[scenario]\nname = \"t\"\n\n[world]\nfloor_seed = 3\n";
+        let err = parse_scenario(text, "bad.toml").unwrap_err();
+        let msg = err.to_string();
+        assert!(matches!(err, ScenarioError::Parse { .. }));
+        assert!(msg.starts_with("bad.toml: "), "{msg}");
+        assert!(msg.contains("floor_seed"), "{msg}");
+        assert!(msg.contains("line 5"), "{msg}");
+    }
+
+    #[test]
+    fn unknown_field_in_a_list_entry_is_rejected() {
+        let text = "[scenario]\nname = \"t\"\n[[world.boxes]]\ncentre=[1,0]\nsize_m=[1,1,1]\ncolour=3\n";
+        let err = parse_scenario(text, "x").unwrap_err();
+        assert!(err.to_string().contains("colour"), "{err}");
+    }
+
+    #[test]
+    fn wrong_type_is_a_parse_error() {
+        let text = "[scenario]\nname = \"t\"\n[start]\nx_m = \"far\"\n";
+        let err = parse_scenario(text, "x").unwrap_err();
+        assert!(matches!(err, ScenarioError::Parse { .. }), "{err}");
+    }
+
+    #[test]
+    fn negative_size_is_listed_with_its_field() {
+        let text = "[scenario]\nname = \"t\"\n[[world.boxes]]\ncentre=[1,0]\nsize_m=[1,1,1]\n\
+                    [[world.boxes]]\ncentre=[1,0]\nsize_m=[1,1,1]\n\
+                    [[world.boxes]]\ncentre=[1,0]\nsize_m=[1,1,-1]\n";
+        let problems = invalid_problems(parse_scenario(text, "x").unwrap_err());
+        assert_eq!(
+            problems,
+            vec!["world.boxes[2].size_m: height -1 must be > 0".to_string()]
+        );
+    }
+
+    #[test]
+    fn several_problems_are_listed_at_once() {
+        let text = r#"
+[scenario]
+name = ""
+[goal]
+x_m = 1
+y_m = 0
+radius_m = 0
+[[world.walls]]
+from = [0, 0]
+to = [0, 0]
+[[world.doors]]
+centre = [3, 0]
+opening_width_m = 2.5
+wall_width_m = 2.0
+[[world.drops]]
+min = [1, 1]
+max = [0, 2]
+depth_m = -0.1
+[[world.movers]]
+size_m = [0.5, 0.4, 1.7]
+from = [5, 1]
+to = [5, -1]
+speed_mps = 0
+"#;
+        let err = parse_scenario(text, "many.toml").unwrap_err();
+        let msg = err.to_string();
+        let problems = invalid_problems(err);
+        let expected = [
+            "scenario.name: must not be empty",
+            "goal.radius_m: radius 0 must be > 0",
+            "world.walls[0]: from and to are the same point (length 0)",
+            "world.doors[0].opening_width_m: opening 2.5 must be narrower than wall_width_m 2",
+            "world.drops[0].max: x 0 must be greater than min x 1",
+            "world.drops[0].depth_m: depth -0.1 must be > 0",
+            "world.movers[0].speed_mps: speed 0 must be > 0",
+        ];
+        for e in expected {
+            assert!(problems.iter().any(|p| p == e), "missing {e:?} in {problems:#?}");
+        }
+        assert_eq!(problems.len(), expected.len(), "{problems:#?}");
+        // Display: a header, then one line per problem
+        assert!(msg.starts_with("many.toml: 7 problem(s)"), "{msg}");
+        assert_eq!(msg.lines().count(), 1 + expected.len(), "{msg}");
+    }
+
+    #[test]
+    fn non_finite_values_are_problems() {
+        let text = "[scenario]\nname = \"t\"\n[start]\nx_m = nan\n[[world.boxes]]\ncentre=[inf,0]\nsize_m=[1,1,1]\n";
+        let problems = invalid_problems(parse_scenario(text, "x").unwrap_err());
+        assert!(problems.iter().any(|p| p.starts_with("start.x_m")), "{problems:?}");
+        assert!(problems.iter().any(|p| p.starts_with("world.boxes[0].centre")), "{problems:?}");
+    }
+
+    #[test]
+    fn overlapping_drops_are_rejected() {
+        let text = "[scenario]\nname = \"t\"\n[[world.drops]]\nmin=[0,0]\nmax=[2,2]\ndepth_m=0.1\n\
+                    [[world.drops]]\nmin=[1,1]\nmax=[3,3]\ndepth_m=0.1\n";
+        let problems = invalid_problems(parse_scenario(text, "x").unwrap_err());
+        assert_eq!(
+            problems,
+            vec!["world.drops[1]: overlaps world.drops[0]; drops must not overlap".to_string()]
+        );
+    }
+
+    #[test]
+    fn mover_moves_and_ping_pongs() {
+        let m = Mover {
+            size_m: [0.5, 0.4, 1.7],
+            from: [5.0, 1.0],
+            to: [5.0, -1.0],
+            speed_mps: 0.5,
+            start_s: 2.0,
+            repeat: true,
+            texture_seed: None,
+        };
+        assert_eq!(mover_xy_at(&m, 0.0), [5.0, 1.0]);
+        assert_eq!(mover_xy_at(&m, 2.0), [5.0, 1.0]);
+        let p = mover_xy_at(&m, 4.0);
+        assert!((p[1] - 0.0).abs() < 1e-12, "{p:?}");
+        let p = mover_xy_at(&m, 6.0);
+        assert!((p[1] + 1.0).abs() < 1e-12, "{p:?}");
+        let p = mover_xy_at(&m, 7.0);
+        assert!((p[1] + 0.5).abs() < 1e-12, "{p:?}");
+        let once = Mover {
+            repeat: false,
+            ..m.clone()
+        };
+        let p = mover_xy_at(&once, 100.0);
+        assert!((p[1] + 1.0).abs() < 1e-12, "{p:?}");
+    }
+
+    #[test]
+    fn obstacles_at_places_movers_and_expands_doors() {
+        let text = r#"
+[scenario]
+name = "t"
+[[world.doors]]
+centre = [3, 0]
+opening_width_m = 0.85
+wall_width_m = 2.0
+[[world.movers]]
+size_m = [0.5, 0.4, 1.7]
+from = [5, 1]
+to = [5, -1]
+speed_mps = 1.0
+"#;
+        let s = parse_scenario(text, "x").unwrap();
+        let at0 = s.obstacles_at(0.0);
+        let at1 = s.obstacles_at(1.0);
+        assert_eq!(at0.len(), 4); // 2 jambs, lintel, mover
+        assert_eq!(s.obstacle_count(), 4);
+        assert_eq!(at0[3].kind, ObstacleKind::Mover);
+        assert_eq!(at0[3].centre_xy_m, [5.0, 1.0]);
+        assert!((at1[3].centre_xy_m[1] - 0.0).abs() < 1e-12);
+        // the opening is clear, the jambs are solid, the lintel starts at 2.0 m
+        let solid = |p: [f64; 3]| at0.iter().any(|b| b.contains(p));
+        assert!(!solid([3.0, 0.0, 1.0]));
+        assert!(!solid([3.0, 0.42, 1.0]));
+        assert!(solid([3.0, 0.43, 1.0]));
+        assert!(solid([3.0, -0.99, 1.0]));
+        assert!(solid([3.0, 0.0, 2.1]));
+        assert!(!solid([3.2, 0.6, 1.0]));
+    }
+
+    #[test]
+    fn wall_box_geometry_and_aabb() {
+        let text = "[scenario]\nname = \"t\"\n[[world.walls]]\nfrom=[0,1]\nto=[4,1]\n";
+        let s = parse_scenario(text, "x").unwrap();
+        let b = s.obstacles_at(0.0)[0];
+        let a = b.aabb();
+        for (got, want) in a.min_m.iter().zip([0.0, 0.95, 0.0]) {
+            assert!((got - want).abs() < 1e-12, "{a:?}");
+        }
+        for (got, want) in a.max_m.iter().zip([4.0, 1.05, 2.5]) {
+            assert!((got - want).abs() < 1e-12, "{a:?}");
+        }
+    }
+
+    #[test]
+    fn floor_height_inside_a_drop() {
+        let text = "[scenario]\nname = \"t\"\n[[world.drops]]\nmin=[3,-1]\nmax=[8,1]\ndepth_m=0.1\n";
+        let s = parse_scenario(text, "x").unwrap();
+        assert_eq!(s.floor_z_at(4.0, 0.0), -0.1);
+        assert_eq!(s.floor_z_at(2.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn resolve_names_and_paths() {
+        let dir = Path::new("/cfg/scenarios");
+        assert_eq!(
+            resolve_scenario("corridor", dir),
+            PathBuf::from("/cfg/scenarios/corridor.toml")
+        );
+        assert_eq!(resolve_scenario("x/y.toml", dir), PathBuf::from("x/y.toml"));
+        assert_eq!(resolve_scenario("mine.toml", dir), PathBuf::from("mine.toml"));
+    }
+
+    #[test]
+    fn shipped_scenarios_load_and_list() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios");
+        let list = list_scenarios(&dir).unwrap();
+        let names: Vec<&str> = list.iter().map(|(n, _, _)| n.as_str()).collect();
+        for want in ["corridor", "one-gap", "bar", "doorway", "step-down"] {
+            assert!(names.contains(&want), "{want} not in {names:?}");
+        }
+        for (name, description, path) in &list {
+            assert!(!description.is_empty(), "{name} has no description");
+            assert_eq!(path.file_stem().and_then(|s| s.to_str()), Some(name.as_str()));
+        }
+        assert_eq!(
+            resolve_scenario("corridor", &dir),
+            dir.join("corridor.toml")
+        );
+    }
+
+    #[test]
+    fn list_of_a_missing_folder_names_it() {
+        let err = list_scenarios(Path::new("/nonexistent/scenarios")).unwrap_err();
+        assert!(err.to_string().contains("/nonexistent/scenarios"), "{err}");
+    }
+}
