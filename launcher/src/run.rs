@@ -255,7 +255,12 @@ impl Executor {
                 Action::PublishHealth => publish = true,
                 Action::Event(ev) => {
                     let (kind, fields) = event_json(&ev, &self.names);
+                    let quiet_exit = matches!(&ev, SupervisorEvent::ServiceExited { status, .. }
+                        if self.supervisor.is_shutting_down() && status.is_success());
                     match &ev {
+                        SupervisorEvent::ServiceExited { .. } if quiet_exit => {
+                            tracing::info!(event = %kind, details = %fields, "service event")
+                        }
                         SupervisorEvent::ServiceExited { .. }
                         | SupervisorEvent::ServiceHung { .. }
                         | SupervisorEvent::ServiceFailed { .. }

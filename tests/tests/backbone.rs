@@ -7,12 +7,14 @@
 //! of processes at once would test the machine's scheduler, not the software. No test
 //! asserts a maximum runtime; waits are generous timeouts that fail with the events seen.
 
+#![allow(clippy::expect_used)] // test helpers: a panic is how a test fails
+
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use freespace_tests::{base_config, bin, fixture_service, kind, leftover_files, TestRun};
 use iceoryx2::prelude::*;
-use ipc_types::{ChairState, GateState, StereoFrameHeader, CHAIR_STATE, STEREO_FRAME};
+use ipc_types::{ChairState, StereoFrameHeader, CHAIR_STATE, STEREO_FRAME};
 use service_runtime::{apply_qos, iox2_config};
 
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -153,7 +155,7 @@ fn actuation_stops_when_health_reports_a_dead_service() {
     });
     assert_eq!(run.events[j]["reason"], "service_down", "{:?}", run.events[j]);
     assert_eq!(run.events[j]["down_service"], "capture");
-    run.wait_event(j, WAIT, |e| kind(e) == "service_failed" && e["service"] == "capture");
+    run.wait_event(i, WAIT, |e| kind(e) == "service_failed" && e["service"] == "capture");
     run.wait_event(j, WAIT, |e| kind(e) == "actuator_state" && e["state"] == "stopped");
     // a failed required service: the run reports failure
     assert_eq!(finish(run), Some(1));
@@ -232,7 +234,16 @@ fn watchdog_restarts_a_killed_and_a_hung_capture() {
     let (code, out) = run.ctl(&["fault", "capture", "hang"]);
     assert_eq!(code, 0, "{out}");
     let h = run.wait_event(k, WAIT, |e| kind(e) == "service_hung" && e["service"] == "capture");
-    run.wait_event(h, WAIT, |e| kind(e) == "service_restarted" && e["service"] == "capture");
+    let r = run.wait_event(h, WAIT, |e| kind(e) == "service_restarted" && e["service"] == "capture");
+    // an operator restart
+    std::thread::sleep(Duration::from_millis(800));
+    let (code, out) = run.ctl(&["restart", "capture"]);
+    assert_eq!(code, 0, "{out}");
+    run.wait_event(r, WAIT, |e| kind(e) == "restart_requested" && e["service"] == "capture");
+    run.wait_event(r, WAIT, |e| kind(e) == "service_started" && e["service"] == "capture");
+    let (code, out) = run.ctl(&["restart", "no-such-service"]);
+    assert_ne!(code, 0, "{out}");
+    assert!(out.contains("no service"), "{out}");
     let (code, status) = run.ctl(&["status"]);
     assert_eq!(code, 0, "{status}");
     assert!(status.contains("capture"), "{status}");
@@ -385,4 +396,81 @@ decel_mps2 = 0
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(78), "{err}");
     assert!(err.contains("broken.toml"), "the file must be named: {err}");
+}
+
+#[test]
+fn dir_source_replays_png_pairs_and_skips_a_corrupt_one() {
+    let _g = serial();
+    let dir = tempfile::tempdir().expect("tempdir");
+    // one rendered pair, with its ground truth, through the capture binary's render tool
+    let cfg_path = dir.path().join("render.toml");
+    std::fs::write(&cfg_path, base_config("", "")).expect("write");
+    let gt = dir.path().join("gt");
+    let out = std::process::Command::new(bin("freespace-capture"))
+        .arg("--config")
+        .arg(&cfg_path)
+        .args(["render", "--scenario"])
+        .arg(freespace_tests::workspace_root().join("config/scenarios/corridor.toml"))
+        .arg("--out")
+        .arg(&gt)
+        .output()
+        .expect("render");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["left.png", "right.png", "disparity.pfm", "depth.pfm"] {
+        assert!(gt.join(f).is_file(), "{f} not written");
+    }
+    let pfm = std::fs::read(gt.join("disparity.pfm")).expect("pfm");
+    assert!(pfm.starts_with(b"Pf\n320 240\n-1.0\n"));
+    assert_eq!(pfm.len(), b"Pf\n320 240\n-1.0\n".len() + 320 * 240 * 4);
+
+    let seq = dir.path().join("seq");
+    std::fs::create_dir(&seq).expect("mkdir");
+    for i in 0..3 {
+        std::fs::copy(gt.join("left.png"), seq.join(format!("left_{i:06}.png"))).expect("copy");
+        std::fs::copy(gt.join("right.png"), seq.join(format!("right_{i:06}.png"))).expect("copy");
+    }
+    std::fs::write(seq.join("left_000003.png"), b"this is not a png").expect("write");
+    std::fs::copy(gt.join("right.png"), seq.join("right_000003.png")).expect("copy");
+    let expected = image::open(gt.join("left.png")).expect("decode").to_rgb8().into_raw();
+
+    let cfg = base_config("", "").replace("source = \"sim\"", "source = \"dir\"")
+        + &format!("\n[capture.dir]\npath = \"{}\"\nloop_playback = true\n", seq.display());
+    let mut run = TestRun::start("dir", &cfg, &[]);
+    run.wait_event(0, WAIT, |e| kind(e) == "service_started" && e["service"] == "capture");
+    let node = node(&run.prefix);
+    let svc = apply_qos(
+        node.service_builder(&STEREO_FRAME.name.try_into().expect("name"))
+            .publish_subscribe::<[u8]>()
+            .user_header::<StereoFrameHeader>(),
+        &STEREO_FRAME,
+    )
+    .open_or_create()
+    .expect("open stereo/frame");
+    let sub = svc.subscriber_builder().create().expect("subscribe");
+    let start = Instant::now();
+    let mut frames = 0;
+    // 4 pairs a loop, one corrupt: 8 good frames take at least two loops past the bad one
+    while frames < 8 {
+        assert!(start.elapsed() < WAIT, "only {frames} frames");
+        match sub.receive().expect("receive") {
+            Some(s) => {
+                let h = *s.user_header();
+                h.validate(s.payload().len()).expect("valid");
+                assert_eq!(h.has_pose, 0);
+                assert!(s.payload()[..h.image_bytes()] == expected[..], "left image differs from the PNG");
+                frames += 1;
+            }
+            None => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+    run.poll_events();
+    assert!(
+        !run.events.iter().any(|e| kind(e) == "service_exited"),
+        "capture must survive a corrupt file: {:#?}",
+        run.events
+    );
+    drop(sub);
+    drop(svc);
+    drop(node);
+    assert_eq!(finish(run), Some(0));
 }

@@ -1,1 +1,70 @@
-fn main() {}
+//! Renderer benchmarks: one 640x480 stereo pair, and the left camera's ground truth, of the
+//! default corridor scenario from the default camera mount, with the mover in view.
+//!
+//! Run: `cargo bench -p capture --bench render`.
+
+use std::hint::black_box;
+use std::path::Path;
+
+use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
+use capture::scenario::{load_scenario, Scenario};
+use criterion::{criterion_group, criterion_main, Criterion};
+
+/// Scenario time at which the corridor's person is crossing in front of the chair.
+const T_S: f64 = 8.0;
+
+fn setup() -> Option<(Renderer, Scenario)> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/corridor.toml");
+    let scenario = match load_scenario(&path) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("cannot load the benchmark scenario: {e}");
+            return None;
+        }
+    };
+    match Renderer::new(CameraModel::default(), CameraMount::default()) {
+        Ok(r) => Some((r, scenario)),
+        Err(e) => {
+            eprintln!("cannot build the renderer: {e}");
+            None
+        }
+    }
+}
+
+fn bench_render(c: &mut Criterion) {
+    let Some((renderer, scenario)) = setup() else {
+        return;
+    };
+    let pose = ChairPose {
+        x_m: 0.5,
+        y_m: 0.05,
+        yaw_rad: 0.05,
+    };
+    let n = renderer.camera().rgb_len();
+    let mut left = vec![0u8; n];
+    let mut right = vec![0u8; n];
+    c.bench_function("render_pair_640x480", |b| {
+        b.iter(|| {
+            let r = renderer.render_into(&scenario, black_box(pose), T_S, &mut left, &mut right);
+            black_box(r.is_ok());
+        })
+    });
+    let n = renderer.camera().pixel_count();
+    let mut disparity = vec![0f32; n];
+    let mut depth = vec![0f32; n];
+    c.bench_function("ground_truth_640x480", |b| {
+        b.iter(|| {
+            let r = renderer.ground_truth_into(
+                &scenario,
+                black_box(pose),
+                T_S,
+                &mut disparity,
+                &mut depth,
+            );
+            black_box(r.is_ok());
+        })
+    });
+}
+
+criterion_group!(benches, bench_render);
+criterion_main!(benches);

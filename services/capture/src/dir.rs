@@ -190,7 +190,11 @@ impl FilePattern {
                     .strip_prefix(":0")
                     .ok_or_else(|| bad("the placeholder is {index} or {index:0N}"))?;
                 match digits.parse::<usize>() {
-                    Ok(n) if (1..=20).contains(&n) && digits.bytes().all(|b| b.is_ascii_digit()) => n,
+                    Ok(n)
+                        if (1..=20).contains(&n) && digits.bytes().all(|b| b.is_ascii_digit()) =>
+                    {
+                        n
+                    }
                     _ => return Err(bad("the padding N in {index:0N} must be 1..=20")),
                 }
             }
@@ -216,7 +220,9 @@ impl FilePattern {
 
     /// The index of a file name that this pattern produces, if it is one.
     pub fn match_name(&self, name: &str) -> Option<u64> {
-        let digits = name.strip_prefix(&self.prefix)?.strip_suffix(&self.suffix)?;
+        let digits = name
+            .strip_prefix(&self.prefix)?
+            .strip_suffix(&self.suffix)?;
         if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
             return None;
         }
@@ -469,7 +475,15 @@ mod tests {
         assert_eq!(q.format(12), "12-L.png");
         assert_eq!(q.match_name("12-L.png"), Some(12));
         assert_eq!(q.match_name("012-L.png"), None);
-        for bad in ["left.png", "l_{idx}.png", "l_{index:6}.png", "l_{index}_{index}.png", "a/{index}.png", "l_{index:00}.png", "l_{index"] {
+        for bad in [
+            "left.png",
+            "l_{idx}.png",
+            "l_{index:6}.png",
+            "l_{index}_{index}.png",
+            "a/{index}.png",
+            "l_{index:00}.png",
+            "l_{index",
+        ] {
             let err = FilePattern::parse(bad).unwrap_err();
             assert!(matches!(err, DirError::Pattern { .. }), "{bad}");
             assert!(err.to_string().contains(bad), "{err}");
@@ -499,7 +513,10 @@ mod tests {
             let info = src.next_into(&mut l, &mut r).unwrap().unwrap();
             assert_eq!(l, rgb(8, 6, info.index as u8).into_raw());
             assert_eq!(r, rgb(8, 6, 100 + info.index as u8).into_raw());
-            assert_eq!(info.left_path, dir.path().join(format!("left_{:06}.png", info.index)));
+            assert_eq!(
+                info.left_path,
+                dir.path().join(format!("left_{:06}.png", info.index))
+            );
             seen.push(info.index);
         }
         assert_eq!(seen, vec![3, 4, 6, 3, 4]);
@@ -538,24 +555,35 @@ mod tests {
         let err = DirSource::open(&cfg).unwrap_err();
         let msg = err.to_string();
         assert!(matches!(err, DirError::NoPairs { .. }));
-        assert!(msg.contains("L{index}.png") && msg.contains("R{index}.png"), "{msg}");
+        assert!(
+            msg.contains("L{index}.png") && msg.contains("R{index}.png"),
+            "{msg}"
+        );
         // the same when every pair is below first_index
         let cfg = DirSourceConfig {
             first_index: 5,
             ..DirSourceConfig::new(dir.path())
         };
-        assert!(matches!(DirSource::open(&cfg), Err(DirError::NoPairs { first_index: 5, .. })));
+        assert!(matches!(
+            DirSource::open(&cfg),
+            Err(DirError::NoPairs { first_index: 5, .. })
+        ));
     }
 
     #[test]
     fn left_without_right_is_named() {
         let dir = tempfile::tempdir().unwrap();
         write_pair(dir.path(), 0, 4, 4);
-        rgb(4, 4, 0).save(dir.path().join("left_000001.png")).unwrap();
+        rgb(4, 4, 0)
+            .save(dir.path().join("left_000001.png"))
+            .unwrap();
         let err = DirSource::open(&DirSourceConfig::new(dir.path())).unwrap_err();
         let msg = err.to_string();
         assert!(matches!(err, DirError::MissingRight { .. }));
-        assert!(msg.contains("left_000001.png") && msg.contains("right_000001.png"), "{msg}");
+        assert!(
+            msg.contains("left_000001.png") && msg.contains("right_000001.png"),
+            "{msg}"
+        );
     }
 
     #[test]
@@ -588,7 +616,10 @@ mod tests {
         let (mut l, mut r) = buffers(&src);
         src.next_into(&mut l, &mut r).unwrap();
         let err = src.next_into(&mut l, &mut r).unwrap_err();
-        assert!(matches!(err, DirError::Decode { ref path, .. } if path.ends_with("left_000001.png")), "{err}");
+        assert!(
+            matches!(err, DirError::Decode { ref path, .. } if path.ends_with("left_000001.png")),
+            "{err}"
+        );
     }
 
     #[test]
@@ -606,8 +637,12 @@ mod tests {
         write_pair(dir.path(), 0, 8, 6);
         write_pair(dir.path(), 1, 10, 6); // both differ from the first pair
         write_pair(dir.path(), 2, 8, 6);
-        rgb(8, 6, 3).save(dir.path().join("left_000003.png")).unwrap();
-        rgb(8, 7, 3).save(dir.path().join("right_000003.png")).unwrap(); // right differs from left
+        rgb(8, 6, 3)
+            .save(dir.path().join("left_000003.png"))
+            .unwrap();
+        rgb(8, 7, 3)
+            .save(dir.path().join("right_000003.png"))
+            .unwrap(); // right differs from left
         let mut src = DirSource::open(&DirSourceConfig::new(dir.path())).unwrap();
         let (mut l, mut r) = buffers(&src);
         assert_eq!(src.next_into(&mut l, &mut r).unwrap().unwrap().index, 0);
@@ -624,7 +659,11 @@ mod tests {
         }
         assert_eq!(src.next_into(&mut l, &mut r).unwrap().unwrap().index, 2);
         let err = src.next_into(&mut l, &mut r).unwrap_err();
-        assert!(err.to_string().contains("right_000003.png is 8x7 pixels, expected 8x6"), "{err}");
+        assert!(
+            err.to_string()
+                .contains("right_000003.png is 8x7 pixels, expected 8x6"),
+            "{err}"
+        );
         assert!(src.next_into(&mut l, &mut r).unwrap().is_none());
     }
 
@@ -662,16 +701,30 @@ mod tests {
         let mut small = vec![0u8; 3];
         let mut ok = vec![0u8; src.rgb_len()];
         let err = src.next_into(&mut small, &mut ok).unwrap_err();
-        assert!(matches!(err, DirError::BufferSize { buffer: "left_rgb", expected: 48, found: 3 }));
+        assert!(matches!(
+            err,
+            DirError::BufferSize {
+                buffer: "left_rgb",
+                expected: 48,
+                found: 3
+            }
+        ));
         let err = src.next_into(&mut ok.clone(), &mut small).unwrap_err();
-        assert!(matches!(err, DirError::BufferSize { buffer: "right_rgb", .. }));
+        assert!(matches!(
+            err,
+            DirError::BufferSize {
+                buffer: "right_rgb",
+                ..
+            }
+        ));
         let mut ok2 = vec![0u8; src.rgb_len()];
         assert_eq!(src.next_into(&mut ok, &mut ok2).unwrap().unwrap().index, 0);
     }
 
     #[test]
     fn config_deserialises_with_defaults() {
-        let cfg: DirSourceConfig = toml::from_str("path = \"/data/run1\"\nloop_playback = true\n").unwrap();
+        let cfg: DirSourceConfig =
+            toml::from_str("path = \"/data/run1\"\nloop_playback = true\n").unwrap();
         assert_eq!(cfg.left_pattern, "left_{index:06}.png");
         assert!(cfg.loop_playback);
         assert!(toml::from_str::<DirSourceConfig>("path = \"x\"\nlooping = true\n").is_err());

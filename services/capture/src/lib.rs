@@ -4,6 +4,7 @@
 //! folder of PNG pairs, `v4l2` (cargo feature) reads a side-by-side UVC stereo camera.
 
 pub mod dir;
+pub mod pfm;
 pub mod render;
 pub mod scenario;
 pub mod texture;

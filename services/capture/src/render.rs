@@ -38,8 +38,8 @@ const NEAR_M: f64 = 1e-3;
 /// The sky is textured as if on a cube this far away (metres), at infinite depth.
 const SKY_DISTANCE_M: f64 = 20.0;
 /// Shading: ambient share and the fixed light direction (unit, world frame, towards it).
-const AMBIENT: f64 = 0.42;
-const DIFFUSE: f64 = 0.58;
+const AMBIENT: f64 = 0.5;
+const DIFFUSE: f64 = 0.5;
 const LIGHT_DIR: [f64; 3] = [-0.3152, 0.5254, 0.7901];
 /// The footprint's incidence term is clamped here so grazing surfaces keep some detail.
 const MIN_INCIDENCE: f64 = 0.05;
@@ -129,8 +129,9 @@ impl CameraMount {
             nalgebra::Vector3::from(y),
             nalgebra::Vector3::from(z),
         ]);
-        let rotation =
-            nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m));
+        let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(
+            &nalgebra::Rotation3::from_matrix_unchecked(m),
+        );
         nalgebra::Isometry3::from_parts(
             nalgebra::Translation3::new(self.forward_m, 0.0, self.height_m),
             rotation,
@@ -220,8 +221,11 @@ pub struct Renderer {
 struct FrameBox {
     /// ray origin in the box's frame (centre at the box centre)
     o: [f64; 3],
-    /// half sizes
+    /// half sizes and their inverses
     h: [f64; 3],
+    inv_h: [f64; 3],
+    /// the smallest depth any visible part of the box has (boxes are sorted by it)
+    min_depth: f64,
     /// box yaw in the world
     cos: f64,
     sin: f64,
@@ -277,7 +281,10 @@ impl Renderer {
     /// Checks the camera and mount and precomputes the pixel rays.
     pub fn new(camera: CameraModel, mount: CameraMount) -> Result<Self, RenderError> {
         let mut problems = Vec::new();
-        for (name, v) in [("width_px", camera.width_px), ("height_px", camera.height_px)] {
+        for (name, v) in [
+            ("width_px", camera.width_px),
+            ("height_px", camera.height_px),
+        ] {
             if v == 0 || v > MAX_SIDE_PX {
                 problems.push(format!("camera.{name}: {v} must be in 1..={MAX_SIDE_PX}"));
             }
@@ -305,7 +312,10 @@ impl Renderer {
             ));
         }
         if !mount.forward_m.is_finite() {
-            problems.push(format!("mount.forward_m: {} must be finite", mount.forward_m));
+            problems.push(format!(
+                "mount.forward_m: {} must be finite",
+                mount.forward_m
+            ));
         }
         if !(mount.pitch_down_rad.is_finite()
             && mount.pitch_down_rad.abs() < std::f64::consts::FRAC_PI_2)
@@ -402,10 +412,12 @@ impl Renderer {
                 let mut cand = [0u16; MAX_OBSTACLES];
                 let n = left.row_candidates(v as i32, &mut cand);
                 let cand = &cand[..n];
-                let [bx, bz] = self.row_xz[v];
-                for (u, (disp, depth)) in disp_row.iter_mut().zip(depth_row.iter_mut()).enumerate()
-                {
-                    let d = left.ray(bx, self.col_y[u], bz);
+                let Some(&[bx, bz]) = self.row_xz.get(v) else {
+                    return;
+                };
+                let cells = disp_row.iter_mut().zip(depth_row.iter_mut());
+                for (u, ((disp, depth), &by)) in cells.zip(&self.col_y).enumerate() {
+                    let d = left.ray(bx, by, bz);
                     let (t, surface) = left.trace(cand, u as i32, d);
                     if surface == Surface::Sky {
                         *disp = f32::INFINITY;
@@ -419,18 +431,31 @@ impl Renderer {
         Ok(())
     }
 
+    /// Renders row `v` of one camera. Pixels go in chunks through two passes, geometry
+    /// then texture, which keeps each loop short enough for the CPU to overlap pixels.
     fn render_row(&self, view: &View, v: usize, out: &mut [u8]) {
+        const CHUNK: usize = 64;
         let mut cand = [0u16; MAX_OBSTACLES];
         let n = view.row_candidates(v as i32, &mut cand);
         let cand = &cand[..n];
-        let [bx, bz] = self.row_xz[v];
-        for (u, px) in out.chunks_exact_mut(3).enumerate() {
-            let d = view.ray(bx, self.col_y[u], bz);
-            let (t, surface) = view.trace(cand, u as i32, d);
-            let rgb = view.shade(t, surface, d);
-            px[0] = rgb[0];
-            px[1] = rgb[1];
-            px[2] = rgb[2];
+        let Some(&[bx, bz]) = self.row_xz.get(v) else {
+            return;
+        };
+        let mut samples = [Sample::default(); CHUNK];
+        for (c, (out_chunk, col_chunk)) in out
+            .chunks_mut(CHUNK * 3)
+            .zip(self.col_y.chunks(CHUNK))
+            .enumerate()
+        {
+            let u0 = c * CHUNK;
+            for (k, (sample, &by)) in samples.iter_mut().zip(col_chunk).enumerate() {
+                let d = view.ray(bx, by, bz);
+                let (t, surface) = view.trace(cand, (u0 + k) as i32, d);
+                *sample = view.sample(t, surface, d);
+            }
+            for (px, sample) in out_chunk.chunks_exact_mut(3).zip(&samples) {
+                px.copy_from_slice(&sample.colour());
+            }
         }
     }
 
@@ -481,6 +506,8 @@ impl Renderer {
                 view.n_boxes += 1;
             }
         });
+        // front to back, so a ray can stop testing once the next box starts beyond its hit
+        view.boxes[..view.n_boxes].sort_unstable_by(|a, b| a.min_depth.total_cmp(&b.min_depth));
         for (i, d) in w.drops.iter().enumerate().take(MAX_DROPS) {
             view.drops[i] = FrameDrop {
                 min: d.min,
@@ -556,14 +583,17 @@ impl Projector {
     }
 
     /// The inclusive pixel rectangle covering the part of a convex solid (given by its 8
-    /// corners, index bits = which extreme per axis) in front of the near plane.
-    fn rect(&self, corners_world: &[[f64; 3]; 8]) -> (i32, i32, i32, i32) {
+    /// corners, index bits = which extreme per axis) in front of the near plane, and the
+    /// smallest depth of that part.
+    fn rect(&self, corners_world: &[[f64; 3]; 8]) -> ((i32, i32, i32, i32), f64) {
         let cam = corners_world.map(|p| self.to_camera(p));
         let mut umin = f64::INFINITY;
         let mut umax = f64::NEG_INFINITY;
         let mut vmin = f64::INFINITY;
         let mut vmax = f64::NEG_INFINITY;
+        let mut zmin = f64::INFINITY;
         let mut add = |p: [f64; 3]| {
+            zmin = zmin.min(p[2]);
             let u = self.camera.cx_px + self.camera.fx_px * p[0] / p[2];
             let v = self.camera.cy_px + self.camera.fy_px * p[1] / p[2];
             umin = umin.min(u);
@@ -581,11 +611,7 @@ impl Projector {
                     let q = cam[j];
                     if (p[2] >= NEAR_M) != (q[2] >= NEAR_M) {
                         let k = (NEAR_M - p[2]) / (q[2] - p[2]);
-                        add([
-                            p[0] + k * (q[0] - p[0]),
-                            p[1] + k * (q[1] - p[1]),
-                            NEAR_M,
-                        ]);
+                        add([p[0] + k * (q[0] - p[0]), p[1] + k * (q[1] - p[1]), NEAR_M]);
                     }
                 }
             }
@@ -594,14 +620,14 @@ impl Projector {
         let w = self.camera.width_px;
         let h = self.camera.height_px;
         if umin > umax || vmin > vmax {
-            return (1, 0, 1, 0);
+            return ((1, 0, 1, 0), f64::INFINITY);
         }
         // one pixel of margin for rounding in the projection
         let u0 = (clamp(umin, w).floor() as i32 - 1).max(0);
         let u1 = (clamp(umax, w).ceil() as i32 + 1).min(w as i32 - 1);
         let v0 = (clamp(vmin, h).floor() as i32 - 1).max(0);
         let v1 = (clamp(vmax, h).ceil() as i32 + 1).min(h as i32 - 1);
-        (u0, u1, v0, v1)
+        ((u0, u1, v0, v1), zmin)
     }
 }
 
@@ -636,10 +662,12 @@ fn frame_box(b: &OrientedBox, origin: [f64; 3], projector: &Projector) -> FrameB
             centre[2] + lz,
         ];
     }
-    let (u0, u1, v0, v1) = projector.rect(&corners);
+    let ((u0, u1, v0, v1), min_depth) = projector.rect(&corners);
     FrameBox {
         o,
         h,
+        inv_h: h.map(|x| 1.0 / x),
+        min_depth,
         cos,
         sin,
         aligned,
@@ -675,16 +703,54 @@ impl View {
         ]
     }
 
-    /// Nearest hit along `origin + t d` (t = depth along the optical axis).
+    /// Nearest hit along `origin + t d` (t = depth along the optical axis). `cand` are the
+    /// indices of the boxes that may cover this pixel's row, front to back.
     #[inline]
     fn trace(&self, cand: &[u16], u: i32, d: [f64; 3]) -> (f64, Surface) {
         let inv = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
         let mut best_t = MAX_DEPTH_M;
         let mut best = Surface::Sky;
+        // the floor (or a pit in it) or the ceiling first: it bounds the box search
+        let oz = self.origin[2];
+        if d[2] < 0.0 && oz > 0.0 {
+            let t_floor = -oz * inv[2];
+            if t_floor < best_t {
+                let px = self.origin[0] + t_floor * d[0];
+                let py = self.origin[1] + t_floor * d[1];
+                match self.drop_at(px, py) {
+                    None => {
+                        best_t = t_floor;
+                        best = Surface::Floor;
+                    }
+                    Some(k) => {
+                        if let Some((t, face)) = self.pit_exit(k, inv) {
+                            if t < best_t {
+                                best_t = t;
+                                best = Surface::Pit(k as u8, face);
+                            }
+                        }
+                    }
+                }
+            }
+        } else if d[2] > 0.0 {
+            if let Some(cz) = self.ceiling_z {
+                if cz > oz {
+                    let t_ceiling = (cz - oz) * inv[2];
+                    if t_ceiling < best_t {
+                        best_t = t_ceiling;
+                        best = Surface::Ceiling;
+                    }
+                }
+            }
+        }
         for &i in cand {
             let Some(b) = self.boxes.get(usize::from(i)) else {
                 continue;
             };
+            if b.min_depth >= best_t {
+                // sorted front to back: every later box starts farther away
+                break;
+            }
             if u < b.u0 || u > b.u1 {
                 continue;
             }
@@ -708,38 +774,6 @@ impl View {
                 best = Surface::Box(i);
             }
         }
-        let oz = self.origin[2];
-        if d[2] < 0.0 && oz > 0.0 {
-            let t_floor = -oz * inv[2];
-            if t_floor < best_t {
-                let px = self.origin[0] + t_floor * d[0];
-                let py = self.origin[1] + t_floor * d[1];
-                match self.drop_at(px, py) {
-                    None => {
-                        best_t = t_floor;
-                        best = Surface::Floor;
-                    }
-                    Some(k) => {
-                        if let Some((t, face)) = self.pit_exit(k, d, inv) {
-                            if t < best_t {
-                                best_t = t;
-                                best = Surface::Pit(k as u8, face);
-                            }
-                        }
-                    }
-                }
-            }
-        } else if d[2] > 0.0 {
-            if let Some(cz) = self.ceiling_z {
-                if cz > oz {
-                    let t_ceiling = (cz - oz) * inv[2];
-                    if t_ceiling < best_t {
-                        best_t = t_ceiling;
-                        best = Surface::Ceiling;
-                    }
-                }
-            }
-        }
         (best_t, best)
     }
 
@@ -752,7 +786,7 @@ impl View {
 
     /// Where a ray that entered drop `k` through its top leaves the pit: (t, face).
     #[inline]
-    fn pit_exit(&self, k: usize, d: [f64; 3], inv: [f64; 3]) -> Option<(f64, u8)> {
+    fn pit_exit(&self, k: usize, inv: [f64; 3]) -> Option<(f64, u8)> {
         let p = self.drops.get(k)?;
         let o = self.origin;
         // choose the exit side by the sign of the inverse (a zero component may be -0.0)
@@ -780,9 +814,9 @@ impl View {
         Some(best)
     }
 
-    /// Colour of a hit.
+    /// The texture lookup and light of a hit (the geometric half of shading).
     #[inline]
-    fn shade(&self, t: f64, surface: Surface, d: [f64; 3]) -> [u8; 3] {
+    fn sample(&self, t: f64, surface: Surface, d: [f64; 3]) -> Sample {
         let p = [
             self.origin[0] + t * d[0],
             self.origin[1] + t * d[1],
@@ -808,12 +842,16 @@ impl View {
                 let Some(b) = self.boxes.get(usize::from(i)) else {
                     return self.sky(d);
                 };
-                let dl = [b.cos * d[0] + b.sin * d[1], -b.sin * d[0] + b.cos * d[1], d[2]];
+                let dl = [
+                    b.cos * d[0] + b.sin * d[1],
+                    -b.sin * d[0] + b.cos * d[1],
+                    d[2],
+                ];
                 let l = [b.o[0] + t * dl[0], b.o[1] + t * dl[1], b.o[2] + t * dl[2]];
                 // the face is the axis where the point is relatively nearest the surface
-                let rx = (l[0] / b.h[0]).abs();
-                let ry = (l[1] / b.h[1]).abs();
-                let rz = (l[2] / b.h[2]).abs();
+                let rx = (l[0] * b.inv_h[0]).abs();
+                let ry = (l[1] * b.inv_h[1]).abs();
+                let rz = (l[2] * b.inv_h[2]).abs();
                 let (uv, nl) = if rx >= ry && rx >= rz {
                     ([l[1], l[2]], [l[0].signum(), 0.0, 0.0])
                 } else if ry >= rz {
@@ -821,7 +859,11 @@ impl View {
                 } else {
                     ([l[0], l[1]], [0.0, 0.0, l[2].signum()])
                 };
-                let nw = [b.cos * nl[0] - b.sin * nl[1], b.sin * nl[0] + b.cos * nl[1], nl[2]];
+                let nw = [
+                    b.cos * nl[0] - b.sin * nl[1],
+                    b.sin * nl[0] + b.cos * nl[1],
+                    nl[2],
+                ];
                 (b.seed, uv, nw)
             }
         };
@@ -829,32 +871,56 @@ impl View {
         // footprint of one pixel on the surface: Z / f on a fronto-parallel plane, stretched
         // by 1 / sqrt(|d . n|) (geometric mean of the two axes) when inclined
         let footprint = t / (self.fx * dn.max(MIN_INCIDENCE).sqrt());
-        let albedo = texture::surface_albedo(seed, uv[0], uv[1], footprint);
         let lambert = (n[0] * LIGHT_DIR[0] + n[1] * LIGHT_DIR[1] + n[2] * LIGHT_DIR[2]).max(0.0);
-        let k = (AMBIENT + DIFFUSE * lambert) * 255.0;
-        albedo.map(|a| to_u8(a * k))
+        Sample {
+            seed,
+            uv,
+            footprint,
+            light: (AMBIENT + DIFFUSE * lambert) * 255.0,
+        }
     }
 
     /// The sky at infinity: a cube map of the direction, so both cameras see the same
     /// colour for the same direction (zero disparity).
     #[inline]
-    fn sky(&self, d: [f64; 3]) -> [u8; 3] {
+    fn sky(&self, d: [f64; 3]) -> Sample {
         let a = d.map(f64::abs);
         let (face, uv) = if a[2] >= a[0] && a[2] >= a[1] {
-            (if d[2] > 0.0 { 4u64 } else { 5 }, [d[0] / a[2], d[1] / a[2]])
+            (
+                if d[2] > 0.0 { 4u64 } else { 5 },
+                [d[0] / a[2], d[1] / a[2]],
+            )
         } else if a[0] >= a[1] {
             (if d[0] > 0.0 { 0 } else { 1 }, [d[1] / a[0], d[2] / a[0]])
         } else {
             (if d[1] > 0.0 { 2 } else { 3 }, [d[0] / a[1], d[2] / a[1]])
         };
-        let seed = self.ceiling_seed ^ face.wrapping_mul(0x9E37_79B9);
-        let albedo = texture::surface_albedo(
-            seed,
-            uv[0] * SKY_DISTANCE_M,
-            uv[1] * SKY_DISTANCE_M,
-            SKY_DISTANCE_M / self.fx,
-        );
-        albedo.map(|x| to_u8(x * 0.9 * 255.0))
+        Sample {
+            seed: self.ceiling_seed ^ face.wrapping_mul(0x9E37_79B9),
+            uv: [uv[0] * SKY_DISTANCE_M, uv[1] * SKY_DISTANCE_M],
+            footprint: SKY_DISTANCE_M / self.fx,
+            light: 0.9 * 255.0,
+        }
+    }
+}
+
+/// What the texture pass needs for one pixel.
+#[derive(Debug, Clone, Copy, Default)]
+struct Sample {
+    seed: u64,
+    /// surface-local texture coordinates, metres
+    uv: [f64; 2],
+    /// size of the pixel on the surface, metres
+    footprint: f64,
+    /// shading factor times 255
+    light: f64,
+}
+
+impl Sample {
+    #[inline]
+    fn colour(&self) -> [u8; 3] {
+        let albedo = texture::surface_albedo(self.seed, self.uv[0], self.uv[1], self.footprint);
+        albedo.map(|a| to_u8(a * self.light))
     }
 }
 
@@ -878,7 +944,8 @@ mod tests {
         let n = r.camera().pixel_count();
         let mut disp = vec![0.0; n];
         let mut depth = vec![0.0; n];
-        r.ground_truth_into(s, pose, t, &mut disp, &mut depth).unwrap();
+        r.ground_truth_into(s, pose, t, &mut disp, &mut depth)
+            .unwrap();
         (disp, depth)
     }
 
@@ -907,7 +974,11 @@ mod tests {
             let z = 1.0 / (pitch.sin() + b * pitch.cos());
             let want = cam.fx_px * cam.baseline_m / z;
             let i = (v * cam.width_px + u) as usize;
-            assert!((f64::from(disp[i]) - want).abs() < 0.01, "({u},{v}) {} vs {want}", disp[i]);
+            assert!(
+                (f64::from(disp[i]) - want).abs() < 0.01,
+                "({u},{v}) {} vs {want}",
+                disp[i]
+            );
             assert!((f64::from(depth[i]) - z).abs() < 1e-4 * z, "({u},{v})");
         }
         // above the horizon nothing is hit
@@ -919,16 +990,18 @@ mod tests {
     fn wall_ahead_has_the_analytic_depth() {
         let r = default_renderer();
         // near face of the wall at x = 4.0 m
-        let s = scenario(
-            "[[world.boxes]]\ncentre = [4.05, 0]\nsize_m = [0.1, 20, 5]\n",
-        );
+        let s = scenario("[[world.boxes]]\ncentre = [4.05, 0]\nsize_m = [0.1, 20, 5]\n");
         let (disp, depth) = gt(&r, &s, ChairPose::default(), 0.0);
         let pitch = 10f64.to_radians();
         for (u, v) in [(320u32, 240u32), (100, 100), (500, 260)] {
             let b = (f64::from(v) - 240.0) / 493.0;
             let z = (4.0 - 0.30) / (pitch.cos() - b * pitch.sin());
             let i = (v * 640 + u) as usize;
-            assert!((f64::from(depth[i]) - z).abs() < 1e-5 * z, "({u},{v}) {} vs {z}", depth[i]);
+            assert!(
+                (f64::from(depth[i]) - z).abs() < 1e-5 * z,
+                "({u},{v}) {} vs {z}",
+                depth[i]
+            );
             let want = 493.0 * 0.12 / z;
             assert!((f64::from(disp[i]) - want).abs() < 0.01, "({u},{v})");
         }
@@ -1026,7 +1099,11 @@ mod tests {
         // the centre row looks at the floor about 5.7 m ahead: inside the drop
         let i = 240 * 640 + 320;
         let z = 1.10 / pitch.sin();
-        assert!((f64::from(depth[i]) - z).abs() < 1e-3, "{} vs {z}", depth[i]);
+        assert!(
+            (f64::from(depth[i]) - z).abs() < 1e-3,
+            "{} vs {z}",
+            depth[i]
+        );
         // just beyond the near edge (x = 2 m) the ray falls into the pit and meets its
         // bottom (the near step face looks away from the camera)
         let tan = pitch.tan();
@@ -1035,12 +1112,20 @@ mod tests {
         let bv = (v_beyond as f64 - 240.0) / 493.0;
         let z_bottom = 1.1 / (pitch.sin() + bv * pitch.cos());
         let j = v_beyond * 640 + 320;
-        assert!((f64::from(depth[j]) - z_bottom).abs() < 1e-4, "{} vs {z_bottom}", depth[j]);
+        assert!(
+            (f64::from(depth[j]) - z_bottom).abs() < 1e-4,
+            "{} vs {z_bottom}",
+            depth[j]
+        );
         // near the far edge (x = 9 m) the ray meets the step face coming back up
         let bf = (211.0 - 240.0) / 493.0;
         let z_face = (9.0 - 0.3) / (pitch.cos() - bf * pitch.sin());
         let f = 211 * 640 + 320;
-        assert!((f64::from(depth[f]) - z_face).abs() < 1e-4, "{} vs {z_face}", depth[f]);
+        assert!(
+            (f64::from(depth[f]) - z_face).abs() < 1e-4,
+            "{} vs {z_face}",
+            depth[f]
+        );
         // floor before the drop is unchanged
         let k = 470 * 640 + 320;
         let bk = (470.0 - 240.0) / 493.0;
@@ -1058,14 +1143,20 @@ mod tests {
         let b = (v as f64 - 240.0) / 493.0;
         let z = 1.5 / (-pitch.sin() - b * pitch.cos());
         let i = v * 640 + 320;
-        assert!((f64::from(depth[i]) - z).abs() < 1e-4, "{} vs {z}", depth[i]);
+        assert!(
+            (f64::from(depth[i]) - z).abs() < 1e-4,
+            "{} vs {z}",
+            depth[i]
+        );
         assert!(disp[i].is_finite());
     }
 
     #[test]
     fn bar_is_seen_floating() {
         let r = default_renderer();
-        let s = scenario("[[world.bars]]\nfrom = [3, -1]\nto = [3, 1]\nheight_m = 1.2\nthickness_m = 0.05\n");
+        let s = scenario(
+            "[[world.bars]]\nfrom = [3, -1]\nto = [3, 1]\nheight_m = 1.2\nthickness_m = 0.05\n",
+        );
         let (_, depth) = gt(&r, &s, ChairPose::default(), 0.0);
         let pitch = 10f64.to_radians();
         // the bar's centre line (x = 3, z = 1.225) is seen at this row
@@ -1098,7 +1189,11 @@ mod tests {
         let view_r = r.view(&s, pose, 7.0, 0.12);
         let mut seq_l = vec![0u8; r.camera().rgb_len()];
         let mut seq_r = vec![0u8; r.camera().rgb_len()];
-        for (v, (l, rr)) in seq_l.chunks_mut(640 * 3).zip(seq_r.chunks_mut(640 * 3)).enumerate() {
+        for (v, (l, rr)) in seq_l
+            .chunks_mut(640 * 3)
+            .zip(seq_r.chunks_mut(640 * 3))
+            .enumerate()
+        {
             r.render_row(&view_l, v, l);
             r.render_row(&view_r, v, rr);
         }
@@ -1139,27 +1234,52 @@ mod tests {
             .render_into(&s, ChairPose::default(), 0.0, &mut small, &mut ok)
             .unwrap_err();
         assert!(
-            matches!(err, RenderError::BufferSize { buffer: "left_rgb", expected: 921_600, found: 10 }),
+            matches!(
+                err,
+                RenderError::BufferSize {
+                    buffer: "left_rgb",
+                    expected: 921_600,
+                    found: 10
+                }
+            ),
             "{err}"
         );
         let mut ok2 = vec![0u8; r.camera().rgb_len()];
         let err = r
             .render_into(&s, ChairPose::default(), 0.0, &mut ok2, &mut small)
             .unwrap_err();
-        assert!(matches!(err, RenderError::BufferSize { buffer: "right_rgb", .. }));
+        assert!(matches!(
+            err,
+            RenderError::BufferSize {
+                buffer: "right_rgb",
+                ..
+            }
+        ));
         let mut d = vec![0f32; 3];
         let mut z = vec![0f32; r.camera().pixel_count()];
         let err = r
             .ground_truth_into(&s, ChairPose::default(), 0.0, &mut d, &mut z)
             .unwrap_err();
-        assert!(matches!(err, RenderError::BufferSize { buffer: "disparity_px", .. }));
+        assert!(matches!(
+            err,
+            RenderError::BufferSize {
+                buffer: "disparity_px",
+                ..
+            }
+        ));
         assert!(err.to_string().contains("307200"), "{err}");
         let mut d = vec![0f32; r.camera().pixel_count()];
         let mut z = vec![0f32; 1];
         let err = r
             .ground_truth_into(&s, ChairPose::default(), 0.0, &mut d, &mut z)
             .unwrap_err();
-        assert!(matches!(err, RenderError::BufferSize { buffer: "depth_m", .. }));
+        assert!(matches!(
+            err,
+            RenderError::BufferSize {
+                buffer: "depth_m",
+                ..
+            }
+        ));
     }
 
     #[test]
@@ -1173,7 +1293,13 @@ mod tests {
             ..ChairPose::default()
         };
         let err = r.render_into(&s, pose, 0.0, &mut l, &mut rr).unwrap_err();
-        assert!(matches!(err, RenderError::NonFinite { what: "pose.x_m", .. }));
+        assert!(matches!(
+            err,
+            RenderError::NonFinite {
+                what: "pose.x_m",
+                ..
+            }
+        ));
         let err = r
             .render_into(&s, ChairPose::default(), f64::INFINITY, &mut l, &mut rr)
             .unwrap_err();
@@ -1200,7 +1326,9 @@ mod tests {
         assert_eq!(problems.len(), 6, "{problems:#?}");
         assert!(problems[0].starts_with("camera.width_px: 0"));
         assert!(problems.iter().any(|p| p.starts_with("camera.fx_px: NaN")));
-        assert!(problems.iter().any(|p| p.starts_with("mount.pitch_down_rad: 2")));
+        assert!(problems
+            .iter()
+            .any(|p| p.starts_with("mount.pitch_down_rad: 2")));
     }
 
     #[test]

@@ -571,8 +571,16 @@ impl Scenario {
             p.finite_all(&format!("{f}.centre"), &d.centre);
             p.finite(&format!("{f}.yaw_rad"), d.yaw_rad);
             p.positive(&format!("{f}.opening_width_m"), "width", d.opening_width_m);
-            p.positive(&format!("{f}.opening_height_m"), "height", d.opening_height_m);
-            p.positive(&format!("{f}.frame_thickness_m"), "thickness", d.frame_thickness_m);
+            p.positive(
+                &format!("{f}.opening_height_m"),
+                "height",
+                d.opening_height_m,
+            );
+            p.positive(
+                &format!("{f}.frame_thickness_m"),
+                "thickness",
+                d.frame_thickness_m,
+            );
             p.positive(&format!("{f}.wall_width_m"), "width", d.wall_width_m);
             let wall_h = d.wall_height_m.unwrap_or(w.wall_height_m);
             if d.wall_height_m.is_some() {
@@ -621,7 +629,10 @@ impl Scenario {
                     && d.min[1] < other.max[1]
                     && other.min[1] < d.max[1];
                 if overlap {
-                    p.push(&f, format_args!("overlaps world.drops[{j}]; drops must not overlap"));
+                    p.push(
+                        &f,
+                        format_args!("overlaps world.drops[{j}]; drops must not overlap"),
+                    );
                 }
             }
         }
@@ -703,7 +714,9 @@ impl Scenario {
                 yaw_rad: b.yaw_rad,
                 half_size_m: [0.5 * b.size_m[0], 0.5 * b.size_m[1], 0.5 * b.size_m[2]],
                 z_bottom_m: b.z_bottom_m,
-                texture_seed: b.texture_seed.unwrap_or_else(|| derived_seed(SEED_BOXES, i)),
+                texture_seed: b
+                    .texture_seed
+                    .unwrap_or_else(|| derived_seed(SEED_BOXES, i)),
                 kind: ObstacleKind::Box,
             });
         }
@@ -716,12 +729,16 @@ impl Scenario {
                 yaw_rad: dy.atan2(dx),
                 half_size_m: [0.5 * dx.hypot(dy), half_t, half_t],
                 z_bottom_m: bar.height_m,
-                texture_seed: bar.texture_seed.unwrap_or_else(|| derived_seed(SEED_BARS, i)),
+                texture_seed: bar
+                    .texture_seed
+                    .unwrap_or_else(|| derived_seed(SEED_BARS, i)),
                 kind: ObstacleKind::Bar,
             });
         }
         for (i, d) in w.doors.iter().enumerate() {
-            let seed = d.texture_seed.unwrap_or_else(|| derived_seed(SEED_DOORS, i));
+            let seed = d
+                .texture_seed
+                .unwrap_or_else(|| derived_seed(SEED_DOORS, i));
             let wall_h = d.wall_height_m.unwrap_or(w.wall_height_m);
             let (s, c) = d.yaw_rad.sin_cos();
             // door-local frame: x along the passage, y along the wall
@@ -754,7 +771,9 @@ impl Scenario {
                 yaw_rad: 0.0,
                 half_size_m: [0.5 * m.size_m[0], 0.5 * m.size_m[1], 0.5 * m.size_m[2]],
                 z_bottom_m: 0.0,
-                texture_seed: m.texture_seed.unwrap_or_else(|| derived_seed(SEED_MOVERS, i)),
+                texture_seed: m
+                    .texture_seed
+                    .unwrap_or_else(|| derived_seed(SEED_MOVERS, i)),
                 kind: ObstacleKind::Mover,
             });
         }
@@ -849,7 +868,10 @@ name = "t"
     fn missing_file_names_the_path() {
         let err = load_scenario(Path::new("/nonexistent/dir/nope.toml")).unwrap_err();
         assert!(matches!(err, ScenarioError::Io { .. }));
-        assert!(err.to_string().contains("/nonexistent/dir/nope.toml"), "{err}");
+        assert!(
+            err.to_string().contains("/nonexistent/dir/nope.toml"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -865,7 +887,8 @@ name = "t"
 
     #[test]
     fn unknown_field_in_a_list_entry_is_rejected() {
-        let text = "[scenario]\nname = \"t\"\n[[world.boxes]]\ncentre=[1,0]\nsize_m=[1,1,1]\ncolour=3\n";
+        let text =
+            "[scenario]\nname = \"t\"\n[[world.boxes]]\ncentre=[1,0]\nsize_m=[1,1,1]\ncolour=3\n";
         let err = parse_scenario(text, "x").unwrap_err();
         assert!(err.to_string().contains("colour"), "{err}");
     }
@@ -928,7 +951,10 @@ speed_mps = 0
             "world.movers[0].speed_mps: speed 0 must be > 0",
         ];
         for e in expected {
-            assert!(problems.iter().any(|p| p == e), "missing {e:?} in {problems:#?}");
+            assert!(
+                problems.iter().any(|p| p == e),
+                "missing {e:?} in {problems:#?}"
+            );
         }
         assert_eq!(problems.len(), expected.len(), "{problems:#?}");
         // Display: a header, then one line per problem
@@ -940,8 +966,16 @@ speed_mps = 0
     fn non_finite_values_are_problems() {
         let text = "[scenario]\nname = \"t\"\n[start]\nx_m = nan\n[[world.boxes]]\ncentre=[inf,0]\nsize_m=[1,1,1]\n";
         let problems = invalid_problems(parse_scenario(text, "x").unwrap_err());
-        assert!(problems.iter().any(|p| p.starts_with("start.x_m")), "{problems:?}");
-        assert!(problems.iter().any(|p| p.starts_with("world.boxes[0].centre")), "{problems:?}");
+        assert!(
+            problems.iter().any(|p| p.starts_with("start.x_m")),
+            "{problems:?}"
+        );
+        assert!(
+            problems
+                .iter()
+                .any(|p| p.starts_with("world.boxes[0].centre")),
+            "{problems:?}"
+        );
     }
 
     #[test]
@@ -1031,7 +1065,8 @@ speed_mps = 1.0
 
     #[test]
     fn floor_height_inside_a_drop() {
-        let text = "[scenario]\nname = \"t\"\n[[world.drops]]\nmin=[3,-1]\nmax=[8,1]\ndepth_m=0.1\n";
+        let text =
+            "[scenario]\nname = \"t\"\n[[world.drops]]\nmin=[3,-1]\nmax=[8,1]\ndepth_m=0.1\n";
         let s = parse_scenario(text, "x").unwrap();
         assert_eq!(s.floor_z_at(4.0, 0.0), -0.1);
         assert_eq!(s.floor_z_at(2.0, 0.0), 0.0);
@@ -1045,7 +1080,10 @@ speed_mps = 1.0
             PathBuf::from("/cfg/scenarios/corridor.toml")
         );
         assert_eq!(resolve_scenario("x/y.toml", dir), PathBuf::from("x/y.toml"));
-        assert_eq!(resolve_scenario("mine.toml", dir), PathBuf::from("mine.toml"));
+        assert_eq!(
+            resolve_scenario("mine.toml", dir),
+            PathBuf::from("mine.toml")
+        );
     }
 
     #[test]
@@ -1058,7 +1096,10 @@ speed_mps = 1.0
         }
         for (name, description, path) in &list {
             assert!(!description.is_empty(), "{name} has no description");
-            assert_eq!(path.file_stem().and_then(|s| s.to_str()), Some(name.as_str()));
+            assert_eq!(
+                path.file_stem().and_then(|s| s.to_str()),
+                Some(name.as_str())
+            );
         }
         assert_eq!(
             resolve_scenario("corridor", &dir),

@@ -2,7 +2,7 @@
 //!
 //! A SAD stereo matcher needs every surface to carry fine, non-repeating detail. Each
 //! surface gets a seed; its colour at surface-local coordinates `(u_m, v_m)` (metres) is a
-//! sum of octaves of colour value noise, from 64 cm cells down to 1 cm cells, on a tint
+//! sum of octaves of colour value noise, from 40 cm cells down to 1 cm cells (about a factor of 3, then 2, apart), on a tint
 //! derived from the seed. At 2-3 m a pixel of a 493 px lens covers 4-6 mm, so the 1-4 cm
 //! octaves give several-pixel features in every window.
 //!
@@ -11,27 +11,34 @@
 //! each octave fades to its mean as its cells shrink from 2.5 px to 1.25 px (a cheap low-pass
 //! filter).
 //!
+//! The lattice colours come from two fixed tables (a permutation and a colour per entry, 1024
+//! each, built at compile time), so a lattice lookup is two loads; each surface and octave
+//! reads them at its own seed-derived offset. Each octave repeats after 1024 cells (10 m for
+//! the 1 cm octave), far beyond any stereo search range.
+//!
 //! Everything here is a pure, allocation-free function of its arguments: the same seed and
 //! point give the same colour in both cameras and in every run.
 
 /// Cell sizes of the octaves, metres, coarse to fine.
-pub const OCTAVE_CELLS_M: [f64; 7] = [0.64, 0.32, 0.16, 0.08, 0.04, 0.02, 0.01];
-/// Relative amplitude of each octave (the fine octaves carry the matching signal).
-const OCTAVE_WEIGHTS: [f64; 7] = [0.55, 0.55, 0.6, 0.7, 0.9, 1.0, 1.0];
-/// Per-octave salts so the octaves of one surface are independent.
-const OCTAVE_SALTS: [u64; 7] = [
-    0x243F_6A88_85A3_08D3,
-    0x1319_8A2E_0370_7344,
-    0xA409_3822_299F_31D0,
-    0x082E_FA98_EC4E_6C89,
-    0x4528_21E6_38D0_1377,
-    0xBE54_66CF_34E9_0C6C,
-    0xC0AC_29B7_C97C_50DD,
+pub const OCTAVE_CELLS_M: [f64; 5] = [0.4, 0.12, 0.04, 0.02, 0.01];
+const INV_CELLS_M: [f64; 5] = [1.0 / 0.4, 1.0 / 0.12, 1.0 / 0.04, 1.0 / 0.02, 1.0 / 0.01];
+/// Sub-cell shifts per octave, so the lattice lines of different octaves never coincide
+/// (with aligned lattices every octave has a line at multiples of 1.2 m, a visible grid).
+const OCTAVE_SHIFTS: [[f64; 2]; 5] = [
+    [0.0, 0.0],
+    [0.327, 0.671],
+    [0.537, 0.193],
+    [0.771, 0.412],
+    [0.129, 0.887],
 ];
+/// Relative amplitude of each octave (the fine octaves carry the matching signal).
+const OCTAVE_WEIGHTS: [f32; 5] = [0.6, 0.7, 0.9, 1.0, 1.0];
 /// Contrast gain applied to the normalised noise (value noise is low-contrast).
-const CONTRAST: f64 = 2.2;
+const CONTRAST: f32 = 1.8;
+/// Mean brightness of the noise before the tint.
+const MEAN: f32 = 0.62;
 /// Share of the noise that is common to the three channels (luminance) rather than colour.
-const LUMA_SHARE: f64 = 0.6;
+const LUMA_SHARE: f32 = 0.6;
 /// An octave is fully present when its cells cover this many footprints ...
 const LOD_FULL_CELLS_PER_PX: f64 = 2.5;
 /// ... and absent when they cover this many or fewer.
@@ -46,26 +53,74 @@ pub fn hash_u64(x: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Hash of a lattice point under a seed.
-#[inline]
-fn lattice_hash(seed: u64, ix: i64, iy: i64) -> u64 {
-    // two odd multipliers keep (ix, iy) and (iy, ix) apart; the finaliser mixes the rest
-    hash_u64(
-        seed ^ (ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ (iy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F),
-    )
+/// Size of the lattice tables (a power of two): each octave repeats after this many cells
+/// (10 m for the 1 cm octave), far beyond any stereo search range.
+const TABLE: usize = 1024;
+const TABLE_MASK: i64 = TABLE as i64 - 1;
+
+/// A fixed pseudo-random permutation of 0..TABLE (Fisher-Yates driven by splitmix64).
+static PERM: [u16; TABLE] = make_perm();
+/// A fixed pseudo-random colour per lattice hash, each channel in [0, 1) (the fourth lane is
+/// padding so the channel arithmetic maps onto 4-wide vector instructions).
+static LATTICE: Lattice = Lattice(make_lattice());
+
+#[repr(align(16))]
+struct Lattice([[f32; 4]; TABLE]);
+
+const fn splitmix(state: u64) -> (u64, u64) {
+    let next = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = next;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    (next, z ^ (z >> 31))
 }
 
-/// Three values in [0, 1) from one hash (21 bits each).
+const fn make_perm() -> [u16; TABLE] {
+    let mut perm = [0u16; TABLE];
+    let mut i = 0;
+    while i < TABLE {
+        perm[i] = i as u16;
+        i += 1;
+    }
+    let mut state = 0x0F5E_5EED_u64;
+    let mut i = TABLE - 1;
+    while i > 0 {
+        let (next, r) = splitmix(state);
+        state = next;
+        let j = (r % (i as u64 + 1)) as usize;
+        let tmp = perm[i];
+        perm[i] = perm[j];
+        perm[j] = tmp;
+        i -= 1;
+    }
+    perm
+}
+
+const fn make_lattice() -> [[f32; 4]; TABLE] {
+    let mut out = [[0.0f32; 4]; TABLE];
+    let mut state = 0x1A77_1CE5_u64;
+    let mut i = 0;
+    while i < TABLE {
+        let (next, r) = splitmix(state);
+        state = next;
+        let scale = 1.0 / (1u64 << 21) as f32;
+        out[i] = [
+            (r & 0x1F_FFFF) as f32 * scale,
+            ((r >> 21) & 0x1F_FFFF) as f32 * scale,
+            ((r >> 42) & 0x1F_FFFF) as f32 * scale,
+            0.0,
+        ];
+        i += 1;
+    }
+    out
+}
+
+/// The lattice colour at integer cell (ix, iy) (offsets already applied).
 #[inline]
-fn channels(h: u64) -> [f64; 3] {
-    const SCALE: f64 = 1.0 / (1u64 << 21) as f64;
-    const MASK: u64 = (1 << 21) - 1;
-    [
-        (h & MASK) as f64 * SCALE,
-        ((h >> 21) & MASK) as f64 * SCALE,
-        ((h >> 42) & MASK) as f64 * SCALE,
-    ]
+fn lattice(ix: i64, iy: i64) -> [f32; 4] {
+    let a = i64::from(PERM[(ix & TABLE_MASK) as usize]);
+    // the mask is a no-op on permutation values; it lets the compiler drop the bounds check
+    LATTICE.0[usize::from(PERM[((a ^ iy) & TABLE_MASK) as usize]) & (TABLE - 1)]
 }
 
 /// Floor to an integer without a libm call (the argument is a surface coordinate in cells,
@@ -82,29 +137,52 @@ fn floor_i64(x: f64) -> (i64, f64) {
 }
 
 #[inline]
-fn smooth(t: f64) -> f64 {
+fn smooth(t: f32) -> f32 {
     t * t * (3.0 - 2.0 * t)
 }
 
-/// One octave of colour value noise at `(x, y)` in cell units: each channel in [0, 1),
-/// bilinear between lattice values with smoothstep weights.
+/// Per-surface lattice offsets of octave `o` (`o < 7`), from two hashes of the seed.
 #[inline]
-pub fn value_noise_rgb(seed: u64, x: f64, y: f64) -> [f64; 3] {
+fn octave_offsets(h1: u64, h2: u64, o: usize) -> (i64, i64) {
+    let shift = 9 * o as u32;
+    (
+        ((h1 >> shift) as i64) & TABLE_MASK,
+        ((h2 >> shift) as i64) & TABLE_MASK,
+    )
+}
+
+/// One octave of colour value noise at `(x, y)` in cell units, for a surface whose lattice
+/// is shifted by `offset`: each channel in [0, 1), bilinear between lattice colours with
+/// smoothstep weights.
+#[inline]
+fn value_noise_offset(offset: (i64, i64), x: f64, y: f64) -> [f32; 4] {
     let (ix, fx) = floor_i64(x);
     let (iy, fy) = floor_i64(y);
-    let sx = smooth(fx);
-    let sy = smooth(fy);
-    let c00 = channels(lattice_hash(seed, ix, iy));
-    let c10 = channels(lattice_hash(seed, ix.wrapping_add(1), iy));
-    let c01 = channels(lattice_hash(seed, ix, iy.wrapping_add(1)));
-    let c11 = channels(lattice_hash(seed, ix.wrapping_add(1), iy.wrapping_add(1)));
-    let mut out = [0.0; 3];
-    for c in 0..3 {
+    let ix = ix.wrapping_add(offset.0);
+    let iy = iy.wrapping_add(offset.1);
+    let sx = smooth(fx as f32);
+    let sy = smooth(fy as f32);
+    let c00 = lattice(ix, iy);
+    let c10 = lattice(ix.wrapping_add(1), iy);
+    let c01 = lattice(ix, iy.wrapping_add(1));
+    let c11 = lattice(ix.wrapping_add(1), iy.wrapping_add(1));
+    let mut out = [0.0; 4];
+    for c in 0..4 {
         let a = c00[c] + sx * (c10[c] - c00[c]);
         let b = c01[c] + sx * (c11[c] - c01[c]);
         out[c] = a + sy * (b - a);
     }
     out
+}
+
+/// One octave of colour value noise at `(x, y)` in cell units, for `seed`: each channel in
+/// [0, 1), continuous in x and y.
+#[inline]
+pub fn value_noise_rgb(seed: u64, x: f64, y: f64) -> [f64; 3] {
+    let h1 = hash_u64(seed);
+    let h2 = hash_u64(seed ^ 0x6A09_E667_F3BC_C908);
+    let n = value_noise_offset(octave_offsets(h1, h2, 0), x, y);
+    [f64::from(n[0]), f64::from(n[1]), f64::from(n[2])]
 }
 
 /// How much of an octave with cells of `cell_m` survives at a pixel footprint of
@@ -119,18 +197,19 @@ pub fn lod_weight(cell_m: f64, footprint_m: f64) -> f64 {
         .clamp(0.0, 1.0)
 }
 
-/// The base colour of a surface, linear RGB in [0.45, 1]: a pale, seed-dependent tint.
+/// The base colour of a surface, linear RGB in [0.6, 1]: a pale, seed-dependent tint.
 #[inline]
 pub fn surface_tint(seed: u64) -> [f64; 3] {
-    let c = channels(hash_u64(seed ^ 0x7143_11E5_0F00_D5ED));
-    [0.45 + 0.55 * c[0], 0.45 + 0.55 * c[1], 0.45 + 0.55 * c[2]]
+    let h = hash_u64(seed ^ 0x7143_11E5_0F00_D5ED);
+    let c = |shift: u32| ((h >> shift) & 0xFFFF) as f64 / 65536.0;
+    [0.6 + 0.4 * c(0), 0.6 + 0.4 * c(16), 0.6 + 0.4 * c(32)]
 }
 
 /// The albedo of surface `seed` at surface-local `(u_m, v_m)`, each channel in [0, 1].
 /// `footprint_m` is the size of one pixel on the surface (0 for no filtering).
 #[inline]
 pub fn surface_albedo(seed: u64, u_m: f64, v_m: f64, footprint_m: f64) -> [f64; 3] {
-    const NORM: f64 = {
+    const NORM: f32 = {
         let mut s = 0.0;
         let mut i = 0;
         while i < OCTAVE_WEIGHTS.len() {
@@ -141,18 +220,33 @@ pub fn surface_albedo(seed: u64, u_m: f64, v_m: f64, footprint_m: f64) -> [f64; 
     };
     // sqrt is not const; the compiler folds it
     let inv_norm = 1.0 / NORM.sqrt();
-    let mut acc = [0.0f64; 3];
+    let h1 = hash_u64(seed);
+    let h2 = hash_u64(seed ^ 0x6A09_E667_F3BC_C908);
+    // a zero, negative or NaN footprint means no filtering
+    let inv_fp = if footprint_m > 0.0 {
+        1.0 / footprint_m
+    } else {
+        f64::INFINITY
+    };
+    let mut acc = [0.0f32; 4];
     for o in 0..OCTAVE_CELLS_M.len() {
-        let cell = OCTAVE_CELLS_M[o];
-        let lod = lod_weight(cell, footprint_m);
+        let cells_per_px = OCTAVE_CELLS_M[o] * inv_fp;
+        let lod = ((cells_per_px - LOD_ZERO_CELLS_PER_PX)
+            * (1.0 / (LOD_FULL_CELLS_PER_PX - LOD_ZERO_CELLS_PER_PX)))
+            .clamp(0.0, 1.0);
         if lod <= 0.0 {
             // finer octaves are smaller still: all absent
             break;
         }
-        let inv_cell = 1.0 / cell;
-        let n = value_noise_rgb(seed ^ OCTAVE_SALTS[o], u_m * inv_cell, v_m * inv_cell);
-        let w = OCTAVE_WEIGHTS[o] * lod;
-        for c in 0..3 {
+        let inv_cell = INV_CELLS_M[o];
+        let [sx, sy] = OCTAVE_SHIFTS[o];
+        let n = value_noise_offset(
+            octave_offsets(h1, h2, o),
+            u_m * inv_cell + sx,
+            v_m * inv_cell + sy,
+        );
+        let w = OCTAVE_WEIGHTS[o] * lod as f32;
+        for c in 0..4 {
             acc[c] += w * (n[c] - 0.5);
         }
     }
@@ -161,8 +255,8 @@ pub fn surface_albedo(seed: u64, u_m: f64, v_m: f64, footprint_m: f64) -> [f64; 
     let mut out = [0.0; 3];
     for c in 0..3 {
         let mixed = LUMA_SHARE * luma + (1.0 - LUMA_SHARE) * acc[c];
-        let v = 0.5 + CONTRAST * inv_norm * mixed;
-        out[c] = (tint[c] * v).clamp(0.0, 1.0);
+        let v = MEAN + CONTRAST * inv_norm * mixed;
+        out[c] = (tint[c] * f64::from(v)).clamp(0.0, 1.0);
     }
     out
 }
@@ -219,7 +313,10 @@ mod tests {
             sum_diff += (a[0] - b[0]).abs() + (a[1] - b[1]).abs() + (a[2] - b[2]).abs();
         }
         let mean_diff_levels = sum_diff / n as f64 * 255.0 / 3.0;
-        assert!(mean_diff_levels > 4.0, "mean step {mean_diff_levels} levels");
+        assert!(
+            mean_diff_levels > 4.0,
+            "mean step {mean_diff_levels} levels"
+        );
     }
 
     #[test]
