@@ -127,8 +127,14 @@ fn in_range_u32(field: &'static str, value: u32, min: u32, max: u32) -> Result<(
 /// Checks at compile time that a message has the size and alignment the wire layout expects.
 macro_rules! assert_layout {
     ($t:ty, size = $size:expr, align = $align:expr) => {
-        const _: () = assert!(core::mem::size_of::<$t>() == $size, "size changed: bump PROTOCOL_VERSION");
-        const _: () = assert!(core::mem::align_of::<$t>() == $align, "alignment changed: bump PROTOCOL_VERSION");
+        const _: () = assert!(
+            core::mem::size_of::<$t>() == $size,
+            "size changed: bump PROTOCOL_VERSION"
+        );
+        const _: () = assert!(
+            core::mem::align_of::<$t>() == $align,
+            "alignment changed: bump PROTOCOL_VERSION"
+        );
     };
 }
 
@@ -485,7 +491,11 @@ pub struct DistanceMap {
     /// the freespaces, nearest first
     pub freespaces: [Freespace; MAX_FREESPACES],
 }
-assert_layout!(DistanceMap, size = 32 + 8 + POLAR_BINS * 4 + 16 + GRID_ROWS * GRID_COLS + MAX_FREESPACES * 32, align = 8);
+assert_layout!(
+    DistanceMap,
+    size = 32 + 8 + POLAR_BINS * 4 + 16 + GRID_ROWS * GRID_COLS + MAX_FREESPACES * 32,
+    align = 8
+);
 
 impl Default for DistanceMap {
     fn default() -> Self {
@@ -521,7 +531,12 @@ impl DistanceMap {
         in_range("grid_cell_m", self.grid_cell_m, 0.01, 1.0)?;
         finite("grid_origin_x_m", self.grid_origin_x_m)?;
         finite("grid_origin_y_m", self.grid_origin_y_m)?;
-        in_range_u32("freespace_count", self.freespace_count, 0, MAX_FREESPACES as u32)?;
+        in_range_u32(
+            "freespace_count",
+            self.freespace_count,
+            0,
+            MAX_FREESPACES as u32,
+        )?;
         if let Some(&bad) = self.grid.iter().find(|&&c| c > cell::DROP_OFF) {
             return Err(MessageError::UnknownCode {
                 field: "grid",
@@ -840,7 +855,12 @@ impl ChairState {
     /// Validates every field.
     pub fn validate(&self) -> Result<(), MessageError> {
         self.header.validate()?;
-        in_range("applied_speed_mps", self.applied_speed_mps, -MAX_SPEED_MPS, MAX_SPEED_MPS)?;
+        in_range(
+            "applied_speed_mps",
+            self.applied_speed_mps,
+            -MAX_SPEED_MPS,
+            MAX_SPEED_MPS,
+        )?;
         in_range(
             "applied_yaw_rate_radps",
             self.applied_yaw_rate_radps,
@@ -859,7 +879,11 @@ impl ChairState {
                 value: self.stop_reason,
             });
         }
-        for (field, v) in [("x_m", self.x_m), ("y_m", self.y_m), ("yaw_rad", self.yaw_rad)] {
+        for (field, v) in [
+            ("x_m", self.x_m),
+            ("y_m", self.y_m),
+            ("yaw_rad", self.yaw_rad),
+        ] {
             if !v.is_finite() {
                 return Err(MessageError::NotFinite {
                     field,
@@ -1085,7 +1109,11 @@ pub struct ControlRequest {
     /// new binary for swap
     pub bin_path: [u8; PATH_CAPACITY],
 }
-assert_layout!(ControlRequest, size = 8 + NAME_CAPACITY + PATH_CAPACITY, align = 4);
+assert_layout!(
+    ControlRequest,
+    size = 8 + NAME_CAPACITY + PATH_CAPACITY,
+    align = 4
+);
 
 /// The launcher's answer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
@@ -1146,7 +1174,10 @@ mod tests {
         );
         let h = Header::new(0, 1_000, 2_000);
         assert!(matches!(h.validate(), Err(MessageError::Stamps { .. })));
-        assert!(matches!(Header::new(0, 0, 0).validate(), Err(MessageError::Stamps { .. })));
+        assert!(matches!(
+            Header::new(0, 0, 0).validate(),
+            Err(MessageError::Stamps { .. })
+        ));
     }
 
     #[test]
@@ -1200,7 +1231,10 @@ mod tests {
         bad.width_px = 0;
         assert!(matches!(
             bad.validate(0),
-            Err(MessageError::OutOfRange { field: "width_px", .. })
+            Err(MessageError::OutOfRange {
+                field: "width_px",
+                ..
+            })
         ));
     }
 
@@ -1218,13 +1252,22 @@ mod tests {
         assert!(ok.validate().is_ok());
         let mut bad = ok;
         bad.speed_mps = f32::NAN;
-        assert!(matches!(bad.validate(), Err(MessageError::NotFinite { .. })));
+        assert!(matches!(
+            bad.validate(),
+            Err(MessageError::NotFinite { .. })
+        ));
         let mut bad = ok;
         bad.speed_mps = 5.0;
-        assert!(matches!(bad.validate(), Err(MessageError::OutOfRange { .. })));
+        assert!(matches!(
+            bad.validate(),
+            Err(MessageError::OutOfRange { .. })
+        ));
         let mut bad = ok;
         bad.mode = 9;
-        assert!(matches!(bad.validate(), Err(MessageError::UnknownCode { field: "mode", .. })));
+        assert!(matches!(
+            bad.validate(),
+            Err(MessageError::UnknownCode { field: "mode", .. })
+        ));
     }
 
     #[test]
@@ -1288,6 +1331,9 @@ mod tests {
         let r = ControlResponse::new(true, "hello");
         assert_eq!(r.text(), "hello");
         let long = "x".repeat(RESPONSE_CAPACITY + 10);
-        assert_eq!(ControlResponse::new(false, &long).text().len(), RESPONSE_CAPACITY);
+        assert_eq!(
+            ControlResponse::new(false, &long).text().len(),
+            RESPONSE_CAPACITY
+        );
     }
 }

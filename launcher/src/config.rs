@@ -45,8 +45,20 @@ impl Validate for LauncherSection {
         let mut p = Vec::new();
         check_range(&mut p, "tick_ms", self.tick_ms, 1, 20);
         check_range(&mut p, "health_period_ms", self.health_period_ms, 10, 200);
-        check_range(&mut p, "node_scan_period_ms", self.node_scan_period_ms, 10, 1000);
-        check_range(&mut p, "shutdown_timeout_ms", self.shutdown_timeout_ms, 100, 60_000);
+        check_range(
+            &mut p,
+            "node_scan_period_ms",
+            self.node_scan_period_ms,
+            10,
+            1000,
+        );
+        check_range(
+            &mut p,
+            "shutdown_timeout_ms",
+            self.shutdown_timeout_ms,
+            100,
+            60_000,
+        );
         p
     }
 }
@@ -113,7 +125,9 @@ fn collect<T>(problems: &mut Vec<String>, r: Result<T, ConfigError>) -> Option<T
     match r {
         Ok(v) => Some(v),
         Err(ConfigError::Invalid {
-            problems: list, section, ..
+            problems: list,
+            section,
+            ..
         }) => {
             problems.extend(list.into_iter().map(|p| format!("[{section}] {p}")));
             None
@@ -170,7 +184,11 @@ impl RunConfig {
                     ipc_types::NAME_CAPACITY - 1
                 ));
             }
-            if !s.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+            if !s
+                .name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
                 problems.push(format!(
                     "service[{i}].name = {:?} may only hold letters, digits, '-' and '_'",
                     s.name
@@ -202,7 +220,10 @@ impl RunConfig {
             None
         };
         let actuation = if table.contains_key("actuation") {
-            collect(&mut problems, section_from_table(&table, &path, "actuation"))
+            collect(
+                &mut problems,
+                section_from_table(&table, &path, "actuation"),
+            )
         } else {
             None
         };
@@ -233,7 +254,8 @@ impl RunConfig {
                 self.path.parent().unwrap_or(Path::new(".")).join(p)
             }
         } else {
-            let exe = std::env::current_exe().map_err(|e| format!("cannot find own binary: {e}"))?;
+            let exe =
+                std::env::current_exe().map_err(|e| format!("cannot find own binary: {e}"))?;
             exe.parent().unwrap_or(Path::new(".")).join(bin)
         };
         if candidate.is_file() {

@@ -89,7 +89,12 @@ pub fn build_request(
         });
     }
     let bin_text = bin
-        .map(|b| std::path::absolute(b).unwrap_or_else(|_| b.to_owned()).display().to_string())
+        .map(|b| {
+            std::path::absolute(b)
+                .unwrap_or_else(|_| b.to_owned())
+                .display()
+                .to_string()
+        })
         .unwrap_or_default();
     if bin_text.len() >= PATH_CAPACITY {
         return Err(ControlError::TooLong {
@@ -107,10 +112,18 @@ pub fn build_request(
 }
 
 /// Sends `req` to the launcher of `prefix` and waits for its answer.
-pub fn send(prefix: &str, req: ControlRequest, timeout: Duration) -> Result<ControlResponse, ControlError> {
+pub fn send(
+    prefix: &str,
+    req: ControlRequest,
+    timeout: Duration,
+) -> Result<ControlResponse, ControlError> {
     let cfg = iox2_config(prefix).map_err(|e| ControlError::Ipc(e.to_string()))?;
     let node = NodeBuilder::new()
-        .name(&"freespace-ctl".try_into().map_err(|e| ControlError::Ipc(format!("{e:?}")))?)
+        .name(
+            &"freespace-ctl"
+                .try_into()
+                .map_err(|e| ControlError::Ipc(format!("{e:?}")))?,
+        )
         .config(&cfg)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()

@@ -55,7 +55,11 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("e.jsonl");
         let mut log = EventLog::open(Some(&path)).expect("open");
-        log.emit(5, "service_started", json!({"service": "capture", "pid": 7}));
+        log.emit(
+            5,
+            "service_started",
+            json!({"service": "capture", "pid": 7}),
+        );
         log.emit(9, "swap_done", json!({}));
         let text = std::fs::read_to_string(&path).expect("read");
         let lines: Vec<Value> = text

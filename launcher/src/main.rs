@@ -156,8 +156,14 @@ fn format_status(v: &serde_json::Value) -> String {
             s["state"].as_str().unwrap_or("?"),
             s["pid"].as_u64().map_or("-".into(), |p| p.to_string()),
             s["restarts"].as_u64().unwrap_or(0),
-            s["heartbeat_age_ms"].as_u64().map_or("-".into(), |a| format!("{a} ms")),
-            if s["required"].as_bool().unwrap_or(false) { "yes" } else { "no" },
+            s["heartbeat_age_ms"]
+                .as_u64()
+                .map_or("-".into(), |a| format!("{a} ms")),
+            if s["required"].as_bool().unwrap_or(false) {
+                "yes"
+            } else {
+                "no"
+            },
         ));
     }
     out.trim_end().to_owned()
@@ -236,7 +242,8 @@ fn main() {
             eprintln!("error: {e:#}");
             let is_config = |c: &(dyn std::error::Error + 'static)| {
                 c.downcast_ref::<ConfigError>().is_some()
-                    || c.downcast_ref::<capture::scenario::ScenarioError>().is_some()
+                    || c.downcast_ref::<capture::scenario::ScenarioError>()
+                        .is_some()
             };
             if e.chain().any(is_config) {
                 EXIT_CONFIG

@@ -25,12 +25,12 @@ use nix::unistd::Pid;
 use serde_json::{json, Value};
 use service_runtime::{apply_qos, iox2_config, monotonic_ns};
 
-use service_runtime::cleanup::{fresh_prefix, remove_run_files, unexpected_leftovers};
 use crate::config::RunConfig;
 use crate::events::EventLog;
 use crate::supervisor::{
     Action, ExitStatusInfo, Input, ServiceSpec, Sig, Supervisor, SupervisorEvent,
 };
+use service_runtime::cleanup::{fresh_prefix, remove_run_files, unexpected_leftovers};
 
 /// Environment variable with the run's start (CLOCK_MONOTONIC ns), for scenario time.
 pub const ENV_RUN_START_NS: &str = "FREESPACE_RUN_START_NS";
@@ -95,11 +95,14 @@ fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<Sce
     }
     let base = cfg.path.parent().unwrap_or(Path::new("."));
     let dir = base.join(&capture.sim.scenarios_dir);
-    let name = opts.scenario.clone().unwrap_or_else(|| capture.sim.scenario.clone());
+    let name = opts
+        .scenario
+        .clone()
+        .unwrap_or_else(|| capture.sim.scenario.clone());
     let path = capture::scenario::resolve_scenario(&name, &dir);
     let path = std::path::absolute(&path).unwrap_or(path);
-    let scenario = capture::scenario::load_scenario(&path)
-        .with_context(|| format!("scenario {name:?}"))?;
+    let scenario =
+        capture::scenario::load_scenario(&path).with_context(|| format!("scenario {name:?}"))?;
     let p = scenario.start;
     Ok(Some(ScenarioEnv {
         path,
@@ -122,7 +125,8 @@ fn send_signal(pid: u32, signal: Signal) -> Result<(), nix::Error> {
 
 /// Turns a supervisor event into a log line with the service's name instead of its index.
 fn event_json(ev: &SupervisorEvent, names: &[String]) -> (String, Value) {
-    let mut v = serde_json::to_value(ev).unwrap_or_else(|e| json!({"event": "unserializable", "error": e.to_string()}));
+    let mut v = serde_json::to_value(ev)
+        .unwrap_or_else(|e| json!({"event": "unserializable", "error": e.to_string()}));
     let kind = v
         .get("event")
         .and_then(Value::as_str)
@@ -244,7 +248,11 @@ impl Executor {
                     };
                     queue.extend(self.supervisor.handle(input, monotonic_ns()));
                 }
-                Action::Signal { pid, signal, service } => {
+                Action::Signal {
+                    pid,
+                    signal,
+                    service,
+                } => {
                     if let Err(e) = send_signal(pid, sig_of(signal)) {
                         tracing::debug!(service = %self.names[service], pid, ?signal, error = %e, "signal not delivered");
                     }
@@ -312,7 +320,13 @@ impl Executor {
             shutting_down: u32::from(self.supervisor.is_shutting_down()),
             ..Default::default()
         };
-        for (i, e) in self.supervisor.health(now_ns).iter().take(MAX_SERVICES).enumerate() {
+        for (i, e) in self
+            .supervisor
+            .health(now_ns)
+            .iter()
+            .take(MAX_SERVICES)
+            .enumerate()
+        {
             h.services[i] = e.to_wire();
             h.service_count = i as u32 + 1;
         }
@@ -338,7 +352,12 @@ impl Executor {
         json!({"prefix": self.prefix, "uptime_s": now_ns.saturating_sub(self.run_start_ns) as f64 * 1e-9, "services": services})
     }
 
-    fn handle_control(&mut self, req: &ControlRequest, now_ns: u64, stop: &mut bool) -> ControlResponse {
+    fn handle_control(
+        &mut self,
+        req: &ControlRequest,
+        now_ns: u64,
+        stop: &mut bool,
+    ) -> ControlResponse {
         let Some(kind) = ControlKind::from_code(req.kind) else {
             return ControlResponse::new(false, &format!("unknown request kind {}", req.kind));
         };
@@ -362,15 +381,21 @@ impl Executor {
                 ControlResponse::new(true, "stopping the run")
             }
             ControlKind::Restart => {
-                let Some(service) = service else { return need_service() };
-                let actions = self.supervisor.handle(Input::RestartRequest { service }, now_ns);
+                let Some(service) = service else {
+                    return need_service();
+                };
+                let actions = self
+                    .supervisor
+                    .handle(Input::RestartRequest { service }, now_ns);
                 if self.execute(actions, now_ns) {
                     self.publish_now = true;
                 }
                 ControlResponse::new(true, &format!("restarting {service_name}"))
             }
             ControlKind::Swap => {
-                let Some(service) = service else { return need_service() };
+                let Some(service) = service else {
+                    return need_service();
+                };
                 let bin = decode_name("bin_path", &req.bin_path).unwrap_or("");
                 let path = PathBuf::from(bin);
                 if !path.is_file() {
@@ -385,9 +410,14 @@ impl Executor {
                 ControlResponse::new(true, &format!("swapping {service_name} to {bin}"))
             }
             ControlKind::Fault => {
-                let Some(service) = service else { return need_service() };
+                let Some(service) = service else {
+                    return need_service();
+                };
                 let Some(fault) = FaultKind::from_code(req.fault) else {
-                    return ControlResponse::new(false, &format!("unknown fault kind {}", req.fault));
+                    return ControlResponse::new(
+                        false,
+                        &format!("unknown fault kind {}", req.fault),
+                    );
                 };
                 let pid = self
                     .supervisor
@@ -395,7 +425,10 @@ impl Executor {
                     .get(service)
                     .and_then(|e| e.pid);
                 let Some(pid) = pid else {
-                    return ControlResponse::new(false, &format!("{service_name} has no running process"));
+                    return ControlResponse::new(
+                        false,
+                        &format!("{service_name} has no running process"),
+                    );
                 };
                 let (signal, name) = match fault {
                     FaultKind::Crash => (Signal::SIGKILL, "crash"),
@@ -412,9 +445,14 @@ impl Executor {
                             json!({"service": service_name, "kind": name, "pid": pid}),
                         );
                         tracing::warn!(service = service_name, pid, kind = name, "fault injected");
-                        ControlResponse::new(true, &format!("{name} injected into {service_name} (pid {pid})"))
+                        ControlResponse::new(
+                            true,
+                            &format!("{name} injected into {service_name} (pid {pid})"),
+                        )
                     }
-                    Err(e) => ControlResponse::new(false, &format!("signal to pid {pid} failed: {e}")),
+                    Err(e) => {
+                        ControlResponse::new(false, &format!("signal to pid {pid} failed: {e}"))
+                    }
                 }
             }
         }
@@ -530,7 +568,11 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         publish_now: false,
     };
     tracing::info!(prefix = %prefix, services = %ex.names.join(", "), "run starting");
-    ex.events.emit(run_start_ns, "run_started", json!({"prefix": prefix, "config": ex.cfg.path}));
+    ex.events.emit(
+        run_start_ns,
+        "run_started",
+        json!({"prefix": prefix, "config": ex.cfg.path}),
+    );
 
     let tick = Duration::from_millis(ex.cfg.launcher.tick_ms);
     let health_period_ns = ex.cfg.launcher.health_period_ms * NS_PER_MS;
@@ -588,8 +630,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
                 }
             }
         }
-        let stop_requested = stop_flag.load(Ordering::SeqCst)
-            || deadline_ns.is_some_and(|d| now >= d);
+        let stop_requested =
+            stop_flag.load(Ordering::SeqCst) || deadline_ns.is_some_and(|d| now >= d);
         while let Ok(Some(active)) = control.receive() {
             let mut stop = false;
             let resp = ex.handle_control(&active, now, &mut stop);
@@ -677,7 +719,11 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         .map(|e| e.name.clone())
         .collect();
     ex.cleanup_dead_nodes(None);
-    ex.events.emit(now, "run_stopped", json!({"failed_services": failed_services}));
+    ex.events.emit(
+        now,
+        "run_stopped",
+        json!({"failed_services": failed_services}),
+    );
     let _ = std::fs::remove_file(&current);
     drop(control);
     drop(control_svc);
@@ -711,7 +757,10 @@ fn status_text(ex: &Executor, chair: Option<&ChairState>, now_ns: u64) -> String
             let gate = GateState::from_code(c.gate_state).map_or("?", GateState::as_str);
             let reason = StopReason::from_code(c.stop_reason).map_or("?", StopReason::as_str);
             if c.gate_state == GateState::Driving as u32 {
-                format!("chair {gate} {:+.2} m/s {:+.2} rad/s", c.applied_speed_mps, c.applied_yaw_rate_radps)
+                format!(
+                    "chair {gate} {:+.2} m/s {:+.2} rad/s",
+                    c.applied_speed_mps, c.applied_yaw_rate_radps
+                )
             } else {
                 format!("chair {gate} ({reason}) {:+.2} m/s", c.applied_speed_mps)
             }
@@ -722,7 +771,18 @@ fn status_text(ex: &Executor, chair: Option<&ChairState>, now_ns: u64) -> String
         .supervisor
         .health(now_ns)
         .iter()
-        .map(|e| format!("{} {}{}", e.name, e.state.as_str(), if e.restarts > 0 { format!(" r{}", e.restarts) } else { String::new() }))
+        .map(|e| {
+            format!(
+                "{} {}{}",
+                e.name,
+                e.state.as_str(),
+                if e.restarts > 0 {
+                    format!(" r{}", e.restarts)
+                } else {
+                    String::new()
+                }
+            )
+        })
         .collect();
     format!("[{t:7.1} s] {chair} | {}", services.join(" | "))
 }

@@ -197,7 +197,12 @@ impl TestRun {
 
     /// Waits until an event after index `from` satisfies `pred`; returns its index.
     /// Panics (the test fails) after `timeout`, printing the events seen.
-    pub fn wait_event(&mut self, from: usize, timeout: Duration, pred: impl Fn(&Value) -> bool) -> usize {
+    pub fn wait_event(
+        &mut self,
+        from: usize,
+        timeout: Duration,
+        pred: impl Fn(&Value) -> bool,
+    ) -> usize {
         let start = Instant::now();
         loop {
             self.poll_events();
@@ -206,7 +211,10 @@ impl TestRun {
             }
             if start.elapsed() > timeout {
                 let tail: Vec<String> = self.events.iter().map(Value::to_string).collect();
-                panic!("event not seen within {timeout:?}; events:\n{}", tail.join("\n"));
+                panic!(
+                    "event not seen within {timeout:?}; events:\n{}",
+                    tail.join("\n")
+                );
             }
             if let Some(child) = self.child.as_mut() {
                 if let Ok(Some(status)) = child.try_wait() {
@@ -214,7 +222,10 @@ impl TestRun {
                     if let Some(i) = self.events.iter().skip(from).position(&pred) {
                         return from + i;
                     }
-                    panic!("the launcher exited ({status}) before the event; events:\n{:#?}", self.events);
+                    panic!(
+                        "the launcher exited ({status}) before the event; events:\n{:#?}",
+                        self.events
+                    );
                 }
             }
             std::thread::sleep(Duration::from_millis(10));

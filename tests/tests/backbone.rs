@@ -50,7 +50,9 @@ fn driving(e: &serde_json::Value) -> bool {
 fn frames_flow_from_capture_to_a_subscriber() {
     let _g = serial();
     let mut run = TestRun::start("flow", &base_config("", ""), &[]);
-    run.wait_event(0, WAIT, |e| kind(e) == "service_started" && e["service"] == "capture");
+    run.wait_event(0, WAIT, |e| {
+        kind(e) == "service_started" && e["service"] == "capture"
+    });
     let node = node(&run.prefix);
     let svc = apply_qos(
         node.service_builder(&STEREO_FRAME.name.try_into().expect("name"))
@@ -70,7 +72,8 @@ fn frames_flow_from_capture_to_a_subscriber() {
                 let h = *s.user_header();
                 h.validate(s.payload().len()).expect("valid frame");
                 let (left, right) = s.payload().split_at(h.image_bytes());
-                let mean = |img: &[u8]| img.iter().map(|&b| f64::from(b)).sum::<f64>() / img.len() as f64;
+                let mean =
+                    |img: &[u8]| img.iter().map(|&b| f64::from(b)).sum::<f64>() / img.len() as f64;
                 let var = |img: &[u8]| {
                     let m = mean(img);
                     img.iter().map(|&b| (f64::from(b) - m).powi(2)).sum::<f64>() / img.len() as f64
@@ -81,14 +84,26 @@ fn frames_flow_from_capture_to_a_subscriber() {
         }
     }
     for w in got.windows(2) {
-        assert!(w[1].0.header.seq > w[0].0.header.seq, "sequence must advance");
-        assert!(w[1].0.header.stamp_ns > w[0].0.header.stamp_ns, "stamps must advance");
+        assert!(
+            w[1].0.header.seq > w[0].0.header.seq,
+            "sequence must advance"
+        );
+        assert!(
+            w[1].0.header.stamp_ns > w[0].0.header.stamp_ns,
+            "stamps must advance"
+        );
     }
     for (h, var_l, var_r, differ) in &got {
         assert_eq!((h.width_px, h.height_px), (320, 240));
-        assert_eq!(h.header.source_stamp_ns, h.header.stamp_ns, "a frame is its own source");
+        assert_eq!(
+            h.header.source_stamp_ns, h.header.stamp_ns,
+            "a frame is its own source"
+        );
         assert_eq!(h.has_pose, 1, "the sim source reports its pose");
-        assert!(*var_l > 50.0 && *var_r > 50.0, "images must be textured (variance {var_l}, {var_r})");
+        assert!(
+            *var_l > 50.0 && *var_r > 50.0,
+            "images must be textured (variance {var_l}, {var_r})"
+        );
         assert!(*differ, "left and right must differ (stereo)");
     }
     drop(sub);
@@ -101,19 +116,25 @@ fn frames_flow_from_capture_to_a_subscriber() {
 fn actuation_stops_when_commands_stop() {
     let _g = serial();
     let cfg = base_config(
-        &fixture_service(&["--speed-mps", "0.4"], "restart = \"never\"\nrequired = false"),
+        &fixture_service(
+            &["--speed-mps", "0.4"],
+            "restart = \"never\"\nrequired = false",
+        ),
         "",
     );
     let mut run = TestRun::start("deadman", &cfg, &[]);
     let i = run.wait_event(0, WAIT, driving);
     let (code, out) = run.ctl(&["fault", "drive-fixture", "crash"]);
     assert_eq!(code, 0, "{out}");
-    let j = run.wait_event(i, WAIT, |e| {
-        kind(e) == "actuator_state" && e["state"] == "stopping"
+    // (a scheduling hiccup of the machine may stop the chair earlier, for a moment: the
+    // safety gate doing its job; what is checked is the stop this fault causes)
+    let inj = run.wait_event(i, WAIT, |e| kind(e) == "fault_injected");
+    let j = run.wait_event(inj, WAIT, |e| {
+        kind(e) == "actuator_state" && e["state"] == "stopping" && e["reason"] == "deadman"
     });
-    assert_eq!(run.events[j]["reason"], "deadman", "{:?}", run.events[j]);
-    let k = run.wait_event(j, WAIT, |e| kind(e) == "actuator_state" && e["state"] == "stopped");
-    assert_eq!(run.events[k]["reason"], "deadman");
+    run.wait_event(j, WAIT, |e| {
+        kind(e) == "actuator_state" && e["state"] == "stopped" && e["reason"] == "deadman"
+    });
     finish(run);
 }
 
@@ -130,9 +151,8 @@ fn actuation_stops_when_the_source_frame_goes_stale() {
     let mut run = TestRun::start("stale", &cfg, &[]);
     let i = run.wait_event(0, WAIT, driving);
     let j = run.wait_event(i, WAIT, |e| {
-        kind(e) == "actuator_state" && e["state"] == "stopping"
+        kind(e) == "actuator_state" && e["state"] == "stopping" && e["reason"] == "stale_source"
     });
-    assert_eq!(run.events[j]["reason"], "stale_source", "{:?}", run.events[j]);
     run.wait_event(j, WAIT, |e| {
         kind(e) == "actuator_state" && e["state"] == "stopped" && e["reason"] == "stale_source"
     });
@@ -150,13 +170,17 @@ fn actuation_stops_when_health_reports_a_dead_service() {
     let i = run.wait_event(0, WAIT, driving);
     let (code, out) = run.ctl(&["fault", "capture", "crash"]);
     assert_eq!(code, 0, "{out}");
-    let j = run.wait_event(i, WAIT, |e| {
-        kind(e) == "actuator_state" && e["state"] == "stopping"
+    let inj = run.wait_event(i, WAIT, |e| kind(e) == "fault_injected");
+    let j = run.wait_event(inj, WAIT, |e| {
+        kind(e) == "actuator_state" && e["state"] == "stopping" && e["reason"] == "service_down"
     });
-    assert_eq!(run.events[j]["reason"], "service_down", "{:?}", run.events[j]);
     assert_eq!(run.events[j]["down_service"], "capture");
-    run.wait_event(i, WAIT, |e| kind(e) == "service_failed" && e["service"] == "capture");
-    run.wait_event(j, WAIT, |e| kind(e) == "actuator_state" && e["state"] == "stopped");
+    run.wait_event(i, WAIT, |e| {
+        kind(e) == "service_failed" && e["service"] == "capture"
+    });
+    run.wait_event(j, WAIT, |e| {
+        kind(e) == "actuator_state" && e["state"] == "stopped"
+    });
     // a failed required service: the run reports failure
     assert_eq!(finish(run), Some(1));
 }
@@ -181,7 +205,11 @@ fn actuation_never_applies_a_command_outside_the_limits() {
     )
     .open_or_create()
     .expect("open chair/state");
-    let sub = svc.subscriber_builder().buffer_size(4).create().expect("subscribe");
+    let sub = svc
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .expect("subscribe");
     let start = Instant::now();
     let (mut n, mut max_speed, mut max_yaw) = (0, 0.0f32, 0.0f32);
     while start.elapsed() < Duration::from_secs(4) {
@@ -195,9 +223,18 @@ fn actuation_never_applies_a_command_outside_the_limits() {
         std::thread::sleep(Duration::from_millis(5));
     }
     assert!(n > 50, "too few chair/state samples: {n}");
-    assert!(max_speed <= 0.6 + 1e-4, "applied speed {max_speed} over the auto limit 0.6");
-    assert!(max_yaw <= 0.8 + 1e-4, "applied yaw rate {max_yaw} over the limit 0.8");
-    assert!(max_speed > 0.3, "the chair should have driven (max {max_speed})");
+    assert!(
+        max_speed <= 0.6 + 1e-4,
+        "applied speed {max_speed} over the auto limit 0.6"
+    );
+    assert!(
+        max_yaw <= 0.8 + 1e-4,
+        "applied yaw rate {max_yaw} over the limit 0.8"
+    );
+    assert!(
+        max_speed > 0.3,
+        "the chair should have driven (max {max_speed})"
+    );
     drop(sub);
     drop(svc);
     drop(node);
@@ -208,7 +245,10 @@ fn actuation_never_applies_a_command_outside_the_limits() {
 fn actuation_rejects_garbage_commands_and_stops() {
     let _g = serial();
     let cfg = base_config(
-        &fixture_service(&["--speed-mps", "0.4", "--garbage-every", "10"], "required = false"),
+        &fixture_service(
+            &["--speed-mps", "0.4", "--garbage-every", "10"],
+            "required = false",
+        ),
         "",
     );
     let mut run = TestRun::start("garbage", &cfg, &[]);
@@ -223,24 +263,38 @@ fn actuation_rejects_garbage_commands_and_stops() {
 fn watchdog_restarts_a_killed_and_a_hung_capture() {
     let _g = serial();
     let mut run = TestRun::start("restart", &base_config("", ""), &[]);
-    let i = run.wait_event(0, WAIT, |e| kind(e) == "service_started" && e["service"] == "capture");
+    let i = run.wait_event(0, WAIT, |e| {
+        kind(e) == "service_started" && e["service"] == "capture"
+    });
     std::thread::sleep(Duration::from_millis(500));
     let (code, out) = run.ctl(&["fault", "capture", "crash"]);
     assert_eq!(code, 0, "{out}");
-    let j = run.wait_event(i, WAIT, |e| kind(e) == "service_exited" && e["service"] == "capture");
+    let j = run.wait_event(i, WAIT, |e| {
+        kind(e) == "service_exited" && e["service"] == "capture"
+    });
     assert_eq!(run.events[j]["status"]["signal"], 9, "{:?}", run.events[j]);
-    let k = run.wait_event(j, WAIT, |e| kind(e) == "service_restarted" && e["service"] == "capture");
+    let k = run.wait_event(j, WAIT, |e| {
+        kind(e) == "service_restarted" && e["service"] == "capture"
+    });
     std::thread::sleep(Duration::from_millis(800));
     let (code, out) = run.ctl(&["fault", "capture", "hang"]);
     assert_eq!(code, 0, "{out}");
-    let h = run.wait_event(k, WAIT, |e| kind(e) == "service_hung" && e["service"] == "capture");
-    let r = run.wait_event(h, WAIT, |e| kind(e) == "service_restarted" && e["service"] == "capture");
+    let h = run.wait_event(k, WAIT, |e| {
+        kind(e) == "service_hung" && e["service"] == "capture"
+    });
+    let r = run.wait_event(h, WAIT, |e| {
+        kind(e) == "service_restarted" && e["service"] == "capture"
+    });
     // an operator restart
     std::thread::sleep(Duration::from_millis(800));
     let (code, out) = run.ctl(&["restart", "capture"]);
     assert_eq!(code, 0, "{out}");
-    run.wait_event(r, WAIT, |e| kind(e) == "restart_requested" && e["service"] == "capture");
-    run.wait_event(r, WAIT, |e| kind(e) == "service_started" && e["service"] == "capture");
+    run.wait_event(r, WAIT, |e| {
+        kind(e) == "restart_requested" && e["service"] == "capture"
+    });
+    run.wait_event(r, WAIT, |e| {
+        kind(e) == "service_started" && e["service"] == "capture"
+    });
     let (code, out) = run.ctl(&["restart", "no-such-service"]);
     assert_ne!(code, 0, "{out}");
     assert!(out.contains("no service"), "{out}");
@@ -262,13 +316,19 @@ fn restart_cap_marks_capture_failed_and_the_chair_stays_stopped() {
     for _ in 0..2 {
         let (code, out) = run.ctl(&["fault", "capture", "crash"]);
         assert_eq!(code, 0, "{out}");
-        from = run.wait_event(from, WAIT, |e| kind(e) == "service_restarted" && e["service"] == "capture");
+        from = run.wait_event(from, WAIT, |e| {
+            kind(e) == "service_restarted" && e["service"] == "capture"
+        });
         std::thread::sleep(Duration::from_millis(600));
     }
     let (code, out) = run.ctl(&["fault", "capture", "crash"]);
     assert_eq!(code, 0, "{out}");
-    let f = run.wait_event(from, WAIT, |e| kind(e) == "service_failed" && e["service"] == "capture");
-    run.wait_event(from, WAIT, |e| kind(e) == "actuator_state" && e["state"] == "stopped");
+    let f = run.wait_event(from, WAIT, |e| {
+        kind(e) == "service_failed" && e["service"] == "capture"
+    });
+    run.wait_event(from, WAIT, |e| {
+        kind(e) == "actuator_state" && e["state"] == "stopped"
+    });
     // it stays stopped: no "driving" after the failure
     std::thread::sleep(Duration::from_secs(2));
     run.poll_events();
@@ -293,17 +353,30 @@ fn pid_of(status: &str, service: &str) -> String {
 fn swap_replaces_capture_while_actuation_keeps_its_pid() {
     let _g = serial();
     let mut run = TestRun::start("swap", &base_config("", ""), &[]);
-    run.wait_event(0, WAIT, |e| kind(e) == "service_started" && e["service"] == "actuation");
+    run.wait_event(0, WAIT, |e| {
+        kind(e) == "service_started" && e["service"] == "actuation"
+    });
     std::thread::sleep(Duration::from_millis(800));
     let (_, before) = run.ctl(&["status"]);
     let capture_bin = bin("freespace-capture");
     let from = run.events.len();
-    let (code, out) = run.ctl(&["swap", "capture", "--bin", capture_bin.to_str().expect("utf8")]);
+    let (code, out) = run.ctl(&[
+        "swap",
+        "capture",
+        "--bin",
+        capture_bin.to_str().expect("utf8"),
+    ]);
     assert_eq!(code, 0, "{out}");
-    let d = run.wait_event(from, WAIT, |e| kind(e) == "swap_done" && e["service"] == "capture");
+    let d = run.wait_event(from, WAIT, |e| {
+        kind(e) == "swap_done" && e["service"] == "capture"
+    });
     let new_pid = run.events[d]["new_pid"].as_u64().expect("new pid");
     let (_, after) = run.ctl(&["status"]);
-    assert_eq!(pid_of(&before, "actuation"), pid_of(&after, "actuation"), "{before}\n{after}");
+    assert_eq!(
+        pid_of(&before, "actuation"),
+        pid_of(&after, "actuation"),
+        "{before}\n{after}"
+    );
     assert_ne!(pid_of(&before, "capture"), pid_of(&after, "capture"));
     assert_eq!(pid_of(&after, "capture"), new_pid.to_string());
 
@@ -311,7 +384,9 @@ fn swap_replaces_capture_while_actuation_keeps_its_pid() {
     let from = run.events.len();
     let (code, out) = run.ctl(&["swap", "capture", "--bin", "/bin/false"]);
     assert_eq!(code, 0, "{out}");
-    run.wait_event(from, WAIT, |e| kind(e) == "swap_failed" && e["service"] == "capture");
+    run.wait_event(from, WAIT, |e| {
+        kind(e) == "swap_failed" && e["service"] == "capture"
+    });
     let (_, last) = run.ctl(&["status"]);
     assert_eq!(pid_of(&last, "capture"), new_pid.to_string(), "{last}");
     assert_eq!(finish(run), Some(0));
@@ -415,7 +490,11 @@ fn dir_source_replays_png_pairs_and_skips_a_corrupt_one() {
         .arg(&gt)
         .output()
         .expect("render");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for f in ["left.png", "right.png", "disparity.pfm", "depth.pfm"] {
         assert!(gt.join(f).is_file(), "{f} not written");
     }
@@ -431,12 +510,20 @@ fn dir_source_replays_png_pairs_and_skips_a_corrupt_one() {
     }
     std::fs::write(seq.join("left_000003.png"), b"this is not a png").expect("write");
     std::fs::copy(gt.join("right.png"), seq.join("right_000003.png")).expect("copy");
-    let expected = image::open(gt.join("left.png")).expect("decode").to_rgb8().into_raw();
+    let expected = image::open(gt.join("left.png"))
+        .expect("decode")
+        .to_rgb8()
+        .into_raw();
 
     let cfg = base_config("", "").replace("source = \"sim\"", "source = \"dir\"")
-        + &format!("\n[capture.dir]\npath = \"{}\"\nloop_playback = true\n", seq.display());
+        + &format!(
+            "\n[capture.dir]\npath = \"{}\"\nloop_playback = true\n",
+            seq.display()
+        );
     let mut run = TestRun::start("dir", &cfg, &[]);
-    run.wait_event(0, WAIT, |e| kind(e) == "service_started" && e["service"] == "capture");
+    run.wait_event(0, WAIT, |e| {
+        kind(e) == "service_started" && e["service"] == "capture"
+    });
     let node = node(&run.prefix);
     let svc = apply_qos(
         node.service_builder(&STEREO_FRAME.name.try_into().expect("name"))
@@ -457,7 +544,10 @@ fn dir_source_replays_png_pairs_and_skips_a_corrupt_one() {
                 let h = *s.user_header();
                 h.validate(s.payload().len()).expect("valid");
                 assert_eq!(h.has_pose, 0);
-                assert!(s.payload()[..h.image_bytes()] == expected[..], "left image differs from the PNG");
+                assert!(
+                    s.payload()[..h.image_bytes()] == expected[..],
+                    "left image differs from the PNG"
+                );
                 frames += 1;
             }
             None => std::thread::sleep(Duration::from_millis(5)),

@@ -92,7 +92,9 @@ pub fn parse_pose(text: &str) -> Result<Pose2, String> {
             y_m: v[1],
             yaw_rad: v[2],
         }),
-        _ => Err(format!("pose {text:?} is not three finite numbers x_m,y_m,yaw_rad")),
+        _ => Err(format!(
+            "pose {text:?} is not three finite numbers x_m,y_m,yaw_rad"
+        )),
     }
 }
 
@@ -104,7 +106,9 @@ fn open_driver(cfg: &ActuationConfig, start: Pose2) -> anyhow::Result<Box<dyn Dr
                 .serial
                 .as_ref()
                 .context("driver = \"serial\" needs an [actuation.serial] section")?;
-            Box::new(SerialJoystickDriver::open(serial).context("open the serial joystick emulator")?)
+            Box::new(
+                SerialJoystickDriver::open(serial).context("open the serial joystick emulator")?,
+            )
         }
     })
 }
@@ -181,7 +185,11 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
                     y_m: sample.y_m,
                     yaw_rad: sample.yaw_rad,
                 };
-                tracing::info!(x_m = start.x_m, y_m = start.y_m, "continuing odometry of the previous actuator");
+                tracing::info!(
+                    x_m = start.x_m,
+                    y_m = start.y_m,
+                    "continuing odometry of the previous actuator"
+                );
             }
         }
     }
@@ -294,7 +302,18 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
         if last_reported != Some((out.state, out.reason)) {
             match out.state {
                 GateState::Driving => tracing::info!("driving"),
-                s => tracing::info!(state = s.as_str(), reason = out.reason.as_str(), "not driving"),
+                s => tracing::info!(
+                    state = s.as_str(),
+                    reason = out.reason.as_str(),
+                    command_age_ms = command
+                        .as_ref()
+                        .map(|c| now.saturating_sub(c.received_ns) / 1_000_000),
+                    source_age_ms = command
+                        .as_ref()
+                        .map(|c| now.saturating_sub(c.command.header.source_stamp_ns) / 1_000_000),
+                    loop_dt_ms = dt_s * 1e3,
+                    "not driving"
+                ),
             }
             last_reported = Some((out.state, out.reason));
         }
@@ -306,7 +325,9 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
                 header: Header::new(
                     state_seq,
                     now,
-                    command.as_ref().map_or(0, |c| c.command.header.source_stamp_ns.min(now)),
+                    command
+                        .as_ref()
+                        .map_or(0, |c| c.command.header.source_stamp_ns.min(now)),
                 ),
                 applied_speed_mps: out.speed_mps,
                 applied_yaw_rate_radps: out.yaw_rate_radps,

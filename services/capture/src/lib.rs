@@ -7,7 +7,7 @@ pub mod dir;
 pub mod pfm;
 pub mod render;
 pub mod scenario;
-pub mod texture;
 pub mod service;
+pub mod texture;
 #[cfg(feature = "v4l2")]
 pub mod v4l2;

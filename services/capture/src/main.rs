@@ -75,7 +75,12 @@ fn render_once(
         image::save_buffer(&path, img, w, h, image::ExtendedColorType::Rgb8)
             .with_context(|| format!("write {}", path.display()))?;
     }
-    capture::pfm::write_pfm(&out.join("disparity.pfm"), &disparity, w as usize, h as usize)?;
+    capture::pfm::write_pfm(
+        &out.join("disparity.pfm"),
+        &disparity,
+        w as usize,
+        h as usize,
+    )?;
     capture::pfm::write_pfm(&out.join("depth.pfm"), &depth, w as usize, h as usize)?;
     println!(
         "{}",

@@ -73,6 +73,9 @@ mod tests {
             .collect();
         assert_eq!(data[..2], [3.0, f32::INFINITY]);
         assert_eq!(data[2..], [1.0, 2.0]);
-        assert!(matches!(encode_pfm(&[1.0], 2, 2), Err(PfmError::Size { found: 1, .. })));
+        assert!(matches!(
+            encode_pfm(&[1.0], 2, 2),
+            Err(PfmError::Size { found: 1, .. })
+        ));
     }
 }

@@ -27,7 +27,7 @@
 use rayon::prelude::*;
 
 use crate::scenario::{OrientedBox, Scenario, MAX_DROPS, MAX_OBSTACLES};
-use crate::texture;
+use crate::texture::SurfaceTexture;
 
 /// The largest image side the renderer accepts, pixels.
 pub const MAX_SIDE_PX: u32 = 4096;
@@ -236,7 +236,7 @@ struct FrameBox {
     u1: i32,
     v0: i32,
     v1: i32,
-    seed: u64,
+    tex: SurfaceTexture,
 }
 
 /// One drop-off prepared for a frame.
@@ -245,7 +245,9 @@ struct FrameDrop {
     min: [f64; 2],
     max: [f64; 2],
     depth: f64,
-    seed: u64,
+    /// texture of the step faces and of the lowered floor
+    side_tex: SurfaceTexture,
+    bottom_tex: SurfaceTexture,
 }
 
 /// What a ray hit.
@@ -271,9 +273,11 @@ struct View {
     n_boxes: usize,
     drops: [FrameDrop; MAX_DROPS],
     n_drops: usize,
-    floor_seed: u64,
+    floor_tex: SurfaceTexture,
     ceiling_z: Option<f64>,
-    ceiling_seed: u64,
+    ceiling_tex: SurfaceTexture,
+    /// one texture per cube face of the sky
+    sky_tex: [SurfaceTexture; 6],
     fx: f64,
 }
 
@@ -441,7 +445,12 @@ impl Renderer {
         let Some(&[bx, bz]) = self.row_xz.get(v) else {
             return;
         };
-        let mut samples = [Sample::default(); CHUNK];
+        let mut samples = [Sample {
+            tex: &view.floor_tex,
+            uv: [0.0; 2],
+            footprint: 0.0,
+            light: 0.0,
+        }; CHUNK];
         for (c, (out_chunk, col_chunk)) in out
             .chunks_mut(CHUNK * 3)
             .zip(self.col_y.chunks(CHUNK))
@@ -490,9 +499,12 @@ impl Renderer {
             n_boxes: 0,
             drops: [FrameDrop::default(); MAX_DROPS],
             n_drops: 0,
-            floor_seed: w.floor_texture_seed,
+            floor_tex: SurfaceTexture::new(w.floor_texture_seed),
             ceiling_z: w.ceiling_height_m,
-            ceiling_seed: w.ceiling_texture_seed,
+            ceiling_tex: SurfaceTexture::new(w.ceiling_texture_seed),
+            sky_tex: [0u64, 1, 2, 3, 4, 5].map(|face| {
+                SurfaceTexture::new(w.ceiling_texture_seed ^ (face + 1).wrapping_mul(0x9E37_79B9))
+            }),
             fx: self.camera.fx_px,
         };
         let projector = Projector {
@@ -513,7 +525,8 @@ impl Renderer {
                 min: d.min,
                 max: d.max,
                 depth: d.depth_m,
-                seed: scenario.drop_texture_seed(i),
+                side_tex: SurfaceTexture::new(scenario.drop_texture_seed(i)),
+                bottom_tex: SurfaceTexture::new(scenario.drop_texture_seed(i) ^ 0x5EED),
             };
             view.n_drops = i + 1;
         }
@@ -675,7 +688,7 @@ fn frame_box(b: &OrientedBox, origin: [f64; 3], projector: &Projector) -> FrameB
         u1,
         v0,
         v1,
-        seed: b.texture_seed,
+        tex: SurfaceTexture::new(b.texture_seed),
     }
 }
 
@@ -816,26 +829,26 @@ impl View {
 
     /// The texture lookup and light of a hit (the geometric half of shading).
     #[inline]
-    fn sample(&self, t: f64, surface: Surface, d: [f64; 3]) -> Sample {
+    fn sample(&self, t: f64, surface: Surface, d: [f64; 3]) -> Sample<'_> {
         let p = [
             self.origin[0] + t * d[0],
             self.origin[1] + t * d[1],
             self.origin[2] + t * d[2],
         ];
-        let (seed, uv, n) = match surface {
+        let (tex, uv, n) = match surface {
             Surface::Sky => return self.sky(d),
-            Surface::Floor => (self.floor_seed, [p[0], p[1]], [0.0, 0.0, 1.0]),
-            Surface::Ceiling => (self.ceiling_seed, [p[0], p[1]], [0.0, 0.0, -1.0]),
+            Surface::Floor => (&self.floor_tex, [p[0], p[1]], [0.0, 0.0, 1.0]),
+            Surface::Ceiling => (&self.ceiling_tex, [p[0], p[1]], [0.0, 0.0, -1.0]),
             Surface::Pit(k, face) => {
                 let Some(drop) = self.drops.get(usize::from(k)) else {
                     return self.sky(d);
                 };
                 match face {
-                    0 => (drop.seed, [p[1], p[2]], [1.0, 0.0, 0.0]),
-                    1 => (drop.seed, [p[1], p[2]], [-1.0, 0.0, 0.0]),
-                    2 => (drop.seed, [p[0], p[2]], [0.0, 1.0, 0.0]),
-                    3 => (drop.seed, [p[0], p[2]], [0.0, -1.0, 0.0]),
-                    _ => (drop.seed ^ 0x5EED, [p[0], p[1]], [0.0, 0.0, 1.0]),
+                    0 => (&drop.side_tex, [p[1], p[2]], [1.0, 0.0, 0.0]),
+                    1 => (&drop.side_tex, [p[1], p[2]], [-1.0, 0.0, 0.0]),
+                    2 => (&drop.side_tex, [p[0], p[2]], [0.0, 1.0, 0.0]),
+                    3 => (&drop.side_tex, [p[0], p[2]], [0.0, -1.0, 0.0]),
+                    _ => (&drop.bottom_tex, [p[0], p[1]], [0.0, 0.0, 1.0]),
                 }
             }
             Surface::Box(i) => {
@@ -864,7 +877,7 @@ impl View {
                     b.sin * nl[0] + b.cos * nl[1],
                     nl[2],
                 ];
-                (b.seed, uv, nw)
+                (&b.tex, uv, nw)
             }
         };
         let dn = (d[0] * n[0] + d[1] * n[1] + d[2] * n[2]).abs();
@@ -873,7 +886,7 @@ impl View {
         let footprint = t / (self.fx * dn.max(MIN_INCIDENCE).sqrt());
         let lambert = (n[0] * LIGHT_DIR[0] + n[1] * LIGHT_DIR[1] + n[2] * LIGHT_DIR[2]).max(0.0);
         Sample {
-            seed,
+            tex,
             uv,
             footprint,
             light: (AMBIENT + DIFFUSE * lambert) * 255.0,
@@ -883,20 +896,17 @@ impl View {
     /// The sky at infinity: a cube map of the direction, so both cameras see the same
     /// colour for the same direction (zero disparity).
     #[inline]
-    fn sky(&self, d: [f64; 3]) -> Sample {
+    fn sky(&self, d: [f64; 3]) -> Sample<'_> {
         let a = d.map(f64::abs);
         let (face, uv) = if a[2] >= a[0] && a[2] >= a[1] {
-            (
-                if d[2] > 0.0 { 4u64 } else { 5 },
-                [d[0] / a[2], d[1] / a[2]],
-            )
+            (if d[2] > 0.0 { 4 } else { 5 }, [d[0] / a[2], d[1] / a[2]])
         } else if a[0] >= a[1] {
             (if d[0] > 0.0 { 0 } else { 1 }, [d[1] / a[0], d[2] / a[0]])
         } else {
             (if d[1] > 0.0 { 2 } else { 3 }, [d[0] / a[1], d[2] / a[1]])
         };
         Sample {
-            seed: self.ceiling_seed ^ face.wrapping_mul(0x9E37_79B9),
+            tex: self.sky_tex.get(face).unwrap_or(&self.ceiling_tex),
             uv: [uv[0] * SKY_DISTANCE_M, uv[1] * SKY_DISTANCE_M],
             footprint: SKY_DISTANCE_M / self.fx,
             light: 0.9 * 255.0,
@@ -905,9 +915,9 @@ impl View {
 }
 
 /// What the texture pass needs for one pixel.
-#[derive(Debug, Clone, Copy, Default)]
-struct Sample {
-    seed: u64,
+#[derive(Debug, Clone, Copy)]
+struct Sample<'a> {
+    tex: &'a SurfaceTexture,
     /// surface-local texture coordinates, metres
     uv: [f64; 2],
     /// size of the pixel on the surface, metres
@@ -916,10 +926,10 @@ struct Sample {
     light: f64,
 }
 
-impl Sample {
+impl Sample<'_> {
     #[inline]
     fn colour(&self) -> [u8; 3] {
-        let albedo = texture::surface_albedo(self.seed, self.uv[0], self.uv[1], self.footprint);
+        let albedo = self.tex.albedo(self.uv[0], self.uv[1], self.footprint);
         albedo.map(|a| to_u8(a * self.light))
     }
 }
@@ -1068,6 +1078,29 @@ mod tests {
         }
         // the wall is textured: without the shift the images differ almost everywhere
         assert!(differ * 10 > checked * 8, "{differ} of {checked}");
+    }
+
+    #[test]
+    fn sky_is_textured_at_zero_disparity() {
+        let r = default_renderer();
+        let s = scenario("");
+        let (left, right) = render(&r, &s, ChairPose::default(), 0.0);
+        let (disp, _) = gt(&r, &s, ChairPose::default(), 0.0);
+        // the top rows look above the horizon: nothing is hit there
+        let rows = 0..40usize;
+        assert!(rows.clone().all(|v| disp[v * 640 + 320].is_infinite()));
+        let top = &left[..40 * 640 * 3];
+        assert_eq!(
+            top,
+            &right[..40 * 640 * 3],
+            "the sky must not shift between the cameras"
+        );
+        let distinct: std::collections::HashSet<&[u8]> = top.chunks(3).collect();
+        assert!(
+            distinct.len() > 1000,
+            "sky is flat: {} colours",
+            distinct.len()
+        );
     }
 
     #[test]

@@ -87,11 +87,23 @@ impl CameraConfig {
         check_range(p, "camera.fx_px", self.fx_px, 1.0, 1.0e5);
         check_range(p, "camera.fy_px", self.fy_px, 1.0, 1.0e5);
         check_range(p, "camera.cx_px", self.cx_px, 0.0, f64::from(self.width_px));
-        check_range(p, "camera.cy_px", self.cy_px, 0.0, f64::from(self.height_px));
+        check_range(
+            p,
+            "camera.cy_px",
+            self.cy_px,
+            0.0,
+            f64::from(self.height_px),
+        );
         check_range(p, "camera.baseline_m", self.baseline_m, 0.01, 2.0);
         check_range(p, "camera.mount_height_m", self.mount_height_m, 0.1, 3.0);
         check_range(p, "camera.mount_forward_m", self.mount_forward_m, -2.0, 2.0);
-        check_range(p, "camera.mount_pitch_down_deg", self.mount_pitch_down_deg, -45.0, 80.0);
+        check_range(
+            p,
+            "camera.mount_pitch_down_deg",
+            self.mount_pitch_down_deg,
+            -45.0,
+            80.0,
+        );
     }
 
     /// The renderer's camera model.
@@ -248,7 +260,10 @@ impl Validate for CaptureConfig {
             _ => {}
         }
         if let Some(d) = &self.dir {
-            for (field, pat) in [("dir.left_pattern", &d.left_pattern), ("dir.right_pattern", &d.right_pattern)] {
+            for (field, pat) in [
+                ("dir.left_pattern", &d.left_pattern),
+                ("dir.right_pattern", &d.right_pattern),
+            ] {
                 if !pat.contains("{index") {
                     p.push(format!("{field} = {pat:?} has no {{index}} placeholder"));
                 }
@@ -370,7 +385,9 @@ impl Source {
                 match source.next_into(left, right) {
                     Ok(Some(_)) => Fill::Frame,
                     Ok(None) => {
-                        tracing::info!("replay finished: no more frames (the chair stops on stale frames)");
+                        tracing::info!(
+                            "replay finished: no more frames (the chair stops on stale frames)"
+                        );
                         *finished = true;
                         Fill::Skip
                     }
@@ -408,12 +425,18 @@ fn start_pose() -> anyhow::Result<Option<ChairPose>> {
             y_m: v[1],
             yaw_rad: v[2],
         })),
-        _ => anyhow::bail!("{ENV_START_POSE} = {text:?} is not three finite numbers x_m,y_m,yaw_rad"),
+        _ => {
+            anyhow::bail!("{ENV_START_POSE} = {text:?} is not three finite numbers x_m,y_m,yaw_rad")
+        }
     }
 }
 
 /// Runs capture until SIGTERM/SIGINT.
-pub fn run(ctx: &mut ServiceContext, cfg: &CaptureConfig, config_path: &Path) -> anyhow::Result<()> {
+pub fn run(
+    ctx: &mut ServiceContext,
+    cfg: &CaptureConfig,
+    config_path: &Path,
+) -> anyhow::Result<()> {
     let mut source = Source::open(cfg, config_path)?;
     let start = match (start_pose()?, &source) {
         (Some(p), _) => p,
@@ -518,7 +541,11 @@ pub fn run(ctx: &mut ServiceContext, cfg: &CaptureConfig, config_path: &Path) ->
                                 rectified: 1,
                                 geometry,
                                 has_pose: u32::from(source.renders_pose()),
-                                pose_in_world: [pose.x_m as f32, pose.y_m as f32, pose.yaw_rad as f32],
+                                pose_in_world: [
+                                    pose.x_m as f32,
+                                    pose.y_m as f32,
+                                    pose.yaw_rad as f32,
+                                ],
                             };
                             match sample.send() {
                                 Ok(_) => seq += 1,
@@ -535,7 +562,10 @@ pub fn run(ctx: &mut ServiceContext, cfg: &CaptureConfig, config_path: &Path) ->
             if after > next_frame_ns + period_ns {
                 late_frames += 1;
                 if late_frames.is_power_of_two() {
-                    tracing::warn!(late_frames, "capture cannot keep the frame rate; skipping ahead");
+                    tracing::warn!(
+                        late_frames,
+                        "capture cannot keep the frame rate; skipping ahead"
+                    );
                 }
                 next_frame_ns = after;
             }

@@ -209,56 +209,84 @@ pub fn surface_tint(seed: u64) -> [f64; 3] {
 /// `footprint_m` is the size of one pixel on the surface (0 for no filtering).
 #[inline]
 pub fn surface_albedo(seed: u64, u_m: f64, v_m: f64, footprint_m: f64) -> [f64; 3] {
-    const NORM: f32 = {
-        let mut s = 0.0;
-        let mut i = 0;
-        while i < OCTAVE_WEIGHTS.len() {
-            s += OCTAVE_WEIGHTS[i] * OCTAVE_WEIGHTS[i];
-            i += 1;
-        }
-        s
-    };
-    // sqrt is not const; the compiler folds it
-    let inv_norm = 1.0 / NORM.sqrt();
-    let h1 = hash_u64(seed);
-    let h2 = hash_u64(seed ^ 0x6A09_E667_F3BC_C908);
-    // a zero, negative or NaN footprint means no filtering
-    let inv_fp = if footprint_m > 0.0 {
-        1.0 / footprint_m
-    } else {
-        f64::INFINITY
-    };
-    let mut acc = [0.0f32; 4];
-    for o in 0..OCTAVE_CELLS_M.len() {
-        let cells_per_px = OCTAVE_CELLS_M[o] * inv_fp;
-        let lod = ((cells_per_px - LOD_ZERO_CELLS_PER_PX)
-            * (1.0 / (LOD_FULL_CELLS_PER_PX - LOD_ZERO_CELLS_PER_PX)))
-            .clamp(0.0, 1.0);
-        if lod <= 0.0 {
-            // finer octaves are smaller still: all absent
-            break;
-        }
-        let inv_cell = INV_CELLS_M[o];
-        let [sx, sy] = OCTAVE_SHIFTS[o];
-        let n = value_noise_offset(
-            octave_offsets(h1, h2, o),
-            u_m * inv_cell + sx,
-            v_m * inv_cell + sy,
-        );
-        let w = OCTAVE_WEIGHTS[o] * lod as f32;
-        for c in 0..4 {
-            acc[c] += w * (n[c] - 0.5);
+    SurfaceTexture::new(seed).albedo(u_m, v_m, footprint_m)
+}
+
+/// The per-surface part of [`surface_albedo`] (the seed's hashes and tint), computed once
+/// per surface so that a per-pixel lookup only does the noise.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SurfaceTexture {
+    h1: u64,
+    h2: u64,
+    tint: [f64; 3],
+}
+
+impl SurfaceTexture {
+    /// The texture of surface `seed`.
+    #[inline]
+    pub fn new(seed: u64) -> Self {
+        Self {
+            h1: hash_u64(seed),
+            h2: hash_u64(seed ^ 0x6A09_E667_F3BC_C908),
+            tint: surface_tint(seed),
         }
     }
-    let luma = (acc[0] + acc[1] + acc[2]) * (1.0 / 3.0);
-    let tint = surface_tint(seed);
-    let mut out = [0.0; 3];
-    for c in 0..3 {
-        let mixed = LUMA_SHARE * luma + (1.0 - LUMA_SHARE) * acc[c];
-        let v = MEAN + CONTRAST * inv_norm * mixed;
-        out[c] = (tint[c] * f64::from(v)).clamp(0.0, 1.0);
+
+    /// The albedo at surface-local `(u_m, v_m)`, each channel in [0, 1]; `footprint_m` is
+    /// the size of one pixel on the surface (0 for no filtering). Equal to
+    /// [`surface_albedo`] with this texture's seed.
+    #[inline]
+    pub fn albedo(&self, u_m: f64, v_m: f64, footprint_m: f64) -> [f64; 3] {
+        const NORM: f32 = {
+            let mut s = 0.0;
+            let mut i = 0;
+            while i < OCTAVE_WEIGHTS.len() {
+                s += OCTAVE_WEIGHTS[i] * OCTAVE_WEIGHTS[i];
+                i += 1;
+            }
+            s
+        };
+        // sqrt is not const; the compiler folds it
+        let inv_norm = 1.0 / NORM.sqrt();
+        let (h1, h2) = (self.h1, self.h2);
+        // a zero, negative or NaN footprint means no filtering
+        let inv_fp = if footprint_m > 0.0 {
+            1.0 / footprint_m
+        } else {
+            f64::INFINITY
+        };
+        let mut acc = [0.0f32; 4];
+        for o in 0..OCTAVE_CELLS_M.len() {
+            let cells_per_px = OCTAVE_CELLS_M[o] * inv_fp;
+            let lod = ((cells_per_px - LOD_ZERO_CELLS_PER_PX)
+                * (1.0 / (LOD_FULL_CELLS_PER_PX - LOD_ZERO_CELLS_PER_PX)))
+                .clamp(0.0, 1.0);
+            if lod <= 0.0 {
+                // finer octaves are smaller still: all absent
+                break;
+            }
+            let inv_cell = INV_CELLS_M[o];
+            let [sx, sy] = OCTAVE_SHIFTS[o];
+            let n = value_noise_offset(
+                octave_offsets(h1, h2, o),
+                u_m * inv_cell + sx,
+                v_m * inv_cell + sy,
+            );
+            let w = OCTAVE_WEIGHTS[o] * lod as f32;
+            for c in 0..4 {
+                acc[c] += w * (n[c] - 0.5);
+            }
+        }
+        let luma = (acc[0] + acc[1] + acc[2]) * (1.0 / 3.0);
+        let tint = self.tint;
+        let mut out = [0.0; 3];
+        for c in 0..3 {
+            let mixed = LUMA_SHARE * luma + (1.0 - LUMA_SHARE) * acc[c];
+            let v = MEAN + CONTRAST * inv_norm * mixed;
+            out[c] = (tint[c] * f64::from(v)).clamp(0.0, 1.0);
+        }
+        out
     }
-    out
 }
 
 #[cfg(test)]

@@ -8,7 +8,10 @@ use std::path::{Path, PathBuf};
 
 /// Where iceoryx2 leaves files on Linux: the shm tmpfs and its root dir.
 pub fn search_roots() -> Vec<PathBuf> {
-    vec![PathBuf::from("/dev/shm"), std::env::temp_dir().join("iceoryx2")]
+    vec![
+        PathBuf::from("/dev/shm"),
+        std::env::temp_dir().join("iceoryx2"),
+    ]
 }
 
 /// Every file under `roots` whose name contains `prefix`.

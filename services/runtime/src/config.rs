@@ -60,11 +60,10 @@ pub fn read_table(path: &Path) -> Result<toml::Table, ConfigError> {
         path: path.to_owned(),
         source,
     })?;
-    text.parse::<toml::Table>()
-        .map_err(|e| ConfigError::Parse {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })
+    text.parse::<toml::Table>().map_err(|e| ConfigError::Parse {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })
 }
 
 /// Deserializes one section of an already parsed table and validates it.
@@ -80,10 +79,12 @@ pub fn section_from_table<T: DeserializeOwned + Validate>(
             path: path.to_owned(),
             section: section.to_owned(),
         })?;
-    let parsed: T = value.try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
-        path: path.to_owned(),
-        message: format!("[{section}]: {e}"),
-    })?;
+    let parsed: T = value
+        .try_into()
+        .map_err(|e: toml::de::Error| ConfigError::Parse {
+            path: path.to_owned(),
+            message: format!("[{section}]: {e}"),
+        })?;
     let problems = parsed.problems();
     if problems.is_empty() {
         Ok(parsed)
@@ -159,16 +160,22 @@ mod tests {
     #[test]
     fn unknown_field_missing_section_and_missing_file() {
         let f = write("[demo]\nfps = 10\ngain = 0.5\nbogus = 1\n");
-        let text = load_section::<Demo>(f.path(), "demo").expect_err("unknown").to_string();
+        let text = load_section::<Demo>(f.path(), "demo")
+            .expect_err("unknown")
+            .to_string();
         assert!(text.contains("bogus"), "{text}");
-        let text = load_section::<Demo>(f.path(), "other").expect_err("missing").to_string();
+        let text = load_section::<Demo>(f.path(), "other")
+            .expect_err("missing")
+            .to_string();
         assert!(text.contains("no [other] section"), "{text}");
         let text = load_section::<Demo>(Path::new("/nonexistent/x.toml"), "demo")
             .expect_err("no file")
             .to_string();
         assert!(text.contains("/nonexistent/x.toml"), "{text}");
         let f = write("[demo\n");
-        let text = load_section::<Demo>(f.path(), "demo").expect_err("syntax").to_string();
+        let text = load_section::<Demo>(f.path(), "demo")
+            .expect_err("syntax")
+            .to_string();
         assert!(text.contains("line 1"), "{text}");
     }
 }

@@ -29,7 +29,9 @@ pub struct ServiceArgs {
 #[derive(Debug, thiserror::Error)]
 pub enum ContextError {
     /// The prefix is not a valid iceoryx2 file name.
-    #[error("iceoryx2 prefix {prefix:?} is not a valid file name (letters, digits, '_', '-', '.')")]
+    #[error(
+        "iceoryx2 prefix {prefix:?} is not a valid file name (letters, digits, '_', '-', '.')"
+    )]
     BadPrefix {
         /// the prefix
         prefix: String,
@@ -113,10 +115,13 @@ impl ServiceContext {
     pub fn new(args: &ServiceArgs, default_name: &str) -> Result<Self, ContextError> {
         let name = args.name.clone().unwrap_or_else(|| default_name.to_owned());
         let cfg = iox2_config(&args.prefix)?;
-        let node_name: NodeName = name.as_str().try_into().map_err(|e| ContextError::BadName {
-            name: name.clone(),
-            message: format!("{e:?}"),
-        })?;
+        let node_name: NodeName = name
+            .as_str()
+            .try_into()
+            .map_err(|e| ContextError::BadName {
+                name: name.clone(),
+                message: format!("{e:?}"),
+            })?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&cfg)
@@ -127,13 +132,17 @@ impl ServiceContext {
             .try_into()
             .map_err(|e| ContextError::ipc("heartbeat service name", e))?;
         let service = apply_qos(
-            node.service_builder(&service_name).publish_subscribe::<Heartbeat>(),
+            node.service_builder(&service_name)
+                .publish_subscribe::<Heartbeat>(),
             &SYSTEM_HEARTBEAT,
         )
         .open_or_create()
         .map_err(|e| ContextError::ipc("open system/heartbeat", e))?;
         let heartbeat = create_publisher_with_retry(&node, || {
-            service.publisher_builder().max_loaned_samples(SYSTEM_HEARTBEAT.publisher_loaned).create()
+            service
+                .publisher_builder()
+                .max_loaned_samples(SYSTEM_HEARTBEAT.publisher_loaned)
+                .create()
         })
         .map_err(|e| ContextError::ipc("heartbeat publisher", e))?;
         let mut ctx = Self {

@@ -12,7 +12,9 @@ use clap::Parser;
 use ipc_types::{
     DriveCommand, DriveMode, DriveReason, Header, StereoFrameHeader, CONTROL_DRIVE, STEREO_FRAME,
 };
-use service_runtime::{apply_qos, exit_code, init_tracing, monotonic_ns, ServiceArgs, ServiceContext};
+use service_runtime::{
+    apply_qos, exit_code, init_tracing, monotonic_ns, ServiceArgs, ServiceContext,
+};
 
 #[derive(Debug, Parser)]
 #[command(about = "Scripted drive commands for process tests")]

@@ -152,10 +152,19 @@ fn publish(size: usize, samples: usize, rate_hz: f64) -> anyhow::Result<Result1>
 
     let exe = std::env::current_exe()?;
     let mut child = Command::new(exe)
-        .args(["subscribe", "--prefix", &prefix, "--samples", &samples.to_string()])
+        .args([
+            "subscribe",
+            "--prefix",
+            &prefix,
+            "--samples",
+            &samples.to_string(),
+        ])
         .stdout(Stdio::piped())
         .spawn()?;
-    let stdout = child.stdout.take().ok_or_else(|| anyhow::anyhow!("no stdout"))?;
+    let stdout = child
+        .stdout
+        .take()
+        .ok_or_else(|| anyhow::anyhow!("no stdout"))?;
     let mut lines = std::io::BufRead::lines(std::io::BufReader::new(stdout));
     match lines.next() {
         Some(Ok(l)) if l == "ready" => {}

@@ -71,7 +71,9 @@ fn main() -> anyhow::Result<()> {
             let from = run.events.len();
             let (code, out) = run.ctl(&["fault", "capture", fault]);
             anyhow::ensure!(code == 0, "fault injection failed: {out}");
-            let inj = run.wait_event(from, Duration::from_secs(5), |e| kind(e) == "fault_injected");
+            let inj = run.wait_event(from, Duration::from_secs(5), |e| {
+                kind(e) == "fault_injected"
+            });
             let inj_ns = mono_ns(&run.events[inj]);
             let stop = run.wait_event(from, Duration::from_secs(5), |e| {
                 kind(e) == "actuator_state" && e["state"] == "stopping"
@@ -122,10 +124,23 @@ fn main() -> anyhow::Result<()> {
             v.len()
         )
     };
-    let mut table = String::from("| measure | p50 | max | trials | target |\n|---|---|---|---|---|\n");
-    table += &row("SIGKILL of capture → actuator `stopping`", &stop_crash, "≤ 100 ms");
-    table += &row("SIGSTOP of capture → actuator `stopping`", &stop_hang, "≤ 300 ms");
-    table += &row("SIGKILL of capture → first frame of the restarted capture", &first_frame, "≤ 1000 ms");
+    let mut table =
+        String::from("| measure | p50 | max | trials | target |\n|---|---|---|---|---|\n");
+    table += &row(
+        "SIGKILL of capture → actuator `stopping`",
+        &stop_crash,
+        "≤ 100 ms",
+    );
+    table += &row(
+        "SIGSTOP of capture → actuator `stopping`",
+        &stop_hang,
+        "≤ 300 ms",
+    );
+    table += &row(
+        "SIGKILL of capture → first frame of the restarted capture",
+        &first_frame,
+        "≤ 1000 ms",
+    );
     eprintln!("{table}");
     Ok(())
 }
