@@ -312,21 +312,31 @@ fn restart_cap_marks_capture_failed_and_the_chair_stays_stopped() {
         "restart_cap = 2\nbackoff_initial_ms = 10\nbackoff_max_ms = 10",
     );
     let mut run = TestRun::start("cap", &cfg, &[]);
-    let mut from = run.wait_event(0, WAIT, driving);
-    for _ in 0..2 {
-        let (code, out) = run.ctl(&["fault", "capture", "crash"]);
-        assert_eq!(code, 0, "{out}");
-        from = run.wait_event(from, WAIT, |e| {
-            kind(e) == "service_restarted" && e["service"] == "capture"
+    run.wait_event(0, WAIT, driving);
+    // Crash capture each time it runs again, until the watchdog gives up on it.
+    let mut from = 0;
+    let mut crashes = 0;
+    let f = loop {
+        let started = run.wait_event(from, WAIT, |e| {
+            (kind(e) == "service_started" || kind(e) == "service_failed")
+                && e["service"] == "capture"
         });
-        std::thread::sleep(Duration::from_millis(600));
-    }
-    let (code, out) = run.ctl(&["fault", "capture", "crash"]);
-    assert_eq!(code, 0, "{out}");
-    let f = run.wait_event(from, WAIT, |e| {
-        kind(e) == "service_failed" && e["service"] == "capture"
-    });
-    run.wait_event(from, WAIT, |e| {
+        if kind(&run.events[started]) == "service_failed" {
+            break started;
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        let (code, out) = run.ctl(&["fault", "capture", "crash"]);
+        assert!(code == 0 || out.contains("no running process"), "{out}");
+        crashes += 1;
+        assert!(crashes <= 10, "capture was never marked failed");
+        from = started + 1;
+    };
+    let restarts = run.events[..f]
+        .iter()
+        .filter(|e| kind(e) == "service_restarted" && e["service"] == "capture")
+        .count();
+    assert_eq!(restarts, 2, "restart_cap = 2: two restarts, then failed");
+    run.wait_event(f, WAIT, |e| {
         kind(e) == "actuator_state" && e["state"] == "stopped"
     });
     // it stays stopped: no "driving" after the failure

@@ -145,16 +145,16 @@ impl ServiceContext {
                 .create()
         })
         .map_err(|e| ContextError::ipc("heartbeat publisher", e))?;
-        let mut ctx = Self {
+        // No heartbeat yet: the first one goes out from the service's loop, so "running"
+        // means the loop cycles. Set-up time is covered by the launcher's startup grace.
+        Ok(Self {
             name,
             node,
             heartbeat,
             heartbeat_seq: 0,
             last_beat_ns: 0,
             pid: std::process::id(),
-        };
-        ctx.beat(monotonic_ns());
-        Ok(ctx)
+        })
     }
 
     /// The service's name.
