@@ -115,11 +115,22 @@ pub struct RunConfig {
     pub capture: Option<capture::service::CaptureConfig>,
     /// `[actuation]`, when present
     pub actuation: Option<actuation::service::ActuationConfig>,
+    /// `[stereo]`, when present
+    pub stereo: Option<stereo::service::StereoConfig>,
+    /// `[mapping]`, when present
+    pub mapping: Option<mapping::service::MappingServiceConfig>,
 }
 
 /// Sections this launcher knows how to validate. Any other top-level key is an error (a
 /// typo must not silently fall back to defaults).
-pub const KNOWN_SECTIONS: [&str; 4] = ["launcher", "service", "capture", "actuation"];
+pub const KNOWN_SECTIONS: [&str; 6] = [
+    "launcher",
+    "service",
+    "capture",
+    "actuation",
+    "stereo",
+    "mapping",
+];
 
 fn collect<T>(problems: &mut Vec<String>, r: Result<T, ConfigError>) -> Option<T> {
     match r {
@@ -227,6 +238,16 @@ impl RunConfig {
         } else {
             None
         };
+        let stereo = if table.contains_key("stereo") {
+            collect(&mut problems, section_from_table(&table, &path, "stereo"))
+        } else {
+            None
+        };
+        let mapping = if table.contains_key("mapping") {
+            collect(&mut problems, section_from_table(&table, &path, "mapping"))
+        } else {
+            None
+        };
         match launcher {
             Some(launcher) if problems.is_empty() => Ok(Self {
                 path,
@@ -234,6 +255,8 @@ impl RunConfig {
                 services,
                 capture,
                 actuation,
+                stereo,
+                mapping,
             }),
             _ => Err(ConfigError::Invalid {
                 path,

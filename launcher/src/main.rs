@@ -35,6 +35,14 @@ enum Fault {
     Term,
 }
 
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Mode {
+    /// colour SAD over R, G, B
+    Color,
+    /// SAD on luminance
+    Grey,
+}
+
 #[derive(Debug, Subcommand)]
 enum Cmd {
     /// Start every service of the config and supervise them until Ctrl-C.
@@ -93,6 +101,41 @@ enum Cmd {
     Stop {
         #[command(flatten)]
         target: Target,
+    },
+    /// Compute the disparity of one rectified pair of PNG files and write it as a
+    /// Middlebury PFM (float32, +inf for invalid); prints one JSON line with the median
+    /// compute time (after decoding), the size and the density.
+    Disparity {
+        /// Left image.
+        #[arg(long)]
+        left: PathBuf,
+        /// Right image.
+        #[arg(long)]
+        right: PathBuf,
+        /// Number of disparities searched.
+        #[arg(long)]
+        num_disp: Option<u32>,
+        /// Smallest disparity.
+        #[arg(long)]
+        min_disp: Option<u32>,
+        /// Mask size M (odd, 3..21).
+        #[arg(long)]
+        block: Option<u32>,
+        /// Cost: colour (the thesis's colour intensity function) or grey.
+        #[arg(long)]
+        mode: Option<Mode>,
+        /// Threads (0: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Timed repeats (the median is reported).
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
+        /// Output PFM.
+        #[arg(long)]
+        out: PathBuf,
+        /// A config file: its [stereo.matcher] section, or a bare matcher table.
+        #[arg(long)]
+        config: Option<PathBuf>,
     },
     /// List the scenarios in a folder.
     Scenarios {
@@ -223,6 +266,37 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
             control_cmd(&target, ControlKind::Fault, &service, Some(fault), None)
         }
         Cmd::Stop { target } => control_cmd(&target, ControlKind::Stop, "", None, None),
+        Cmd::Disparity {
+            left,
+            right,
+            num_disp,
+            min_disp,
+            block,
+            mode,
+            threads,
+            repeat,
+            out,
+            config,
+        } => {
+            let summary =
+                launcher::disparity::run_disparity(&launcher::disparity::DisparityArgs {
+                    left,
+                    right,
+                    out,
+                    num_disp,
+                    min_disp,
+                    block,
+                    mode: mode.map(|m| match m {
+                        Mode::Color => stereo::matcher::CostMode::Color,
+                        Mode::Grey => stereo::matcher::CostMode::Grey,
+                    }),
+                    threads,
+                    repeat,
+                    config,
+                })?;
+            println!("{summary}");
+            Ok(EXIT_OK)
+        }
         Cmd::Scenarios { dir } => {
             let list = capture::scenario::list_scenarios(&dir)?;
             for (name, description, _) in list {

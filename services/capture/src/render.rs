@@ -23,9 +23,19 @@
 //! camera-relative origin and its bounding rectangle on the image (corners projected, clipped
 //! at the near plane), so a pixel tests only the boxes that can cover it. Rows render in
 //! parallel with rayon; nothing is allocated per frame.
+//!
+//! Raw-camera mode ([`Renderer::with_raw_optics`], off by default): the images are what an
+//! uncalibrated rig delivers, with plumb_bob lens distortion ([`LensModel`]) and a small
+//! rotation of the right camera about its own axes. Each raw pixel's ray is then found
+//! once (undistorted by Newton iteration, turned by the right camera's rotation) and kept
+//! per pixel; [`Renderer::calibration`] gives the matching calibration with a Bouguet
+//! rectification, so [`crate::rectify::StereoRectifier`] turns the raw pair back into a
+//! rectified one. With [`RawOptics::default`] nothing changes, bit for bit.
 
 use rayon::prelude::*;
 
+use crate::calibration::{CameraCalibration, StereoCalibration};
+use crate::rectify::{distort_normalized, fold_radius2};
 use crate::scenario::{OrientedBox, Scenario, MAX_DROPS, MAX_OBSTACLES};
 use crate::texture::SurfaceTexture;
 
@@ -156,6 +166,104 @@ pub struct ChairPose {
     pub yaw_rad: f64,
 }
 
+/// Plumb_bob (Brown-Conrady) lens distortion on normalised image coordinates, the model of
+/// OpenCV and ROS: `[k1, k2, p1, p2, k3]`. All zero is an ideal pinhole.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct LensModel {
+    /// radial, r^2 term
+    pub k1: f64,
+    /// radial, r^4 term
+    pub k2: f64,
+    /// tangential
+    pub p1: f64,
+    /// tangential
+    pub p2: f64,
+    /// radial, r^6 term
+    pub k3: f64,
+}
+
+impl LensModel {
+    /// `[k1, k2, p1, p2, k3]`.
+    pub fn coefficients(&self) -> [f64; 5] {
+        [self.k1, self.k2, self.p1, self.p2, self.k3]
+    }
+
+    /// Every coefficient is zero.
+    pub fn is_ideal(&self) -> bool {
+        self.coefficients().iter().all(|&c| c == 0.0)
+    }
+
+    /// Where the normalised point (x, y) = (X / Z, Y / Z) appears through the lens.
+    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        distort_normalized(&self.coefficients(), x, y)
+    }
+
+    /// The normalised point that the lens shows at (xd, yd): Newton iteration on
+    /// [`LensModel::distort`]. `None` when there is none inside the lens's fold-over radius
+    /// (a strong barrel lens's image has corners that no ray reaches).
+    pub fn undistort(&self, xd: f64, yd: f64) -> Option<(f64, f64)> {
+        let d = self.coefficients();
+        let fold = fold_radius2(&d);
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..50 {
+            let (fx, fy) = distort_normalized(&d, x, y);
+            let (ex, ey) = (fx - xd, fy - yd);
+            if ex.abs() < 1e-13 && ey.abs() < 1e-13 {
+                return (x * x + y * y < fold).then_some((x, y));
+            }
+            // Jacobian by central differences (the map is smooth and cheap)
+            let h = 1e-7;
+            let (ax, ay) = distort_normalized(&d, x + h, y);
+            let (bx, by) = distort_normalized(&d, x - h, y);
+            let (cx, cy) = distort_normalized(&d, x, y + h);
+            let (dx, dy) = distort_normalized(&d, x, y - h);
+            let (j00, j10) = ((ax - bx) / (2.0 * h), (ay - by) / (2.0 * h));
+            let (j01, j11) = ((cx - dx) / (2.0 * h), (cy - dy) / (2.0 * h));
+            let det = j00 * j11 - j01 * j10;
+            if !(det.is_finite() && det.abs() > 1e-12) {
+                return None;
+            }
+            x -= (j11 * ex - j01 * ey) / det;
+            y -= (j00 * ey - j10 * ex) / det;
+            if !(x.is_finite() && y.is_finite()) || x * x + y * y > 4.0 * fold.min(1e6) {
+                return None;
+            }
+        }
+        None
+    }
+}
+
+/// Raw-camera options of the renderer: what an unrectified rig looks like.
+/// [`RawOptics::default`] (all zero) is the ideal rectified pair.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RawOptics {
+    /// the left camera's lens
+    pub left_lens: LensModel,
+    /// the right camera's lens
+    pub right_lens: LensModel,
+    /// the right camera's rotation relative to the left one, as a rotation vector (axis
+    /// times angle, radians) in the camera's optical frame (x right, y down, z forward):
+    /// `[pitch about x, yaw about y, roll about the optical axis]` for small angles
+    pub right_rotation_rad: [f64; 3],
+}
+
+impl RawOptics {
+    /// Largest accepted rotation of the right camera (norm of the rotation vector), radians.
+    pub const MAX_ROTATION_RAD: f64 = 0.2;
+
+    /// No distortion and no rotation: the renderer's ideal pair.
+    pub fn is_ideal(&self) -> bool {
+        self.left_lens.is_ideal()
+            && self.right_lens.is_ideal()
+            && self.right_rotation_rad.iter().all(|&a| a == 0.0)
+    }
+
+    /// `left_from_right`: the right camera's axes in the left camera's optical frame.
+    pub fn left_from_right(&self) -> nalgebra::Rotation3<f64> {
+        nalgebra::Rotation3::from_scaled_axis(nalgebra::Vector3::from(self.right_rotation_rad))
+    }
+}
+
 /// Errors of the renderer.
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
@@ -214,6 +322,43 @@ pub struct Renderer {
     row_xz: Vec<[f64; 2]>,
     /// per column: the y base-frame component of the ray
     col_y: Vec<f64>,
+    optics: RawOptics,
+    /// the per-pixel rays of raw-camera mode (`None`: ideal pair, the separable rays)
+    raw: Option<RawRays>,
+    /// the range of ideal pixel coordinates box rectangles are clipped to
+    bounds: CullBounds,
+}
+
+/// Inclusive ideal-pixel ranges the per-frame box rectangles are clipped to: the image in
+/// the ideal mode, wider in raw mode (a distorted or turned ray can look past the ideal
+/// image's edge).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct CullBounds {
+    u: (i32, i32),
+    v: (i32, i32),
+}
+
+/// One raw pixel's ray.
+#[derive(Debug, Clone, Copy)]
+struct RawPixel {
+    /// base-frame direction, scaled so its component along the left camera's optical
+    /// axis is 1 (the ray parameter is the left-axis depth, as the box culling assumes)
+    d: [f32; 3],
+    /// the column where the ideal left-axis pinhole sees this ray, for box culling;
+    /// [`NO_RAY`] when no ray reaches this pixel (black)
+    u: i32,
+}
+
+const NO_RAY: i32 = i32::MIN;
+
+/// The raw-camera rays of both cameras.
+#[derive(Debug, Clone)]
+struct RawRays {
+    left: Vec<RawPixel>,
+    right: Vec<RawPixel>,
+    /// per camera and row: the inclusive range of ideal rows the row's rays see
+    left_rows: Vec<(i32, i32)>,
+    right_rows: Vec<(i32, i32)>,
 }
 
 /// One box prepared for one camera in one frame.
@@ -349,7 +494,184 @@ impl Renderer {
             mount,
             row_xz,
             col_y,
+            optics: RawOptics::default(),
+            raw: None,
+            bounds: CullBounds {
+                u: (0, camera.width_px as i32 - 1),
+                v: (0, camera.height_px as i32 - 1),
+            },
         })
+    }
+
+    /// Switches raw-camera mode on (or, with [`RawOptics::default`], off): the images get
+    /// lens distortion and the right camera's rotation. Precomputes every pixel's ray
+    /// (16 bytes per pixel and camera). Ground truth stays that of the ideal left camera.
+    pub fn with_raw_optics(mut self, optics: RawOptics) -> Result<Self, RenderError> {
+        let mut problems = Vec::new();
+        for (name, lens) in [
+            ("left_lens", optics.left_lens),
+            ("right_lens", optics.right_lens),
+        ] {
+            let c = lens.coefficients();
+            if c.iter().any(|v| !v.is_finite()) {
+                problems.push(format!("optics.{name}: {c:?} must be finite"));
+            }
+        }
+        let rv = optics.right_rotation_rad;
+        let norm = (rv[0] * rv[0] + rv[1] * rv[1] + rv[2] * rv[2]).sqrt();
+        if !(norm.is_finite() && norm <= RawOptics::MAX_ROTATION_RAD) {
+            problems.push(format!(
+                "optics.right_rotation_rad: {rv:?} (angle {norm} rad) must be finite and at \
+                 most {} rad",
+                RawOptics::MAX_ROTATION_RAD
+            ));
+        }
+        if !problems.is_empty() {
+            return Err(RenderError::InvalidSetup { problems });
+        }
+        let cam = self.camera;
+        self.optics = optics;
+        self.bounds = CullBounds {
+            u: (0, cam.width_px as i32 - 1),
+            v: (0, cam.height_px as i32 - 1),
+        };
+        if optics.is_ideal() {
+            self.raw = None;
+            return Ok(self);
+        }
+        let identity = nalgebra::Rotation3::identity();
+        let (left, left_rows, lb) = self.raw_rays(&optics.left_lens, &identity);
+        let (right, right_rows, rb) = self.raw_rays(&optics.right_lens, &optics.left_from_right());
+        for b in [lb, rb] {
+            self.bounds.u.0 = self.bounds.u.0.min(b.u.0);
+            self.bounds.u.1 = self.bounds.u.1.max(b.u.1);
+            self.bounds.v.0 = self.bounds.v.0.min(b.v.0);
+            self.bounds.v.1 = self.bounds.v.1.max(b.v.1);
+        }
+        self.raw = Some(RawRays {
+            left,
+            right,
+            left_rows,
+            right_rows,
+        });
+        Ok(self)
+    }
+
+    /// The rays of one raw camera: per pixel, per row the ideal rows seen, and the ideal
+    /// pixel range of all of them.
+    fn raw_rays(
+        &self,
+        lens: &LensModel,
+        left_from_cam: &nalgebra::Rotation3<f64>,
+    ) -> (Vec<RawPixel>, Vec<(i32, i32)>, CullBounds) {
+        let cam = self.camera;
+        let (s, c) = self.mount.pitch_down_rad.sin_cos();
+        let mut pixels = Vec::with_capacity(cam.pixel_count());
+        let mut rows = Vec::with_capacity(cam.height_px as usize);
+        let mut bounds = CullBounds {
+            u: (i32::MAX, i32::MIN),
+            v: (i32::MAX, i32::MIN),
+        };
+        for v in 0..cam.height_px {
+            let mut row = (i32::MAX, i32::MIN);
+            for u in 0..cam.width_px {
+                let xd = (f64::from(u) - cam.cx_px) / cam.fx_px;
+                let yd = (f64::from(v) - cam.cy_px) / cam.fy_px;
+                let ray = lens
+                    .undistort(xd, yd)
+                    .map(|(x, y)| left_from_cam * nalgebra::Vector3::new(x, y, 1.0))
+                    .filter(|r| r.z > 1e-3);
+                let Some(r) = ray else {
+                    pixels.push(RawPixel {
+                        d: [0.0; 3],
+                        u: NO_RAY,
+                    });
+                    continue;
+                };
+                // left-axis ray (a, b, 1) in the base frame, as in `new`
+                let (a, b) = (r.x / r.z, r.y / r.z);
+                let d = [c - b * s, -a, -s - b * c];
+                let ui = cam.cx_px + cam.fx_px * a;
+                let vi = cam.cy_px + cam.fy_px * b;
+                let u_round = ui.round().clamp(-1e6, 1e6) as i32;
+                row.0 = row.0.min(vi.floor().clamp(-1e6, 1e6) as i32);
+                row.1 = row.1.max(vi.ceil().clamp(-1e6, 1e6) as i32);
+                bounds.u.0 = bounds.u.0.min(u_round - 1);
+                bounds.u.1 = bounds.u.1.max(u_round + 1);
+                pixels.push(RawPixel {
+                    d: d.map(|x| x as f32),
+                    u: u_round,
+                });
+            }
+            if row.0 <= row.1 {
+                bounds.v.0 = bounds.v.0.min(row.0 - 1);
+                bounds.v.1 = bounds.v.1.max(row.1 + 1);
+            }
+            rows.push(row);
+        }
+        (pixels, rows, bounds)
+    }
+
+    /// The raw-camera options in use.
+    pub fn raw_optics(&self) -> &RawOptics {
+        &self.optics
+    }
+
+    /// The calibration of the rendered pair, as a stereo calibration tool would find it:
+    /// `K` of the camera model, `D` of each lens, and a Bouguet rectification (both cameras
+    /// turned half-way towards each other, then together so the baseline lies along x;
+    /// OpenCV's `stereoRectify` with `CALIB_ZERO_DISPARITY`). `P1` and `P2` keep `K`'s focal
+    /// lengths and principal point; `P2[0][3] = -fx * baseline`. For the ideal pair `R1 =
+    /// R2 = I` and `P = [K | 0]`.
+    pub fn calibration(&self) -> StereoCalibration {
+        use nalgebra::{Rotation3, Vector3};
+        let cam = self.camera;
+        // OpenCV's R, T: p_right = R p_left + T
+        let r = self.optics.left_from_right().inverse();
+        let t = -(r * Vector3::new(cam.baseline_m, 0.0, 0.0));
+        let r_half = Rotation3::from_scaled_axis(-0.5 * r.scaled_axis());
+        let t_half = r_half * t;
+        let c = t_half.x;
+        let uu = Vector3::new(if c > 0.0 { 1.0 } else { -1.0 }, 0.0, 0.0);
+        let ww = t_half.cross(&uu);
+        let nw = ww.norm();
+        let w_rot = if nw > 0.0 {
+            let angle = (c.abs() / t_half.norm()).clamp(-1.0, 1.0).acos();
+            Rotation3::from_scaled_axis(ww * (angle / nw))
+        } else {
+            Rotation3::identity()
+        };
+        let r1 = w_rot * r_half.inverse();
+        let r2 = w_rot * r_half;
+        let tx = (r2 * t).x;
+        let k = [
+            [cam.fx_px, 0.0, cam.cx_px],
+            [0.0, cam.fy_px, cam.cy_px],
+            [0.0, 0.0, 1.0],
+        ];
+        let p = |tx_px: f64| {
+            [
+                [cam.fx_px, 0.0, cam.cx_px, tx_px],
+                [0.0, cam.fy_px, cam.cy_px, 0.0],
+                [0.0, 0.0, 1.0, 0.0],
+            ]
+        };
+        let m3 = |m: &Rotation3<f64>| {
+            let m = m.matrix();
+            [0, 1, 2].map(|i| [0, 1, 2].map(|j| m[(i, j)]))
+        };
+        let camera = |lens: &LensModel, rect: [[f64; 3]; 3], p| CameraCalibration {
+            width_px: cam.width_px,
+            height_px: cam.height_px,
+            k,
+            d: lens.coefficients().to_vec(),
+            r: rect,
+            p,
+        };
+        StereoCalibration {
+            left: camera(&self.optics.left_lens, m3(&r1), p(0.0)),
+            right: camera(&self.optics.right_lens, m3(&r2), p(cam.fx_px * tx)),
+        }
     }
 
     /// The camera model.
@@ -380,6 +702,21 @@ impl Renderer {
         let left = self.view(scenario, pose, t_s, 0.0);
         let right = self.view(scenario, pose, t_s, self.camera.baseline_m);
         let row_len = self.camera.width_px as usize * 3;
+        if let Some(raw) = &self.raw {
+            let w = self.camera.width_px as usize;
+            left_rgb
+                .par_chunks_mut(row_len)
+                .zip(right_rgb.par_chunks_mut(row_len))
+                .zip(raw.left.par_chunks(w).zip(raw.right.par_chunks(w)))
+                .enumerate()
+                .for_each(|(v, ((l, r), (lp, rp)))| {
+                    let lrow = raw.left_rows.get(v).copied().unwrap_or((1, 0));
+                    let rrow = raw.right_rows.get(v).copied().unwrap_or((1, 0));
+                    render_row_raw(&left, lp, lrow, l);
+                    render_row_raw(&right, rp, rrow, r);
+                });
+            return Ok(());
+        }
         left_rgb
             .par_chunks_mut(row_len)
             .zip(right_rgb.par_chunks_mut(row_len))
@@ -393,6 +730,7 @@ impl Renderer {
 
     /// Ground truth for the left camera: disparity in pixels (`fx * B / Z`, +inf where the
     /// ray hits nothing) and depth along the optical axis Z (metres, +inf where nothing).
+    /// Always of the ideal pinhole pair, also in raw-camera mode.
     pub fn ground_truth_into(
         &self,
         scenario: &Scenario,
@@ -511,6 +849,7 @@ impl Renderer {
             origin,
             axes: [cam_x, cam_y, cam_z],
             camera: self.camera,
+            bounds: self.bounds,
         };
         scenario.for_each_obstacle_at(t_s, |b| {
             if view.n_boxes < MAX_OBSTACLES {
@@ -582,6 +921,7 @@ struct Projector {
     /// camera x, y, z axes in the world
     axes: [[f64; 3]; 3],
     camera: CameraModel,
+    bounds: CullBounds,
 }
 
 impl Projector {
@@ -629,17 +969,18 @@ impl Projector {
                 }
             }
         }
-        let clamp = |x: f64, hi: u32| x.clamp(-2.0, f64::from(hi) + 2.0);
-        let w = self.camera.width_px;
-        let h = self.camera.height_px;
+        // the ideal image (or, in raw mode, the wider ideal range the rays see) plus margin
+        let clamp =
+            |x: f64, (lo, hi): (i32, i32)| x.clamp(f64::from(lo) - 2.0, f64::from(hi) + 3.0);
+        let (bu, bv) = (self.bounds.u, self.bounds.v);
         if umin > umax || vmin > vmax {
             return ((1, 0, 1, 0), f64::INFINITY);
         }
         // one pixel of margin for rounding in the projection
-        let u0 = (clamp(umin, w).floor() as i32 - 1).max(0);
-        let u1 = (clamp(umax, w).ceil() as i32 + 1).min(w as i32 - 1);
-        let v0 = (clamp(vmin, h).floor() as i32 - 1).max(0);
-        let v1 = (clamp(vmax, h).ceil() as i32 + 1).min(h as i32 - 1);
+        let u0 = (clamp(umin, bu).floor() as i32 - 1).max(bu.0);
+        let u1 = (clamp(umax, bu).ceil() as i32 + 1).min(bu.1);
+        let v0 = (clamp(vmin, bv).floor() as i32 - 1).max(bv.0);
+        let v1 = (clamp(vmax, bv).ceil() as i32 + 1).min(bv.1);
         ((u0, u1, v0, v1), zmin)
     }
 }
@@ -696,9 +1037,15 @@ impl View {
     /// Indices of the boxes whose rectangle spans row `v`.
     #[inline]
     fn row_candidates(&self, v: i32, out: &mut [u16; MAX_OBSTACLES]) -> usize {
+        self.span_candidates((v, v), out)
+    }
+
+    /// Indices of the boxes whose rectangle overlaps the rows `v0..=v1`.
+    #[inline]
+    fn span_candidates(&self, (v0, v1): (i32, i32), out: &mut [u16; MAX_OBSTACLES]) -> usize {
         let mut n = 0;
         for (i, b) in self.boxes[..self.n_boxes].iter().enumerate() {
-            if b.v0 <= v && v <= b.v1 && b.u0 <= b.u1 {
+            if b.v0 <= v1 && v0 <= b.v1 && b.u0 <= b.u1 {
                 out[n] = i as u16;
                 n += 1;
             }
@@ -910,6 +1257,36 @@ impl View {
             uv: [uv[0] * SKY_DISTANCE_M, uv[1] * SKY_DISTANCE_M],
             footprint: SKY_DISTANCE_M / self.fx,
             light: 0.9 * 255.0,
+        }
+    }
+}
+
+/// Renders one row of a raw camera: per-pixel rays, boxes culled by the ideal rows the
+/// row's rays see (`rows`) and each ray's ideal column.
+fn render_row_raw(view: &View, pixels: &[RawPixel], rows: (i32, i32), out: &mut [u8]) {
+    const CHUNK: usize = 64;
+    let mut cand = [0u16; MAX_OBSTACLES];
+    let n = view.span_candidates(rows, &mut cand);
+    let cand = &cand[..n];
+    let black = Sample {
+        tex: &view.floor_tex,
+        uv: [0.0; 2],
+        footprint: 1.0,
+        light: 0.0,
+    };
+    let mut samples = [black; CHUNK];
+    for (out_chunk, px_chunk) in out.chunks_mut(CHUNK * 3).zip(pixels.chunks(CHUNK)) {
+        for (sample, p) in samples.iter_mut().zip(px_chunk) {
+            if p.u == NO_RAY {
+                *sample = black;
+                continue;
+            }
+            let d = view.ray(f64::from(p.d[0]), f64::from(p.d[1]), f64::from(p.d[2]));
+            let (t, surface) = view.trace(cand, p.u, d);
+            *sample = view.sample(t, surface, d);
+        }
+        for (px, sample) in out_chunk.chunks_exact_mut(3).zip(&samples) {
+            px.copy_from_slice(&sample.colour());
         }
     }
 }
@@ -1362,6 +1739,199 @@ mod tests {
         assert!(problems
             .iter()
             .any(|p| p.starts_with("mount.pitch_down_rad: 2")));
+    }
+
+    #[test]
+    fn zero_raw_optics_render_bit_identically() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config/scenarios/corridor.toml");
+        let s = crate::scenario::load_scenario(&path).unwrap();
+        let pose = ChairPose {
+            x_m: 0.5,
+            y_m: 0.1,
+            yaw_rad: 0.1,
+        };
+        let r = default_renderer();
+        let zero = default_renderer()
+            .with_raw_optics(RawOptics::default())
+            .unwrap();
+        assert_eq!(render(&r, &s, pose, 7.0), render(&zero, &s, pose, 7.0));
+        let tiny = default_renderer()
+            .with_raw_optics(RawOptics {
+                right_rotation_rad: [0.0, 0.0, 1e-3],
+                ..RawOptics::default()
+            })
+            .unwrap();
+        let (l0, r0) = render(&r, &s, pose, 7.0);
+        let (l1, r1) = render(&tiny, &s, pose, 7.0);
+        // the left camera is untouched (up to the f32 rays), the right one turns
+        let diff =
+            |a: &[u8], b: &[u8]| a.iter().zip(b).filter(|(x, y)| x.abs_diff(**y) > 2).count();
+        assert!(diff(&l0, &l1) * 100 < l0.len(), "{}", diff(&l0, &l1));
+        assert!(diff(&r0, &r1) * 10 > r0.len(), "{}", diff(&r0, &r1));
+    }
+
+    #[test]
+    fn raw_mode_culling_matches_tracing_every_box() {
+        // with distortion and rotation, the rays look past the ideal image: the culling
+        // rectangles must still cover every box a ray hits
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config/scenarios/corridor.toml");
+        let s = crate::scenario::load_scenario(&path).unwrap();
+        let r = default_renderer()
+            .with_raw_optics(RawOptics {
+                left_lens: LensModel {
+                    k1: -0.3,
+                    k2: 0.08,
+                    ..LensModel::default()
+                },
+                right_lens: LensModel {
+                    k1: -0.3,
+                    k2: 0.08,
+                    ..LensModel::default()
+                },
+                right_rotation_rad: [0.02, -0.03, 0.05],
+            })
+            .unwrap();
+        let pose = ChairPose {
+            x_m: 0.5,
+            y_m: 0.1,
+            yaw_rad: 0.1,
+        };
+        let raw = r.raw.as_ref().unwrap();
+        for (offset, pixels, rows) in [
+            (0.0, &raw.left, &raw.left_rows),
+            (0.12, &raw.right, &raw.right_rows),
+        ] {
+            let view = r.view(&s, pose, 7.0, offset);
+            let all: Vec<u16> = (0..view.n_boxes as u16).collect();
+            let mut unculled = view.boxes;
+            for b in unculled.iter_mut() {
+                (b.u0, b.u1, b.v0, b.v1) = (i32::MIN, i32::MAX, i32::MIN, i32::MAX);
+            }
+            let view_all = View {
+                boxes: unculled,
+                ..r.view(&s, pose, 7.0, offset)
+            };
+            let mut hits = 0;
+            for v in (0..480).step_by(5) {
+                let mut cand = [0u16; MAX_OBSTACLES];
+                let n = view.span_candidates(rows[v], &mut cand);
+                for u in 0..640 {
+                    let p = pixels[v * 640 + u];
+                    if p.u == NO_RAY {
+                        continue;
+                    }
+                    let d = view.ray(f64::from(p.d[0]), f64::from(p.d[1]), f64::from(p.d[2]));
+                    let a = view_all.trace(&all, p.u, d);
+                    let b = view.trace(&cand[..n], p.u, d);
+                    assert_eq!(a, b, "pixel ({u},{v})");
+                    hits += usize::from(matches!(a.1, Surface::Box(_)));
+                }
+            }
+            assert!(hits > 1000, "{hits}");
+        }
+    }
+
+    #[test]
+    fn lens_undistort_inverts_distort() {
+        let lens = LensModel {
+            k1: -0.25,
+            k2: 0.02,
+            p1: 0.0005,
+            p2: -0.0003,
+            k3: 0.001,
+        };
+        for (x, y) in [(0.0, 0.0), (0.3, -0.2), (-0.6, 0.45), (0.65, 0.5)] {
+            let (xd, yd) = lens.distort(x, y);
+            let (ux, uy) = lens.undistort(xd, yd).unwrap();
+            assert!(
+                (ux - x).abs() < 1e-10 && (uy - y).abs() < 1e-10,
+                "({x},{y})"
+            );
+        }
+        // k1 alone: r (1 - r^2 / 4) never exceeds 0.770, a corner at 0.81 has no ray
+        let barrel = LensModel {
+            k1: -0.25,
+            ..LensModel::default()
+        };
+        assert!(barrel.undistort(0.65, 0.487).is_none());
+        assert!(barrel.undistort(0.5, 0.3).is_some());
+    }
+
+    #[test]
+    fn calibration_of_the_ideal_pair_is_k_and_identity() {
+        let cal = default_renderer().calibration();
+        cal.validate().unwrap();
+        let i3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        assert_eq!(cal.left.r, i3);
+        assert_eq!(cal.right.r, i3);
+        assert_eq!(
+            cal.left.k,
+            [[493.0, 0.0, 320.0], [0.0, 493.0, 240.0], [0.0, 0.0, 1.0]]
+        );
+        assert_eq!(cal.left.p[0], [493.0, 0.0, 320.0, 0.0]);
+        assert!((cal.right.p[0][3] + 493.0 * 0.12).abs() < 1e-12);
+        assert_eq!(cal.left.d, vec![0.0; 5]);
+    }
+
+    #[test]
+    fn bouguet_rectification_makes_rows_epipolar() {
+        let optics = RawOptics {
+            right_rotation_rad: [
+                0.3f64.to_radians(),
+                -0.2f64.to_radians(),
+                0.5f64.to_radians(),
+            ],
+            ..RawOptics::default()
+        };
+        let r = default_renderer().with_raw_optics(optics).unwrap();
+        let cal = r.calibration();
+        cal.validate().unwrap();
+        let m = |a: &[[f64; 3]; 3]| nalgebra::Matrix3::from_fn(|i, j| a[i][j]);
+        let (r1, r2) = (m(&cal.left.r), m(&cal.right.r));
+        let left_from_right = optics.left_from_right();
+        let centre = nalgebra::Vector3::new(0.12, 0.0, 0.0);
+        for p_left in [
+            nalgebra::Vector3::new(0.3, -0.2, 2.0),
+            nalgebra::Vector3::new(-1.0, 0.5, 5.0),
+        ] {
+            let p_right = left_from_right.inverse() * (p_left - centre);
+            let a = r1 * p_left;
+            let b = r2 * p_right;
+            // same point, rectified frames offset by the baseline along x only
+            assert!((a - b - nalgebra::Vector3::new(0.12, 0.0, 0.0)).norm() < 1e-12);
+            // so the rows agree
+            assert!((a.y / a.z - b.y / b.z).abs() < 1e-12);
+        }
+        // the baseline stays the left camera's x axis: R1 only turns about it, by half the
+        // right camera's pitch (Bouguet: half-way each, then x onto the baseline)
+        let x = nalgebra::Vector3::x();
+        assert!((r1 * x - x).norm() < 1e-12);
+        let angle = nalgebra::Rotation3::from_matrix_unchecked(r1).angle();
+        let half_pitch = 0.15f64.to_radians();
+        assert!((angle - half_pitch).abs() < 0.05 * half_pitch, "{angle}");
+        let (_, _, _, _, b) = cal.rectified_geometry();
+        assert!((b - 0.12).abs() < 1e-12);
+    }
+
+    #[test]
+    fn raw_optics_are_checked() {
+        let Err(RenderError::InvalidSetup { problems }) =
+            default_renderer().with_raw_optics(RawOptics {
+                left_lens: LensModel {
+                    k1: f64::NAN,
+                    ..LensModel::default()
+                },
+                right_rotation_rad: [0.3, 0.0, 0.0],
+                ..RawOptics::default()
+            })
+        else {
+            panic!("expected InvalidSetup");
+        };
+        assert_eq!(problems.len(), 2, "{problems:#?}");
+        assert!(problems[0].starts_with("optics.left_lens"));
+        assert!(problems[1].starts_with("optics.right_rotation_rad"));
     }
 
     #[test]

@@ -95,8 +95,8 @@ pub struct ServiceContext {
     name: String,
     node: Node<ipc::Service>,
     heartbeat: iceoryx2::port::publisher::Publisher<ipc::Service, Heartbeat, ()>,
-    heartbeat_seq: u64,
-    last_beat_ns: u64,
+    heartbeat_seq: std::cell::Cell<u64>,
+    last_beat_ns: std::cell::Cell<u64>,
     pid: u32,
 }
 
@@ -104,7 +104,7 @@ impl Debug for ServiceContext {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ServiceContext")
             .field("name", &self.name)
-            .field("heartbeat_seq", &self.heartbeat_seq)
+            .field("heartbeat_seq", &self.heartbeat_seq.get())
             .finish_non_exhaustive()
     }
 }
@@ -151,8 +151,8 @@ impl ServiceContext {
             name,
             node,
             heartbeat,
-            heartbeat_seq: 0,
-            last_beat_ns: 0,
+            heartbeat_seq: std::cell::Cell::new(0),
+            last_beat_ns: std::cell::Cell::new(0),
             pid: std::process::id(),
         })
     }
@@ -168,17 +168,17 @@ impl ServiceContext {
     }
 
     /// Sends a heartbeat now (the loop calls [`Self::cycle`], which beats when due).
-    pub fn beat(&mut self, now_ns: u64) {
+    pub fn beat(&self, now_ns: u64) {
         let hb = Heartbeat {
-            header: Header::new(self.heartbeat_seq, now_ns.max(1), 0),
+            header: Header::new(self.heartbeat_seq.get(), now_ns.max(1), 0),
             service: encode_name(&self.name),
             pid: self.pid,
             reserved: 0,
         };
         match self.heartbeat.send_copy(hb) {
             Ok(_) => {
-                self.heartbeat_seq += 1;
-                self.last_beat_ns = now_ns;
+                self.heartbeat_seq.set(self.heartbeat_seq.get() + 1);
+                self.last_beat_ns.set(now_ns);
             }
             Err(e) => tracing::warn!(error = ?e, "heartbeat not sent"),
         }
@@ -186,13 +186,13 @@ impl ServiceContext {
 
     /// One turn of the service loop: heartbeat when due, then sleep up to `sleep` (0 is
     /// fine) while watching for SIGTERM/SIGINT. Returns false when the service must stop.
-    pub fn cycle(&mut self, sleep: Duration) -> bool {
+    pub fn cycle(&self, sleep: Duration) -> bool {
         let now = monotonic_ns();
-        if now.saturating_sub(self.last_beat_ns) >= HEARTBEAT_PERIOD_NS / 2 {
+        if now.saturating_sub(self.last_beat_ns.get()) >= HEARTBEAT_PERIOD_NS / 2 {
             self.beat(now);
         }
         // Never sleep past the next heartbeat.
-        let until_beat_ns = (self.last_beat_ns + HEARTBEAT_PERIOD_NS / 2).saturating_sub(now);
+        let until_beat_ns = (self.last_beat_ns.get() + HEARTBEAT_PERIOD_NS / 2).saturating_sub(now);
         let sleep = sleep.min(Duration::from_nanos(until_beat_ns.max(1_000_000)));
         match self.node.wait(sleep) {
             Ok(()) => true,

@@ -39,7 +39,7 @@ struct Cli {
 }
 
 fn run(cli: &Cli) -> anyhow::Result<()> {
-    let mut ctx = ServiceContext::new(&cli.service, "drive-fixture")?;
+    let ctx = ServiceContext::new(&cli.service, "drive-fixture")?;
     let node = ctx.node();
     let frame_svc = apply_qos(
         node.service_builder(&STEREO_FRAME.name.try_into()?)

@@ -1,0 +1,1087 @@
+//! [`Mapper`]: the per-frame pipeline over buffers it owns.
+
+use ipc_types::{
+    cell, DistanceMap, Freespace, StereoGeometry, DISPARITY_FRACTION_BITS, DISPARITY_INVALID,
+    GRID_COLS, GRID_ROWS, MAX_FREESPACES, POLAR_BINS,
+};
+use nalgebra::{Matrix3, Point3, Vector3};
+
+use crate::{
+    ClassifiedPoint, DisparityData, DisparityView, FrameStats, GroundPlane, MappingConfig,
+    MappingError, PointClass,
+};
+
+/// Largest image side accepted, pixels.
+const MAX_SIDE_PX: u32 = ipc_types::MAX_IMAGE_SIDE_PX;
+const CELLS: usize = GRID_ROWS * GRID_COLS;
+const NO_CELL: u32 = u32::MAX;
+/// The floor fit uses every this many points.
+const FIT_STRIDE: usize = 4;
+/// Refits on the floor band after the seed fit.
+const FIT_REFITS: usize = 3;
+
+/// A point kept as a cell's representative.
+#[derive(Debug, Clone, Copy, Default)]
+struct EdgePoint {
+    x_m: f32,
+    y_m: f32,
+    depth_m: f32,
+    sigma_z_m: f32,
+}
+
+impl EdgePoint {
+    fn dist_m(&self, o: &EdgePoint) -> f32 {
+        (self.x_m - o.x_m).hypot(self.y_m - o.y_m)
+    }
+
+    fn range_m(&self) -> f32 {
+        self.x_m.hypot(self.y_m)
+    }
+
+    fn angle_rad(&self) -> f32 {
+        self.y_m.atan2(self.x_m)
+    }
+}
+
+/// The nearest, rightmost and leftmost (by angle seen from the base origin) points of a
+/// set of points in one cell.
+#[derive(Debug, Clone, Copy)]
+struct Extremes {
+    near: EdgePoint,
+    near_r2: f32,
+    right: EdgePoint,
+    right_key: f32,
+    left: EdgePoint,
+    left_key: f32,
+}
+
+impl Default for Extremes {
+    fn default() -> Self {
+        Self {
+            near: EdgePoint::default(),
+            near_r2: f32::INFINITY,
+            right: EdgePoint::default(),
+            right_key: f32::INFINITY,
+            left: EdgePoint::default(),
+            left_key: f32::NEG_INFINITY,
+        }
+    }
+}
+
+impl Extremes {
+    /// `key` grows with the angle (left positive) within the cell.
+    fn add(&mut self, p: EdgePoint, key: f32) {
+        let r2 = p.x_m * p.x_m + p.y_m * p.y_m;
+        if r2 < self.near_r2 {
+            self.near_r2 = r2;
+            self.near = p;
+        }
+        if key < self.right_key {
+            self.right_key = key;
+            self.right = p;
+        }
+        if key > self.left_key {
+            self.left_key = key;
+            self.left = p;
+        }
+    }
+
+    fn points(&self) -> [EdgePoint; 3] {
+        [self.near, self.right, self.left]
+    }
+}
+
+/// The lowest point of a cell above the standing height (anything that can limit a gap's
+/// height).
+#[derive(Debug, Clone, Copy)]
+struct HighPoint {
+    height_m: f32,
+    x_m: f32,
+    y_m: f32,
+    sigma_height_m: f32,
+}
+
+impl Default for HighPoint {
+    fn default() -> Self {
+        Self {
+            height_m: f32::INFINITY,
+            x_m: 0.0,
+            y_m: 0.0,
+            sigma_height_m: 0.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct CellStats {
+    floor: u32,
+    obstacle: u32,
+    overhead: u32,
+    /// drop-off points plus missing-floor rays
+    drop: u32,
+    obstacle_min_height_m: f32,
+    /// obstacle points up to the standing height
+    obstacle_ext: Extremes,
+    /// obstacle points above it (used when the cell has none lower)
+    obstacle_high_ext: Extremes,
+    drop_ext: Extremes,
+    high: HighPoint,
+}
+
+impl CellStats {
+    fn reset(&mut self) {
+        *self = Self {
+            obstacle_min_height_m: f32::INFINITY,
+            ..Self::default()
+        };
+    }
+}
+
+/// A run of polar bins holding one cluster of standing obstacles.
+#[derive(Debug, Clone, Copy)]
+struct Cluster {
+    first_bin: usize,
+    last_bin: usize,
+}
+
+/// Where a freespace lies: the bins of its clusters' facing ends and its edge points.
+#[derive(Debug, Clone, Copy)]
+struct GapInfo {
+    right_bin: usize,
+    left_bin: usize,
+    left: EdgePoint,
+    right: EdgePoint,
+}
+
+/// The camera rays, per row and per column, for one geometry.
+#[derive(Debug)]
+struct Rays {
+    geometry: StereoGeometry,
+    /// `b R.col1 + R.col2` per row, b = (v - cy) / fy
+    row_m: Vec<[f32; 3]>,
+    /// `a R.col0` per column, a = (u - cx) / fx
+    col_m: Vec<[f32; 3]>,
+}
+
+/// The mapping pipeline with every buffer it needs.
+#[derive(Debug)]
+pub struct Mapper {
+    cfg: MappingConfig,
+    width_px: u32,
+    height_px: u32,
+    rotation: [[f32; 3]; 3],
+    translation_m: [f32; 3],
+    rays: Rays,
+    points: Vec<ClassifiedPoint>,
+    /// unit-depth rays of pixels beyond the maximum range
+    far_rays: Vec<[f32; 3]>,
+    cells: Vec<CellStats>,
+    standing: Vec<bool>,
+    /// gap scan: nearest standing cell per bin
+    gap_range_m: [f32; POLAR_BINS],
+    gap_owner: [u32; POLAR_BINS],
+    clusters: Vec<Cluster>,
+    found: Vec<Freespace>,
+    /// where each found freespace lies in the scan, parallel to `found`
+    found_gaps: Vec<GapInfo>,
+}
+
+fn geometry_ok(g: &StereoGeometry) -> Result<(), MappingError> {
+    for (field, value) in [
+        ("fx_px", g.fx_px),
+        ("fy_px", g.fy_px),
+        ("baseline_m", g.baseline_m),
+    ] {
+        if !(value.is_finite() && value > 0.0) {
+            return Err(MappingError::Geometry { field, value });
+        }
+    }
+    for (field, value) in [("cx_px", g.cx_px), ("cy_px", g.cy_px)] {
+        if !value.is_finite() {
+            return Err(MappingError::Geometry { field, value });
+        }
+    }
+    Ok(())
+}
+
+impl Mapper {
+    /// Checks the configuration and allocates every buffer for `width_px` x `height_px`
+    /// frames.
+    pub fn new(cfg: MappingConfig, width_px: u32, height_px: u32) -> Result<Self, MappingError> {
+        let problems = cfg.validate();
+        if !problems.is_empty() {
+            return Err(MappingError::InvalidConfig { problems });
+        }
+        if width_px == 0 || height_px == 0 || width_px > MAX_SIDE_PX || height_px > MAX_SIDE_PX {
+            return Err(MappingError::ImageSize {
+                width_px,
+                height_px,
+                max: MAX_SIDE_PX,
+            });
+        }
+        let iso = cfg.base_from_camera();
+        let r = iso.rotation.to_rotation_matrix();
+        let m = r.matrix();
+        let rotation = [0, 1, 2].map(|c| [0, 1, 2].map(|row| m[(row, c)] as f32));
+        let t = iso.translation.vector;
+        let pixels = width_px as usize * height_px as usize;
+        let mut mapper = Self {
+            width_px,
+            height_px,
+            rotation,
+            translation_m: [t.x as f32, t.y as f32, t.z as f32],
+            rays: Rays {
+                geometry: StereoGeometry::default(),
+                row_m: vec![[0.0; 3]; height_px as usize],
+                col_m: vec![[0.0; 3]; width_px as usize],
+            },
+            points: Vec::with_capacity(pixels),
+            far_rays: Vec::with_capacity(pixels),
+            cells: vec![CellStats::default(); CELLS],
+            standing: vec![false; CELLS],
+            gap_range_m: [f32::INFINITY; POLAR_BINS],
+            gap_owner: [NO_CELL; POLAR_BINS],
+            clusters: Vec::with_capacity(POLAR_BINS),
+            found: Vec::with_capacity(POLAR_BINS),
+            found_gaps: Vec::with_capacity(POLAR_BINS),
+            cfg,
+        };
+        mapper.set_rays(StereoGeometry {
+            fx_px: 1.0,
+            fy_px: 1.0,
+            ..StereoGeometry::default()
+        });
+        Ok(mapper)
+    }
+
+    /// Width of the disparity maps this mapper takes, pixels.
+    pub fn width_px(&self) -> u32 {
+        self.width_px
+    }
+
+    /// Height of the disparity maps this mapper takes, pixels.
+    pub fn height_px(&self) -> u32 {
+        self.height_px
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &MappingConfig {
+        &self.cfg
+    }
+
+    /// The points of the last frame (for pictures and checks).
+    pub fn points(&self) -> &[ClassifiedPoint] {
+        &self.points
+    }
+
+    fn set_rays(&mut self, g: StereoGeometry) {
+        let [c0, c1, c2] = self.rotation;
+        for (v, row) in self.rays.row_m.iter_mut().enumerate() {
+            let b = (v as f32 - g.cy_px) / g.fy_px;
+            *row = [0, 1, 2].map(|i| b * c1[i] + c2[i]);
+        }
+        for (u, col) in self.rays.col_m.iter_mut().enumerate() {
+            let a = (u as f32 - g.cx_px) / g.fx_px;
+            *col = [0, 1, 2].map(|i| a * c0[i]);
+        }
+        self.rays.geometry = g;
+    }
+
+    /// Maps one disparity frame into `out`: grid, polar scan and freespaces, plus the
+    /// grid and scan conventions (`polar_start_rad`, `polar_bin_rad`, `grid_cell_m`,
+    /// `grid_origin_*`). The header is left to the caller. No allocation.
+    pub fn process_into(
+        &mut self,
+        disparity: DisparityView<'_>,
+        out: &mut DistanceMap,
+    ) -> Result<FrameStats, MappingError> {
+        if disparity.width_px != self.width_px || disparity.height_px != self.height_px {
+            return Err(MappingError::FrameSize {
+                found_width_px: disparity.width_px,
+                found_height_px: disparity.height_px,
+                width_px: self.width_px,
+                height_px: self.height_px,
+            });
+        }
+        let expected = self.width_px as usize * self.height_px as usize;
+        if disparity.len() != expected {
+            return Err(MappingError::DisparityLength {
+                found: disparity.len(),
+                expected,
+                width_px: self.width_px,
+                height_px: self.height_px,
+            });
+        }
+        let g = disparity.geometry;
+        geometry_ok(&g)?;
+        if g != self.rays.geometry {
+            self.set_rays(g);
+        }
+        let fb = g.fx_px * g.baseline_m;
+        let (invalid_px, too_far_px) = match disparity.data {
+            DisparityData::Q4(d) => {
+                let scale = 1.0 / (1u32 << DISPARITY_FRACTION_BITS) as f32;
+                self.project(d, fb, |c| {
+                    if c == DISPARITY_INVALID {
+                        f32::NAN
+                    } else {
+                        f32::from(c) * scale
+                    }
+                })
+            }
+            DisparityData::F32(d) => self.project(d, fb, |x| x),
+        };
+        let (plane, fitted) = if self.cfg.ground_plane_fit {
+            match self.fit_plane() {
+                Some(p) => (p, true),
+                None => (GroundPlane::NOMINAL, false),
+            }
+        } else {
+            (GroundPlane::NOMINAL, false)
+        };
+        let counts = self.classify(plane, fb);
+        self.fill_grid(out);
+        self.fill_scans(out);
+        self.find_freespaces(out, g.fx_px);
+        let found = self.found.len() as u32;
+        self.mark_low_gaps(out);
+        out.freespace_count = self.found.len().min(MAX_FREESPACES) as u32;
+        out.freespaces = [Freespace::default(); MAX_FREESPACES];
+        for (o, f) in out.freespaces.iter_mut().zip(&self.found) {
+            *o = *f;
+        }
+        tracing::trace!(
+            points = self.points.len(),
+            invalid_px,
+            too_far_px,
+            fitted,
+            freespaces = found,
+            "mapped frame"
+        );
+        Ok(FrameStats {
+            points: self.points.len() as u32,
+            invalid_px,
+            too_far_px,
+            floor_points: counts[0],
+            obstacle_points: counts[1],
+            overhead_points: counts[2],
+            drop_off_points: counts[3],
+            ground_plane: plane,
+            ground_plane_fitted: fitted,
+            freespaces_found: found,
+        })
+    }
+
+    /// Pass 1: disparity to points in `base`. Returns (invalid, too far) pixel counts.
+    fn project<T: Copy>(&mut self, data: &[T], fb: f32, decode: impl Fn(T) -> f32) -> (u32, u32) {
+        self.points.clear();
+        self.far_rays.clear();
+        let w = self.width_px as usize;
+        let t = self.translation_m;
+        let max_range = self.cfg.max_range_m;
+        let sigma_k = self.cfg.sigma_disparity_px / fb;
+        let mut invalid = 0u32;
+        let mut too_far = 0u32;
+        for (row_data, row) in data.chunks_exact(w).zip(&self.rays.row_m) {
+            for (&raw, col) in row_data.iter().zip(&self.rays.col_m) {
+                let d = decode(raw);
+                // NaN, +inf and d <= 0 all fail this test
+                if !(d > 0.0 && d < f32::INFINITY) {
+                    invalid += 1;
+                    continue;
+                }
+                let z = fb / d;
+                let ray = [row[0] + col[0], row[1] + col[1], row[2] + col[2]];
+                if z > max_range {
+                    too_far += 1;
+                    self.far_rays.push(ray);
+                    continue;
+                }
+                self.points.push(ClassifiedPoint {
+                    point_in_base: Point3::new(
+                        t[0] + ray[0] * z,
+                        t[1] + ray[1] * z,
+                        t[2] + ray[2] * z,
+                    ),
+                    height_m: 0.0,
+                    depth_m: z,
+                    sigma_z_m: z * z * sigma_k,
+                    class: PointClass::Floor,
+                });
+            }
+        }
+        (invalid, too_far)
+    }
+
+    /// Least-squares floor plane z = a x + b y + c on every `FIT_STRIDE`th point: first on
+    /// the seed band round the nominal floor, then `FIT_REFITS` times on the floor band
+    /// round the previous fit (which drops what the wide seed band let in, e.g. the floor
+    /// beyond a step down).
+    fn fit_plane(&self) -> Option<GroundPlane> {
+        let max_r2 = self.cfg.ground_fit_max_range_m * self.cfg.ground_fit_max_range_m;
+        let mut plane = GroundPlane::NOMINAL;
+        let mut band = self.cfg.ground_fit_seed_band_m;
+        for _ in 0..=FIT_REFITS {
+            // sums of x x, x y, x, y y, y, 1, x z, y z, z
+            let mut acc = [0.0f64; 9];
+            let mut n = 0u32;
+            for p in self.points.iter().step_by(FIT_STRIDE) {
+                let q = p.point_in_base;
+                if q.x * q.x + q.y * q.y > max_r2 || plane.height_m([q.x, q.y, q.z]).abs() > band {
+                    continue;
+                }
+                let (x, y, z) = (f64::from(q.x), f64::from(q.y), f64::from(q.z));
+                acc[0] += x * x;
+                acc[1] += x * y;
+                acc[2] += x;
+                acc[3] += y * y;
+                acc[4] += y;
+                acc[5] += 1.0;
+                acc[6] += x * z;
+                acc[7] += y * z;
+                acc[8] += z;
+                n += 1;
+            }
+            if (n * FIT_STRIDE as u32) < self.cfg.ground_fit_min_points {
+                return None;
+            }
+            let m = Matrix3::new(
+                acc[0], acc[1], acc[2], acc[1], acc[3], acc[4], acc[2], acc[4], acc[5],
+            );
+            let rhs = Vector3::new(acc[6], acc[7], acc[8]);
+            let abc = m.lu().solve(&rhs)?;
+            let (a, b, c) = (abc[0], abc[1], abc[2]);
+            let k = (1.0 + a * a + b * b).sqrt();
+            if !(k.is_finite() && c.is_finite()) {
+                return None;
+            }
+            plane = GroundPlane {
+                normal: [(-a / k) as f32, (-b / k) as f32, (1.0 / k) as f32],
+                offset_m: (c / k) as f32,
+                inliers: n * FIT_STRIDE as u32,
+            };
+            band = self.cfg.floor_band_m;
+        }
+        let tilt_ok = plane.tilt_rad() <= self.cfg.ground_fit_max_tilt_deg.to_radians();
+        let offset_ok = plane.offset_m.abs() <= self.cfg.ground_fit_max_offset_m;
+        (tilt_ok && offset_ok).then_some(plane)
+    }
+
+    fn cell_of(&self, x_m: f32, y_m: f32) -> Option<usize> {
+        let c = self.cfg.grid_cell_m;
+        let row = ((x_m - self.cfg.grid_origin_x_m) / c).floor();
+        let col = ((self.cfg.grid_origin_y_m() - y_m) / c).floor();
+        if row >= 0.0 && col >= 0.0 && row < GRID_ROWS as f32 && col < GRID_COLS as f32 {
+            Some(row as usize * GRID_COLS + col as usize)
+        } else {
+            None
+        }
+    }
+
+    fn cell_centre(&self, idx: usize) -> (f32, f32) {
+        let c = self.cfg.grid_cell_m;
+        let row = (idx / GRID_COLS) as f32;
+        let col = (idx % GRID_COLS) as f32;
+        (
+            self.cfg.grid_origin_x_m + (row + 0.5) * c,
+            self.cfg.grid_origin_y_m() - (col + 0.5) * c,
+        )
+    }
+
+    /// Angle key within a cell: tan of the angle from the cell centre's direction (grows
+    /// leftward); `None` where the cell holds the base origin.
+    fn angle_key(&self, idx: usize, x_m: f32, y_m: f32) -> Option<f32> {
+        let (cx, cy) = self.cell_centre(idx);
+        let dot = cx * x_m + cy * y_m;
+        (dot > 1.0e-6).then(|| (cx * y_m - cy * x_m) / dot)
+    }
+
+    /// Where a ray from the camera (direction `ray` per metre of depth) meets the floor
+    /// plane, and the depth there.
+    fn floor_hit(&self, plane: &GroundPlane, ray: [f32; 3]) -> Option<(f32, f32, f32)> {
+        let n = plane.normal;
+        let t = self.translation_m;
+        let n_ray = n[0] * ray[0] + n[1] * ray[1] + n[2] * ray[2];
+        if n_ray > -1.0e-6 {
+            return None;
+        }
+        let s = -plane.height_m(t) / n_ray;
+        if s.is_nan() || s <= 0.0 {
+            return None;
+        }
+        let x = t[0] + s * ray[0];
+        let y = t[1] + s * ray[1];
+        let max = self.cfg.drop_off_max_range_m;
+        (x * x + y * y <= max * max).then_some((x, y, s))
+    }
+
+    fn vote_missing_floor(&mut self, plane: &GroundPlane, ray: [f32; 3], sigma_k: f32) {
+        if let Some((x, y, s)) = self.floor_hit(plane, ray) {
+            if let Some(idx) = self.cell_of(x, y) {
+                let key = self.angle_key(idx, x, y);
+                let c = &mut self.cells[idx];
+                c.drop += 1;
+                if let Some(key) = key {
+                    c.drop_ext.add(
+                        EdgePoint {
+                            x_m: x,
+                            y_m: y,
+                            depth_m: s,
+                            sigma_z_m: s * s * sigma_k,
+                        },
+                        key,
+                    );
+                }
+            }
+        }
+    }
+
+    /// Pass 2: heights, classes and the per-cell statistics. Returns the counts of floor,
+    /// obstacle, overhead and drop-off points.
+    fn classify(&mut self, plane: GroundPlane, fb: f32) -> [u32; 4] {
+        for c in &mut self.cells {
+            c.reset();
+        }
+        let band = self.cfg.floor_band_m;
+        let h = self.cfg.chair_height_m;
+        let standing = self.cfg.standing_max_base_m;
+        let sigma_k = self.cfg.sigma_disparity_px / fb;
+        let fy = self.rays.geometry.fy_px;
+        let t = self.translation_m;
+        let mut counts = [0u32; 4];
+        for i in 0..self.points.len() {
+            let p = self.points[i];
+            let q = p.point_in_base;
+            let height = plane.height_m([q.x, q.y, q.z]);
+            let class = if height.abs() <= band {
+                PointClass::Floor
+            } else if height > h {
+                PointClass::Overhead
+            } else if height > band {
+                PointClass::Obstacle
+            } else {
+                PointClass::DropOff
+            };
+            let pt = &mut self.points[i];
+            pt.height_m = height;
+            pt.class = class;
+            counts[class as usize] += 1;
+            if class == PointClass::DropOff {
+                let ray = [
+                    (q.x - t[0]) / p.depth_m,
+                    (q.y - t[1]) / p.depth_m,
+                    (q.z - t[2]) / p.depth_m,
+                ];
+                self.vote_missing_floor(&plane, ray, sigma_k);
+            }
+            let Some(idx) = self.cell_of(q.x, q.y) else {
+                continue;
+            };
+            let key = self.angle_key(idx, q.x, q.y);
+            let ep = EdgePoint {
+                x_m: q.x,
+                y_m: q.y,
+                depth_m: p.depth_m,
+                sigma_z_m: p.sigma_z_m,
+            };
+            let c = &mut self.cells[idx];
+            match class {
+                PointClass::Floor => c.floor += 1,
+                PointClass::Obstacle => {
+                    c.obstacle += 1;
+                    c.obstacle_min_height_m = c.obstacle_min_height_m.min(height);
+                    if let Some(key) = key {
+                        if height <= standing {
+                            c.obstacle_ext.add(ep, key);
+                        } else {
+                            c.obstacle_high_ext.add(ep, key);
+                        }
+                    }
+                }
+                PointClass::Overhead => c.overhead += 1,
+                PointClass::DropOff => {
+                    c.drop += 1;
+                    if let Some(key) = key {
+                        c.drop_ext.add(ep, key);
+                    }
+                }
+            }
+            if height > standing && height < c.high.height_m {
+                // vertical share of the ray per metre of depth, for the height's sigma
+                let up = (q.z - t[2]) / p.depth_m;
+                let pixel_m = p.depth_m / fy;
+                c.high = HighPoint {
+                    height_m: height,
+                    x_m: q.x,
+                    y_m: q.y,
+                    sigma_height_m: ((p.sigma_z_m * up).powi(2) + pixel_m * pixel_m).sqrt(),
+                };
+            }
+        }
+        for i in 0..self.far_rays.len() {
+            let ray = self.far_rays[i];
+            self.vote_missing_floor(&plane, ray, sigma_k);
+        }
+        counts
+    }
+
+    /// Cell codes, and which cells are standing obstacles (they shape widths).
+    fn fill_grid(&mut self, out: &mut DistanceMap) {
+        let min = self.cfg.min_points_per_cell;
+        let standing_max = self.cfg.standing_max_base_m;
+        for ((code, stand), c) in out
+            .grid
+            .iter_mut()
+            .zip(self.standing.iter_mut())
+            .zip(&self.cells)
+        {
+            let (k, s) = if c.obstacle >= min {
+                let hanging = c.obstacle_min_height_m > standing_max && c.floor > 0;
+                (cell::OBSTACLE, !hanging)
+            } else if c.drop >= min && c.drop > c.floor {
+                (cell::DROP_OFF, true)
+            } else if c.overhead >= min {
+                (cell::OVERHEAD, false)
+            } else if c.floor > 0 {
+                (cell::FREE, false)
+            } else {
+                (cell::UNKNOWN, false)
+            };
+            *code = k;
+            *stand = s;
+        }
+        out.grid_cell_m = self.cfg.grid_cell_m;
+        out.grid_origin_x_m = self.cfg.grid_origin_x_m;
+        out.grid_origin_y_m = self.cfg.grid_origin_y_m();
+    }
+
+    fn bin_of(&self, angle_rad: f32) -> Option<usize> {
+        let b = ((angle_rad - self.cfg.polar_start_rad()) / self.cfg.polar_bin_rad()).floor();
+        (b >= 0.0 && b < POLAR_BINS as f32).then_some(b as usize)
+    }
+
+    /// The cell's representative points: obstacle points for obstacle cells, drop-off
+    /// evidence otherwise.
+    fn cell_extremes(&self, code: u8, idx: usize) -> &Extremes {
+        let c = &self.cells[idx];
+        if code == cell::OBSTACLE {
+            // standing points shape widths; a cell seen only higher up uses those
+            if c.obstacle_ext.near_r2.is_finite() {
+                &c.obstacle_ext
+            } else {
+                &c.obstacle_high_ext
+            }
+        } else {
+            &c.drop_ext
+        }
+    }
+
+    /// The output scan (every obstacle and drop-off cell) and the gap scan (standing cells
+    /// within the look-ahead).
+    fn fill_scans(&mut self, out: &mut DistanceMap) {
+        out.polar_start_rad = self.cfg.polar_start_rad();
+        out.polar_bin_rad = self.cfg.polar_bin_rad();
+        out.polar_range_m = [f32::INFINITY; POLAR_BINS];
+        self.gap_range_m = [f32::INFINITY; POLAR_BINS];
+        self.gap_owner = [NO_CELL; POLAR_BINS];
+        let look_ahead = self.cfg.look_ahead_m;
+        for idx in 0..CELLS {
+            let code = out.grid[idx];
+            if code != cell::OBSTACLE && code != cell::DROP_OFF {
+                continue;
+            }
+            let ext = *self.cell_extremes(code, idx);
+            if !ext.near_r2.is_finite() {
+                continue;
+            }
+            let range = ext.near_r2.sqrt();
+            let (Some(lo), Some(hi)) = (
+                self.bin_of(ext.right.angle_rad()),
+                self.bin_of(ext.left.angle_rad()),
+            ) else {
+                continue;
+            };
+            let stand = self.standing[idx] && range <= look_ahead;
+            for b in lo.min(hi)..=hi.max(lo) {
+                if range < out.polar_range_m[b] {
+                    out.polar_range_m[b] = range;
+                }
+                if stand && range < self.gap_range_m[b] {
+                    self.gap_range_m[b] = range;
+                    self.gap_owner[b] = idx as u32;
+                }
+            }
+        }
+    }
+
+    fn owner_points(&self, out: &DistanceMap, bin: usize) -> Option<[EdgePoint; 3]> {
+        let owner = self.gap_owner[bin];
+        (owner != NO_CELL).then(|| {
+            let idx = owner as usize;
+            self.cell_extremes(out.grid[idx], idx).points()
+        })
+    }
+
+    /// Clusters in the gap scan, then one freespace per pair of neighbouring clusters.
+    fn find_freespaces(&mut self, out: &DistanceMap, fx_px: f32) {
+        self.clusters.clear();
+        self.found.clear();
+        self.found_gaps.clear();
+        let brk = self.cfg.cluster_break_m;
+        let mut prev: Option<usize> = None;
+        for b in 0..POLAR_BINS {
+            if self.gap_owner[b] == NO_CELL {
+                continue;
+            }
+            let joined = match prev {
+                Some(pb) if self.gap_owner[pb] == self.gap_owner[b] => true,
+                Some(pb) => match (self.owner_points(out, pb), self.owner_points(out, b)) {
+                    (Some(a), Some(c)) => a.iter().any(|p| c.iter().any(|q| p.dist_m(q) <= brk)),
+                    _ => false,
+                },
+                None => false,
+            };
+            match (joined, self.clusters.last_mut()) {
+                (true, Some(cl)) => cl.last_bin = b,
+                _ => self.clusters.push(Cluster {
+                    first_bin: b,
+                    last_bin: b,
+                }),
+            }
+            prev = Some(b);
+        }
+        let search = self.cfg.edge_search_bins as usize;
+        for k in 1..self.clusters.len() {
+            let right = self.clusters[k - 1];
+            let left = self.clusters[k];
+            let right_bins = right
+                .first_bin
+                .max((right.last_bin + 1).saturating_sub(search))
+                ..=right.last_bin;
+            let left_bins = left.first_bin..=left.last_bin.min(left.first_bin + search - 1);
+            let mut best: Option<(f32, EdgePoint, EdgePoint)> = None;
+            for rb in right_bins {
+                let Some(rp) = self.owner_points(out, rb) else {
+                    continue;
+                };
+                for lb in left_bins.clone() {
+                    let Some(lp) = self.owner_points(out, lb) else {
+                        continue;
+                    };
+                    for a in &rp {
+                        for c in &lp {
+                            // the closest pair; among near-equal pairs the nearer one
+                            let score = a.dist_m(c) + 0.005 * (a.range_m() + c.range_m());
+                            if best.is_none_or(|(s, _, _)| score < s) {
+                                best = Some((score, *a, *c));
+                            }
+                        }
+                    }
+                }
+            }
+            if let Some((_, edge_right, edge_left)) = best {
+                let f = self.measure_gap(edge_left, edge_right, fx_px);
+                self.found.push(f);
+                self.found_gaps.push(GapInfo {
+                    right_bin: right.last_bin,
+                    left_bin: left.first_bin,
+                    left: edge_left,
+                    right: edge_right,
+                });
+            }
+        }
+        // nearest first, a stable order for equal distances
+        let n = self.found.len();
+        for i in 1..n {
+            let mut j = i;
+            while j > 0 && self.found[j].distance_m < self.found[j - 1].distance_m {
+                self.found.swap(j, j - 1);
+                self.found_gaps.swap(j, j - 1);
+                j -= 1;
+            }
+        }
+    }
+
+    /// Width, height and the rest of one gap between its left and right edge points.
+    fn measure_gap(&self, left: EdgePoint, right: EdgePoint, fx_px: f32) -> Freespace {
+        let width = left.dist_m(&right);
+        let (cx, cy) = (0.5 * (left.x_m + right.x_m), 0.5 * (left.y_m + right.y_m));
+        // along the mouth (left to right) and across it, away from the base
+        let (mx, my) = if width > 1.0e-6 {
+            (
+                (right.x_m - left.x_m) / width,
+                (right.y_m - left.y_m) / width,
+            )
+        } else {
+            (0.0, -1.0)
+        };
+        let (mut nx, mut ny) = (-my, mx);
+        if nx * cx + ny * cy < 0.0 {
+            nx = -nx;
+            ny = -ny;
+        }
+        let inset = self.cfg.corridor_inset_m;
+        let before = self.cfg.corridor_before_m;
+        let beyond = self.cfg.corridor_beyond_m;
+        let mut height = f32::INFINITY;
+        let mut height_sigma = 0.0;
+        // the corridor's bounding box on the grid
+        let corners = [
+            (left.x_m - before * nx, left.y_m - before * ny),
+            (left.x_m + beyond * nx, left.y_m + beyond * ny),
+            (right.x_m - before * nx, right.y_m - before * ny),
+            (right.x_m + beyond * nx, right.y_m + beyond * ny),
+        ];
+        let c = self.cfg.grid_cell_m;
+        let ox = self.cfg.grid_origin_x_m;
+        let oy = self.cfg.grid_origin_y_m();
+        let to_row = |x: f32| ((x - ox) / c).floor().clamp(0.0, GRID_ROWS as f32 - 1.0) as usize;
+        let to_col = |y: f32| ((oy - y) / c).floor().clamp(0.0, GRID_COLS as f32 - 1.0) as usize;
+        let rows = corners.iter().map(|p| to_row(p.0));
+        let cols = corners.iter().map(|p| to_col(p.1));
+        let (r0, r1) = (rows.clone().min().unwrap_or(0), rows.max().unwrap_or(0));
+        let (c0, c1) = (cols.clone().min().unwrap_or(0), cols.max().unwrap_or(0));
+        for r in r0..=r1 {
+            for k in c0..=c1 {
+                let hp = self.cells[r * GRID_COLS + k].high;
+                if hp.height_m >= height {
+                    continue;
+                }
+                let along = (hp.x_m - left.x_m) * mx + (hp.y_m - left.y_m) * my;
+                let across = (hp.x_m - cx) * nx + (hp.y_m - cy) * ny;
+                if along >= inset && along <= width - inset && across >= -before && across <= beyond
+                {
+                    height = hp.height_m;
+                    height_sigma = hp.sigma_height_m;
+                }
+            }
+        }
+        let edge_sigma = |p: &EdgePoint| {
+            let r = p.range_m().max(1.0e-6);
+            let along_ray = ((p.x_m * mx + p.y_m * my) / r).abs();
+            let pixel_m = p.depth_m / fx_px;
+            pixel_m * pixel_m + (p.sigma_z_m * along_ray).powi(2)
+        };
+        Freespace {
+            width_m: width,
+            height_m: if height.is_finite() { height } else { f32::MAX },
+            centre_x_m: cx,
+            centre_y_m: cy,
+            heading_rad: cy.atan2(cx),
+            distance_m: cx.hypot(cy),
+            width_sigma_m: (edge_sigma(&left) + edge_sigma(&right)).sqrt(),
+            height_sigma_m: height_sigma,
+        }
+    }
+
+    /// A gap lower than the chair is an obstacle: its mouth goes into the grid and the
+    /// bins between its edges into the scan.
+    fn mark_low_gaps(&self, out: &mut DistanceMap) {
+        let h = self.cfg.chair_height_m;
+        let c = self.cfg.grid_cell_m;
+        for (f, g) in self.found.iter().zip(&self.found_gaps) {
+            if f.height_m >= h {
+                continue;
+            }
+            let (lx, ly) = (g.left.x_m, g.left.y_m);
+            let (rx, ry) = (g.right.x_m, g.right.y_m);
+            let steps = ((f.width_m / (0.5 * c)).ceil() as usize).max(1);
+            for s in 0..=steps {
+                let a = s as f32 / steps as f32;
+                if let Some(idx) = self.cell_of(lx + a * (rx - lx), ly + a * (ry - ly)) {
+                    out.grid[idx] = cell::OBSTACLE;
+                }
+            }
+            let (mx, my) = (rx - lx, ry - ly);
+            for b in g.right_bin.min(g.left_bin)..=g.left_bin.max(g.right_bin) {
+                let theta =
+                    self.cfg.polar_start_rad() + (b as f32 + 0.5) * self.cfg.polar_bin_rad();
+                let (dx, dy) = (theta.cos(), theta.sin());
+                // s (dx, dy) = left + t (mx, my)
+                let denom = dx * my - dy * mx;
+                let range = if denom.abs() > 1.0e-6 {
+                    (lx * my - ly * mx) / denom
+                } else {
+                    f.distance_m
+                };
+                if range > 0.0 && range < out.polar_range_m[b] {
+                    out.polar_range_m[b] = range;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const W: u32 = 160;
+    const H: u32 = 120;
+
+    fn geometry() -> StereoGeometry {
+        StereoGeometry {
+            fx_px: 123.25,
+            fy_px: 123.25,
+            cx_px: 80.0,
+            cy_px: 60.0,
+            baseline_m: 0.12,
+            reserved: 0,
+        }
+    }
+
+    /// f32 disparity of a flat floor and, optionally, a wall across at `wall_x_m`.
+    fn synthetic(cfg: &MappingConfig, wall_x_m: Option<f64>) -> Vec<f32> {
+        let g = geometry();
+        let iso = cfg.base_from_camera();
+        let mut out = vec![f32::INFINITY; (W * H) as usize];
+        for v in 0..H {
+            for u in 0..W {
+                let a = (f64::from(u) - f64::from(g.cx_px)) / f64::from(g.fx_px);
+                let b = (f64::from(v) - f64::from(g.cy_px)) / f64::from(g.fy_px);
+                let ray = iso.rotation * Vector3::new(a, b, 1.0);
+                let t = iso.translation.vector;
+                let mut z = f64::INFINITY;
+                if ray.z < 0.0 {
+                    z = -t.z / ray.z;
+                }
+                if let Some(wx) = wall_x_m {
+                    if ray.x > 0.0 {
+                        z = z.min((wx - t.x) / ray.x);
+                    }
+                }
+                if z.is_finite() {
+                    out[(v * W + u) as usize] = (f64::from(g.fx_px * g.baseline_m) / z) as f32;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn rejects_bad_sizes_and_geometry() {
+        let mut m = Mapper::new(MappingConfig::default(), W, H).unwrap();
+        let mut out = DistanceMap::default();
+        let d = vec![1.0f32; 10];
+        let err = m.process_into(DisparityView::f32(&d, W, H, geometry()), &mut out);
+        assert!(matches!(
+            err,
+            Err(MappingError::DisparityLength { found: 10, .. })
+        ));
+        let err = m.process_into(DisparityView::f32(&d, 5, 2, geometry()), &mut out);
+        assert!(matches!(
+            err,
+            Err(MappingError::FrameSize {
+                found_width_px: 5,
+                ..
+            })
+        ));
+        let d = vec![1.0f32; (W * H) as usize];
+        let mut g = geometry();
+        g.baseline_m = f32::NAN;
+        let err = m.process_into(DisparityView::f32(&d, W, H, g), &mut out);
+        assert!(matches!(
+            err,
+            Err(MappingError::Geometry {
+                field: "baseline_m",
+                ..
+            })
+        ));
+        assert!(matches!(
+            Mapper::new(MappingConfig::default(), 0, 10),
+            Err(MappingError::ImageSize { width_px: 0, .. })
+        ));
+        let bad = MappingConfig {
+            floor_band_m: -1.0,
+            ..MappingConfig::default()
+        };
+        assert!(matches!(
+            Mapper::new(bad, W, H),
+            Err(MappingError::InvalidConfig { .. })
+        ));
+    }
+
+    #[test]
+    fn invalid_zero_and_far_disparities_are_dropped() {
+        let cfg = MappingConfig::default();
+        let mut m = Mapper::new(cfg, W, H).unwrap();
+        let mut out = DistanceMap::default();
+        let mut q4 = vec![DISPARITY_INVALID; (W * H) as usize];
+        q4[0] = 0; // d = 0
+        q4[1] = 1; // d = 1/16 px: Z = 237 m, beyond the range
+        q4[2] = 16 * 20; // d = 20 px: Z = 0.74 m
+        let stats = m
+            .process_into(DisparityView::q4(&q4, W, H, geometry()), &mut out)
+            .unwrap();
+        assert_eq!(stats.points, 1);
+        assert_eq!(stats.too_far_px, 1);
+        assert_eq!(stats.invalid_px, W * H - 2);
+        let p = m.points()[0];
+        assert!((p.depth_m - 123.25 * 0.12 / 20.0).abs() < 1e-5);
+        assert!(!stats.ground_plane_fitted);
+    }
+
+    #[test]
+    fn flat_floor_and_wall_give_free_cells_and_a_straight_scan() {
+        let cfg = MappingConfig::default();
+        let d = synthetic(&cfg, Some(4.0));
+        let mut m = Mapper::new(cfg, W, H).unwrap();
+        let mut out = DistanceMap::default();
+        let stats = m
+            .process_into(DisparityView::f32(&d, W, H, geometry()), &mut out)
+            .unwrap();
+        assert!(stats.ground_plane_fitted, "{stats:?}");
+        assert!(stats.ground_plane.offset_m.abs() < 1e-3);
+        let at = |x: f32, y: f32| {
+            let row = ((x - out.grid_origin_x_m) / out.grid_cell_m) as usize;
+            let col = ((out.grid_origin_y_m - y) / out.grid_cell_m) as usize;
+            out.grid[row * GRID_COLS + col]
+        };
+        assert_eq!(at(3.0, 0.0), cell::FREE);
+        assert_eq!(at(4.01, 0.0), cell::OBSTACLE);
+        assert_eq!(at(4.01, 0.5), cell::OBSTACLE);
+        assert_eq!(at(1.0, 0.0), cell::UNKNOWN, "below the field of view");
+        let ahead = ((0.0 - out.polar_start_rad) / out.polar_bin_rad) as usize;
+        assert!((out.polar_range_m[ahead] - 4.0).abs() < 0.01);
+        assert_eq!(stats.drop_off_points, 0);
+        assert_eq!(out.freespace_count, 0, "a wall has no gap");
+    }
+
+    #[test]
+    fn pitched_chair_floor_is_fitted() {
+        // the chair pitched 2 degrees nose-down relative to the configured mount
+        let pitched = MappingConfig {
+            camera_pitch_down_deg: 12.0,
+            ..MappingConfig::default()
+        };
+        let d = synthetic(&pitched, None);
+        let mut out = DistanceMap::default();
+        let mut fit = Mapper::new(MappingConfig::default(), W, H).unwrap();
+        let stats = fit
+            .process_into(DisparityView::f32(&d, W, H, geometry()), &mut out)
+            .unwrap();
+        assert!(stats.ground_plane_fitted, "{stats:?}");
+        assert!((stats.ground_plane.tilt_rad().to_degrees() - 2.0).abs() < 0.05);
+        assert_eq!(
+            stats.obstacle_points + stats.drop_off_points,
+            0,
+            "{stats:?}"
+        );
+        let mut nominal = Mapper::new(
+            MappingConfig {
+                ground_plane_fit: false,
+                ..MappingConfig::default()
+            },
+            W,
+            H,
+        )
+        .unwrap();
+        let stats = nominal
+            .process_into(DisparityView::f32(&d, W, H, geometry()), &mut out)
+            .unwrap();
+        assert!(
+            stats.obstacle_points + stats.drop_off_points > 0,
+            "without the fit the far floor leaves the floor band: {stats:?}"
+        );
+    }
+}

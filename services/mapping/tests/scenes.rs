@@ -1,0 +1,359 @@
+//! Mapping on scenes rendered by the capture renderer with ground-truth disparity, encoded
+//! to u16 Q4 as on the wire. Targets: width within +-2 cm, height within +-3 cm at 2-3 m.
+
+// A test or bench that cannot set up its scene should stop loudly.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::PathBuf;
+
+use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
+use capture::scenario::load_scenario;
+use ipc_types::{cell, DistanceMap, Freespace, StereoGeometry, GRID_COLS};
+use mapping::{DisparityView, FrameStats, Mapper, MappingConfig, PointClass};
+
+const WIDTH_TOL_M: f32 = 0.02;
+const HEIGHT_TOL_M: f32 = 0.03;
+
+struct Scene {
+    renderer: Renderer,
+    q4: Vec<u16>,
+    disp: Vec<f32>,
+    depth: Vec<f32>,
+}
+
+impl Scene {
+    fn new() -> Self {
+        let camera = CameraModel::default();
+        let n = camera.pixel_count();
+        Self {
+            renderer: Renderer::new(camera, CameraMount::default()).unwrap(),
+            q4: vec![0; n],
+            disp: vec![0.0; n],
+            depth: vec![0.0; n],
+        }
+    }
+
+    fn geometry(&self) -> StereoGeometry {
+        let c = self.renderer.camera();
+        StereoGeometry {
+            fx_px: c.fx_px as f32,
+            fy_px: c.fy_px as f32,
+            cx_px: c.cx_px as f32,
+            cy_px: c.cy_px as f32,
+            baseline_m: c.baseline_m as f32,
+            reserved: 0,
+        }
+    }
+
+    /// Renders `name` at time `t_s` from the scenario's start pose, encodes the ground
+    /// truth to Q4 and maps it.
+    fn map(&mut self, mapper: &mut Mapper, name: &str, t_s: f64) -> (DistanceMap, FrameStats) {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/scenes")
+            .join(format!("{name}.toml"));
+        let scenario = load_scenario(&path).unwrap();
+        let pose = ChairPose {
+            x_m: scenario.start.x_m,
+            y_m: scenario.start.y_m,
+            yaw_rad: scenario.start.yaw_rad,
+        };
+        self.renderer
+            .ground_truth_into(&scenario, pose, t_s, &mut self.disp, &mut self.depth)
+            .unwrap();
+        for (o, &d) in self.q4.iter_mut().zip(&self.disp) {
+            *o = if d.is_finite() && d >= 0.0 {
+                (d * 16.0).round().min(65534.0) as u16
+            } else {
+                u16::MAX
+            };
+        }
+        let c = *self.renderer.camera();
+        let mut out = DistanceMap::default();
+        let stats = mapper
+            .process_into(
+                DisparityView::q4(&self.q4, c.width_px, c.height_px, self.geometry()),
+                &mut out,
+            )
+            .unwrap();
+        (out, stats)
+    }
+}
+
+fn mapper() -> Mapper {
+    Mapper::new(MappingConfig::default(), 640, 480).unwrap()
+}
+
+fn freespaces(map: &DistanceMap) -> &[Freespace] {
+    &map.freespaces[..map.freespace_count as usize]
+}
+
+/// The freespace whose centre is nearest to `y_m` (at any distance).
+fn freespace_near(map: &DistanceMap, y_m: f32) -> Freespace {
+    *freespaces(map)
+        .iter()
+        .min_by(|a, b| {
+            (a.centre_y_m - y_m)
+                .abs()
+                .total_cmp(&(b.centre_y_m - y_m).abs())
+        })
+        .unwrap_or_else(|| panic!("no freespace; got {:?}", freespaces(map)))
+}
+
+fn cell_at(map: &DistanceMap, x_m: f32, y_m: f32) -> u8 {
+    let row = ((x_m - map.grid_origin_x_m) / map.grid_cell_m).floor() as usize;
+    let col = ((map.grid_origin_y_m - y_m) / map.grid_cell_m).floor() as usize;
+    map.grid[row * GRID_COLS + col]
+}
+
+fn range_at(map: &DistanceMap, angle_rad: f32) -> f32 {
+    let b = ((angle_rad - map.polar_start_rad) / map.polar_bin_rad).floor() as usize;
+    map.polar_range_m[b]
+}
+
+fn report(name: &str, f: &Freespace) {
+    println!(
+        "{name}: width {:.4} m (sigma {:.4}), height {} (sigma {:.4}), centre ({:.3}, {:.3}), \
+         heading {:.2} deg, distance {:.3} m",
+        f.width_m,
+        f.width_sigma_m,
+        if f.height_m == f32::MAX {
+            "open".to_owned()
+        } else {
+            format!("{:.4} m", f.height_m)
+        },
+        f.height_sigma_m,
+        f.centre_x_m,
+        f.centre_y_m,
+        f.heading_rad.to_degrees(),
+        f.distance_m
+    );
+}
+
+#[test]
+fn one_freespace_one_metre_wide_at_two_and_a_half_metres() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let (map, stats) = scene.map(&mut m, "one-gap-100", 0.0);
+    map_is_valid(&map);
+    assert!(stats.ground_plane_fitted, "{stats:?}");
+    let f = freespace_near(&map, 0.0);
+    report("one-gap-100", &f);
+    assert!((f.width_m - 1.0).abs() <= WIDTH_TOL_M, "{f:?}");
+    assert_eq!(f.height_m, f32::MAX, "nothing overhead: {f:?}");
+    assert!((f.distance_m - 2.5).abs() < 0.05, "{f:?}");
+    assert!(f.centre_y_m.abs() < 0.03, "{f:?}");
+    assert!(f.width_sigma_m > 0.0 && f.width_sigma_m < 0.05, "{f:?}");
+    // the floor in front is free, the boxes are obstacles, the gap is open in the scan
+    assert_eq!(cell_at(&map, 2.0, 0.0), cell::FREE);
+    assert_eq!(cell_at(&map, 2.52, 0.75), cell::OBSTACLE);
+    assert_eq!(cell_at(&map, 2.52, -0.75), cell::OBSTACLE);
+    assert!(range_at(&map, 0.0) > 5.0, "{}", range_at(&map, 0.0));
+    let left_box = range_at(&map, (0.75f32).atan2(2.5));
+    assert!((left_box - 2.5f32.hypot(0.75)).abs() < 0.05, "{left_box}");
+}
+
+#[test]
+fn two_freespaces_seventy_centimetres_and_one_ten() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let (map, _) = scene.map(&mut m, "two-gaps-110-070", 0.0);
+    map_is_valid(&map);
+    let left = freespace_near(&map, 0.70);
+    let right = freespace_near(&map, -0.60);
+    report("two-gaps left", &left);
+    report("two-gaps right", &right);
+    assert!((left.width_m - 1.10).abs() <= WIDTH_TOL_M, "{left:?}");
+    assert!((right.width_m - 0.70).abs() <= WIDTH_TOL_M, "{right:?}");
+    assert!((left.centre_y_m - 0.70).abs() < 0.03, "{left:?}");
+    assert!((right.centre_y_m + 0.60).abs() < 0.03, "{right:?}");
+    assert!(left.width_m >= m.config().safe_diameter_m);
+    assert!(right.width_m < m.config().safe_diameter_m);
+    // nearest first
+    let fs = freespaces(&map);
+    assert!(
+        fs.windows(2).all(|w| w[0].distance_m <= w[1].distance_m),
+        "{fs:?}"
+    );
+}
+
+#[test]
+fn bar_at_one_twenty_makes_the_gap_an_obstacle() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let (map, stats) = scene.map(&mut m, "bar-120", 0.0);
+    map_is_valid(&map);
+    let f = freespace_near(&map, 0.0);
+    report("bar-120", &f);
+    assert!((f.width_m - 1.0).abs() <= WIDTH_TOL_M, "{f:?}");
+    assert!((f.height_m - 1.20).abs() <= HEIGHT_TOL_M, "{f:?}");
+    assert!(f.height_m < m.config().chair_height_m);
+    assert!(f.height_sigma_m > 0.0 && f.height_sigma_m < 0.05, "{f:?}");
+    // not passable: an obstacle in the map and in the scan (thesis fig. 3.26)
+    assert_eq!(cell_at(&map, f.centre_x_m, 0.0), cell::OBSTACLE);
+    let r = range_at(&map, 0.0);
+    assert!((r - 2.35).abs() < 0.05, "scan straight ahead {r}");
+    assert!(stats.obstacle_points > 0);
+}
+
+#[test]
+fn bar_at_one_sixty_is_passable_under() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let (map, stats) = scene.map(&mut m, "bar-160", 0.0);
+    map_is_valid(&map);
+    let f = freespace_near(&map, 0.0);
+    report("bar-160", &f);
+    assert!((f.width_m - 1.0).abs() <= WIDTH_TOL_M, "{f:?}");
+    assert!((f.height_m - 1.60).abs() <= HEIGHT_TOL_M, "{f:?}");
+    assert!(f.height_m >= m.config().chair_height_m);
+    assert_eq!(cell_at(&map, 2.5, 0.0), cell::OVERHEAD);
+    assert!(range_at(&map, 0.0) > 5.0, "{}", range_at(&map, 0.0));
+    assert!(stats.overhead_points > 0);
+}
+
+#[test]
+fn low_table_top_is_an_obstacle_high_one_is_overhead() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let (map, _) = scene.map(&mut m, "table-low", 0.0);
+    map_is_valid(&map);
+    let f = freespace_near(&map, 0.0);
+    report("table-low", &f);
+    assert!((f.width_m - 1.10).abs() <= WIDTH_TOL_M, "{f:?}");
+    assert!((f.height_m - 0.72).abs() <= HEIGHT_TOL_M, "{f:?}");
+    let column: Vec<u8> = (0..20)
+        .map(|k| cell_at(&map, 2.4 + 0.05 * k as f32, 0.0))
+        .collect();
+    assert_eq!(
+        cell_at(&map, f.centre_x_m, 0.0),
+        cell::OBSTACLE,
+        "{column:?}"
+    );
+    assert_eq!(cell_at(&map, 2.52, 0.0), cell::OBSTACLE, "{column:?}");
+    let under_top = column[2..18]
+        .iter()
+        .filter(|&&c| c == cell::OBSTACLE)
+        .count();
+    assert!(under_top >= 10, "{column:?}");
+    let r = range_at(&map, 0.0);
+    assert!((r - 2.5).abs() < 0.05, "scan straight ahead {r}");
+
+    let (map, _) = scene.map(&mut m, "table-high", 0.0);
+    map_is_valid(&map);
+    let f = freespace_near(&map, 0.0);
+    report("table-high", &f);
+    assert!((f.width_m - 1.10).abs() <= WIDTH_TOL_M, "{f:?}");
+    assert!((f.height_m - 1.50).abs() <= HEIGHT_TOL_M, "{f:?}");
+    assert_eq!(cell_at(&map, 2.8, 0.0), cell::OVERHEAD);
+    assert!(range_at(&map, 0.0) > 5.0, "{}", range_at(&map, 0.0));
+}
+
+#[test]
+fn step_down_is_a_drop_off_ahead() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let (map, stats) = scene.map(&mut m, "step-down-010", 0.0);
+    map_is_valid(&map);
+    assert!(stats.drop_off_points > 0, "{stats:?}");
+    println!("step-down: {stats:?}");
+    // free floor before the edge, drop-off beyond it, including the band hidden behind it
+    for x in [2.0f32, 2.5, 2.9] {
+        for y in [-0.5f32, 0.0, 0.5] {
+            assert_eq!(cell_at(&map, x, y), cell::FREE, "at ({x}, {y})");
+        }
+    }
+    for x in [3.02f32, 3.12, 3.22, 3.5] {
+        for y in [-0.5f32, 0.0, 0.5] {
+            let row: Vec<u8> = (0..40)
+                .map(|k| cell_at(&map, x, 1.0 - 0.05 * k as f32))
+                .collect();
+            assert_eq!(
+                cell_at(&map, x, y),
+                cell::DROP_OFF,
+                "at ({x}, {y}): {row:?}"
+            );
+        }
+    }
+    let r = range_at(&map, 0.0);
+    assert!((r - 3.0).abs() < 0.05, "scan straight ahead {r}");
+    let pit = m
+        .points()
+        .iter()
+        .filter(|p| p.class == PointClass::DropOff)
+        .map(|p| p.height_m)
+        .fold(0.0f32, f32::min);
+    assert!((pit + 0.10).abs() < 0.01, "pit depth {pit}");
+}
+
+#[test]
+fn person_moving_into_the_gap_narrows_it() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let mut last = f32::INFINITY;
+    for (t_s, expected_m) in [(0.0, 1.0f32), (0.4, 0.90), (1.0, 0.75), (2.0, 0.50)] {
+        let (map, _) = scene.map(&mut m, "mover-gap", t_s);
+        map_is_valid(&map);
+        // the gap between the person's right side and the right box
+        let right_edge_y = 0.5 - 0.25 * t_s as f32;
+        let centre_y = 0.5 * (right_edge_y - 0.5);
+        for g in freespaces(&map) {
+            report("  any", g);
+        }
+        let f = freespace_near(&map, centre_y);
+        report(&format!("mover-gap t = {t_s} s"), &f);
+        assert!(
+            (f.width_m - expected_m).abs() <= WIDTH_TOL_M,
+            "t = {t_s}: {f:?}"
+        );
+        assert!(f.width_m < last + 0.005, "t = {t_s}: not shrinking");
+        last = f.width_m;
+    }
+}
+
+#[test]
+fn the_points_carry_base_coordinates_and_sigma() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let (_, stats) = scene.map(&mut m, "one-gap-100", 0.0);
+    let pts = m.points();
+    assert_eq!(pts.len(), stats.points as usize);
+    assert_eq!(
+        stats.floor_points + stats.obstacle_points + stats.overhead_points + stats.drop_off_points,
+        stats.points
+    );
+    // floor points lie on z = 0, and sigma_Z = Z^2 sigma_d / (f B)
+    for p in pts
+        .iter()
+        .filter(|p| p.class == PointClass::Floor)
+        .take(1000)
+    {
+        assert!(p.point_in_base.z.abs() < 0.05, "{p:?}");
+        let expected = p.depth_m * p.depth_m * 0.5 / (493.0 * 0.12);
+        assert!((p.sigma_z_m - expected).abs() < 1e-5, "{p:?}");
+    }
+    assert!(stats.ground_plane.tilt_rad() < 0.002, "{stats:?}");
+    assert!(stats.ground_plane.offset_m.abs() < 0.005, "{stats:?}");
+}
+
+#[test]
+fn urg_csv_of_a_rendered_scan() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let (map, _) = scene.map(&mut m, "one-gap-100", 0.0);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("scan.csv");
+    mapping::write_urg_csv(&map, std::fs::File::create(&path).unwrap()).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    let finite = text
+        .lines()
+        .skip(1)
+        .filter(|l| !l.ends_with(",inf"))
+        .count();
+    assert!(finite > 20, "{finite} finite bins");
+}
+
+fn map_is_valid(map: &DistanceMap) {
+    let mut m = *map;
+    m.header = ipc_types::Header::new(0, 1, 1);
+    m.validate().unwrap();
+}

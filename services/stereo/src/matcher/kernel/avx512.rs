@@ -1,0 +1,249 @@
+//! Hand-written AVX-512 (F/BW) row step for `u16` costs: the window-sum update, the
+//! right-view minimum, the argmin, the second best for uniqueness and the subpixel
+//! neighbours in one pass over the d lanes, 32 lanes per vector, `NV` vectors per pixel
+//! (`NV = ceil(nd / 32)`), kept in registers across x.
+//!
+//! Same semantics as the portable [`super::row`]; the fast == reference tests hold both.
+
+use std::arch::x86_64::*;
+
+use super::{Band, Ctx};
+
+/// Lanes of one vector.
+const L: usize = 32;
+
+/// Mask of the first `n` (clamped to 0..=32) lanes.
+#[inline(always)]
+fn first_lanes(n: isize) -> u32 {
+    if n <= 0 {
+        0
+    } else if n >= L as isize {
+        u32::MAX
+    } else {
+        (1u32 << n) - 1
+    }
+}
+
+/// Lowest u16 over the 32 lanes.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,sse4.1")]
+fn hmin(v: __m512i) -> u16 {
+    let lo = _mm512_castsi512_si256(v);
+    let hi = _mm512_extracti64x4_epi64::<1>(v);
+    let a = _mm256_min_epu16(lo, hi);
+    let b = _mm_min_epu16(_mm256_castsi256_si128(a), _mm256_extracti128_si256::<1>(a));
+    let p = _mm_minpos_epu16(b);
+    (_mm_cvtsi128_si32(p) & 0xFFFF) as u16
+}
+
+/// One output row for `u16` costs with `NV` vectors per pixel. Only called when AVX-512
+/// F/BW/VL were detected and `NV == ceil(nd / 32)`.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,sse4.1,bmi1,bmi2")]
+pub(super) fn row_u16<const NV: usize>(
+    ctx: &Ctx<'_>,
+    band: &mut Band<u16>,
+    y: usize,
+    out: &mut [f32],
+) {
+    let g = ctx.g;
+    let (w, h, m, nd, dmin) = (g.w, g.h, g.m, g.nd, g.dmin);
+    // bounds the unchecked accesses below rely on
+    if band.colsum.len() < w * nd
+        || band.right_cost.len() < g.rs
+        || band.right_disp.len() < g.rs
+        || g.rs < w + dmin + nd
+        || band.dint.len() < w
+        || band.gcol.len() < w
+        || band.snum.len() < w
+        || band.sden.len() < w
+        || out.len() < w
+        || ctx.dvals.len() < nd
+        || NV * L < nd
+    {
+        return super::row(ctx, band, y, out);
+    }
+    let Band {
+        colsum,
+        right_cost,
+        right_disp,
+        dint,
+        gcol,
+        snum,
+        sden,
+        ..
+    } = band;
+    let mut nd_mask = [0u32; NV];
+    for (j, mk) in nd_mask.iter_mut().enumerate() {
+        *mk = first_lanes(nd as isize - (j * L) as isize);
+    }
+    let cs = colsum.as_ptr();
+    // SAFETY (for every masked load/store below): the pointer is `base + offset` with
+    // `offset < len` of the slice whenever the mask is non-zero, and only the lanes inside
+    // the slice are enabled; masked-off lanes are not accessed.
+    macro_rules! load_col {
+        ($x:expr, $j:expr) => {
+            unsafe { _mm512_maskz_loadu_epi16(nd_mask[$j], cs.add($x * nd + $j * L).cast()) }
+        };
+    }
+    let mut dv = [_mm512_setzero_si512(); NV];
+    for (j, d) in dv.iter_mut().enumerate() {
+        // SAFETY: as above, dvals.len() >= nd
+        *d = unsafe { _mm512_maskz_loadu_epi16(nd_mask[j], ctx.dvals.as_ptr().add(j * L).cast()) };
+    }
+    let all = _mm512_set1_epi16(-1);
+    right_cost.fill(u16::MAX);
+    right_disp.fill(u16::MAX);
+    let mut bx: [__m512i; NV] = [_mm512_setzero_si512(); NV];
+    let mut tsum: u32 = 0;
+    for i in 0..=2 * m {
+        let xc = i.saturating_sub(m).min(w - 1);
+        for (j, b) in bx.iter_mut().enumerate() {
+            *b = _mm512_add_epi16(*b, load_col!(xc, j));
+        }
+        tsum += gcol[xc];
+    }
+    let row_border = ctx.baseline && (y < m || y + m >= h);
+    for x in 0..w {
+        if x > 0 {
+            let xa = (x + m).min(w - 1);
+            let xs = x.saturating_sub(m + 1);
+            if xa != xs {
+                for (j, b) in bx.iter_mut().enumerate() {
+                    *b = _mm512_sub_epi16(_mm512_add_epi16(*b, load_col!(xa, j)), load_col!(xs, j));
+                }
+                tsum = tsum + gcol[xa] - gcol[xs];
+            }
+        }
+        dint[x] = -1;
+        out[x] = f32::INFINITY;
+        if x < m + dmin {
+            continue;
+        }
+        let nvalid = (x - m - dmin + 1).min(nd);
+        let mut vm = [0u32; NV];
+        // invalid lanes read as u16::MAX (they sort after every valid lane on ties)
+        let mut v = [all; NV];
+        for j in 0..NV {
+            vm[j] = first_lanes(nvalid as isize - (j * L) as isize);
+            v[j] = _mm512_mask_mov_epi16(all, vm[j], bx[j]);
+        }
+        if ctx.lr.is_some() {
+            let k = w - 1 - x + dmin;
+            for j in 0..NV {
+                if vm[j] == 0 {
+                    break;
+                }
+                // SAFETY: k + j * L + lanes < k + nvalid <= rs (checked above)
+                unsafe {
+                    let pc = right_cost.as_mut_ptr().add(k + j * L);
+                    let pd = right_disp.as_mut_ptr().add(k + j * L);
+                    let rc = _mm512_maskz_loadu_epi16(vm[j], pc.cast());
+                    let better = _mm512_mask_cmplt_epu16_mask(vm[j], v[j], rc);
+                    _mm512_mask_storeu_epi16(pc.cast(), better, v[j]);
+                    _mm512_mask_storeu_epi16(pd.cast(), better, dv[j]);
+                }
+            }
+        }
+        if row_border || (ctx.baseline && x + m >= w) {
+            continue;
+        }
+        if let Some(limit) = ctx.texture {
+            if (tsum as f32) < limit {
+                continue;
+            }
+        }
+        let mut mn = v[0];
+        for vj in v.iter().skip(1) {
+            mn = _mm512_min_epu16(mn, *vj);
+        }
+        let cbest = hmin(mn);
+        let bc = _mm512_set1_epi16(cbest as i16);
+        let mut eq = [0u32; NV];
+        for (e, vj) in eq.iter_mut().zip(&v) {
+            *e = _mm512_cmpeq_epu16_mask(*vj, bc);
+        }
+        let mut ls = 0usize;
+        for (j, &e) in eq.iter().enumerate() {
+            if e != 0 {
+                ls = j * L + e.trailing_zeros() as usize;
+                break;
+            }
+        }
+        if ctx.uniq == Some(1.0) {
+            // ratio 0: dropped iff some lane with |l - ls| > 1 ties with the minimum, i.e.
+            // an equal lane above ls + 1 (ls is the first equal lane). A minimum of u16::MAX
+            // means c2 = u16::MAX, which the general rule keeps.
+            if cbest != u16::MAX {
+                let mut tie = 0u32;
+                for (j, &e) in eq.iter().enumerate() {
+                    let t = ls as isize + 2 - (j * L) as isize;
+                    tie |= e & !first_lanes(t);
+                }
+                if tie != 0 {
+                    continue;
+                }
+            }
+        } else if let Some(factor) = ctx.uniq {
+            let mut m2 = all;
+            for (j, vj) in v.iter().enumerate() {
+                // lanes ls - 1 ..= ls + 1 of this vector
+                let sh = ls as isize + 1 - (j * L) as isize;
+                let ex = if (0..(L as isize + 2)).contains(&sh) {
+                    ((0b111u64 << sh) >> 2) as u32
+                } else {
+                    0
+                };
+                m2 = _mm512_min_epu16(m2, _mm512_mask_mov_epi16(*vj, ex, all));
+            }
+            let c2 = hmin(m2);
+            if c2 != u16::MAX && f32::from(cbest) >= factor * f32::from(c2) {
+                continue;
+            }
+        }
+        // the parabola is evaluated after the row (vectorised, off the per-pixel chain)
+        let (mut num, mut den) = (0i32, 0i32);
+        if ctx.subpixel && ls >= 1 && ls + 1 < nvalid {
+            // lane extraction by a register permute (a spill and scalar reload stalls on
+            // store forwarding)
+            macro_rules! pick {
+                ($i:expr) => {{
+                    let i: usize = $i;
+                    let idx = _mm512_set1_epi16((i % L) as i16);
+                    let p = _mm512_permutexvar_epi16(idx, v[i / L]);
+                    _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) & 0xFFFF
+                }};
+            }
+            let (cm, cp) = (pick!(ls - 1), pick!(ls + 1));
+            num = cm - cp;
+            den = 2 * (cm + cp - 2 * i32::from(cbest));
+        }
+        snum[x] = num;
+        sden[x] = den;
+        dint[x] = (dmin + ls) as i32;
+    }
+    // as super::parabola: the costs are < 2^16, so num and den are exact in i32 and f32
+    for (((o, &d), &nu), &de) in out
+        .iter_mut()
+        .zip(dint.iter())
+        .zip(snum.iter())
+        .zip(sden.iter())
+    {
+        if d >= 0 {
+            let f = if de > 0 { nu as f32 / de as f32 } else { 0.0 };
+            *o = d as f32 + f;
+        }
+    }
+    if let Some(max_diff) = ctx.lr {
+        for x in 0..w {
+            let d = dint[x];
+            if d < 0 {
+                continue;
+            }
+            let k = w - 1 - (x - d as usize);
+            let dr = right_disp[k];
+            if dr == u16::MAX || (d - i32::from(dr)).unsigned_abs() as f32 > max_diff {
+                out[x] = f32::INFINITY;
+            }
+        }
+    }
+}

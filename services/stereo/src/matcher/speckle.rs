@@ -1,0 +1,263 @@
+//! Speckle filter: removes small 4-connected regions of similar disparity.
+
+/// Preallocated buffers of the speckle filter.
+#[derive(Debug, Clone)]
+pub(crate) struct SpeckleBuffers {
+    width: usize,
+    height: usize,
+    /// union-find parent per pixel (a pixel index, always `<=` the pixel's own index);
+    /// `NONE` for pixels without an estimate
+    parent: Vec<u32>,
+    /// pixels per region, indexed by the region's root pixel
+    count: Vec<u32>,
+}
+
+/// Parent of a pixel without an estimate.
+const NONE: u32 = u32::MAX;
+
+/// Root of `p` (path halving). Every parent pointer goes to a smaller or equal index.
+#[inline(always)]
+fn find(parent: &mut [u32], mut p: usize) -> usize {
+    loop {
+        let q = parent[p] as usize;
+        if q == p {
+            return p;
+        }
+        let r = parent[q] as usize;
+        parent[p] = r as u32;
+        p = r;
+    }
+}
+
+impl SpeckleBuffers {
+    /// Buffers for `width x height` maps.
+    pub(crate) fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        Self {
+            width,
+            height,
+            parent: vec![NONE; n],
+            count: vec![0; n],
+        }
+    }
+
+    /// Sets every pixel of a region with fewer than `window_px` pixels to +inf; a region
+    /// is a 4-connected set of finite pixels whose neighbours differ by at most `range_px`.
+    ///
+    /// Connected components by one raster pass of union-find (links to the left and upper
+    /// neighbour, the smaller root wins), then one pass resolving every pixel to its root
+    /// and counting, then one pass clearing the small regions. The components are those of
+    /// a flood fill with the same neighbour rule (the rule is symmetric).
+    pub(crate) fn filter(&mut self, disp: &mut [f32], window_px: usize, range_px: f32) {
+        let (w, h) = (self.width, self.height);
+        let n = w * h;
+        if window_px <= 1 || disp.len() != n || n == 0 || n >= NONE as usize {
+            return;
+        }
+        let parent = &mut self.parent[..n];
+        let near = |a: f32, b: f32| b.is_finite() && (b - a).abs() <= range_px;
+        for y in 0..h {
+            let row = y * w;
+            for x in 0..w {
+                let p = row + x;
+                let dp = disp[p];
+                if !dp.is_finite() {
+                    parent[p] = NONE;
+                    continue;
+                }
+                let left = x > 0 && near(dp, disp[p - 1]);
+                let up = y > 0 && near(dp, disp[p - w]);
+                parent[p] = match (left, up) {
+                    (false, false) => p as u32,
+                    (true, false) => parent[p - 1],
+                    (false, true) => parent[p - w],
+                    (true, true) => {
+                        let a = find(parent, p - 1);
+                        let b = find(parent, p - w);
+                        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                        parent[hi] = lo as u32;
+                        lo as u32
+                    }
+                };
+            }
+        }
+        // resolve to roots in raster order (a parent precedes its child, so it is resolved)
+        // counts accumulate per run of equal roots (one memory update per run, not per pixel)
+        let count = &mut self.count[..n];
+        let (mut run_root, mut run_n) = (NONE as usize, 0u32);
+        for p in 0..n {
+            let q = parent[p];
+            if q == NONE {
+                continue;
+            }
+            let q = q as usize;
+            let r = if q == p {
+                // a root precedes all its pixels, so no run of it is pending
+                count[p] = 0;
+                p
+            } else {
+                parent[q] as usize
+            };
+            parent[p] = r as u32;
+            if r == run_root {
+                run_n += 1;
+            } else {
+                if run_root != NONE as usize {
+                    count[run_root] += run_n;
+                }
+                run_root = r;
+                run_n = 1;
+            }
+        }
+        if run_root != NONE as usize {
+            count[run_root] += run_n;
+        }
+        let limit = u32::try_from(window_px).unwrap_or(u32::MAX);
+        for (d, &r) in disp.iter_mut().zip(parent.iter()) {
+            if r != NONE && count[r as usize] < limit {
+                *d = f32::INFINITY;
+            }
+        }
+    }
+}
+
+/// The plain flood-fill speckle filter (the oracle for [`SpeckleBuffers::filter`], used by
+/// the reference matcher); allocates.
+pub(crate) fn flood_fill_filter(
+    disp: &mut [f32],
+    w: usize,
+    h: usize,
+    window_px: usize,
+    range_px: f32,
+) {
+    if window_px <= 1 || disp.len() != w * h {
+        return;
+    }
+    let mut labels = vec![0u32; w * h];
+    let mut is_speckle = vec![false; w * h + 1];
+    let mut stack: Vec<u32> = Vec::new();
+    let mut next: u32 = 1;
+    for seed in 0..w * h {
+        if !disp[seed].is_finite() || labels[seed] != 0 {
+            continue;
+        }
+        let label = next;
+        next += 1;
+        labels[seed] = label;
+        stack.clear();
+        stack.push(seed as u32);
+        let mut count = 0usize;
+        while let Some(p) = stack.pop() {
+            let p = p as usize;
+            count += 1;
+            let (x, y) = (p % w, p / w);
+            let dp = disp[p];
+            let visit = |q: usize, stack: &mut Vec<u32>, labels: &mut [u32]| {
+                let dq = disp[q];
+                if labels[q] == 0 && dq.is_finite() && (dq - dp).abs() <= range_px {
+                    labels[q] = label;
+                    stack.push(q as u32);
+                }
+            };
+            if x > 0 {
+                visit(p - 1, &mut stack, &mut labels);
+            }
+            if x + 1 < w {
+                visit(p + 1, &mut stack, &mut labels);
+            }
+            if y > 0 {
+                visit(p - w, &mut stack, &mut labels);
+            }
+            if y + 1 < h {
+                visit(p + w, &mut stack, &mut labels);
+            }
+        }
+        is_speckle[label as usize] = count < window_px;
+    }
+    for (d, &l) in disp.iter_mut().zip(&labels) {
+        if l != 0 && is_speckle[l as usize] {
+            *d = f32::INFINITY;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn removes_small_regions_and_keeps_large_ones() {
+        let (w, h) = (20, 10);
+        let mut d = vec![5.0f32; w * h];
+        // a 2x2 island of 30 inside the 5-plane
+        for y in 2..4 {
+            for x in 2..4 {
+                d[y * w + x] = 30.0;
+            }
+        }
+        let mut s = SpeckleBuffers::new(w, h);
+        s.filter(&mut d, 10, 1.0);
+        assert!(d[2 * w + 2].is_infinite());
+        assert_eq!(d[0], 5.0);
+        assert_eq!(d.iter().filter(|v| v.is_finite()).count(), w * h - 4);
+    }
+
+    /// Union-find equals the flood fill on random maps with holes, slopes and noise.
+    #[test]
+    fn union_find_equals_flood_fill() {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for case in 0..60 {
+            let w = 1 + (rnd() % 70) as usize;
+            let h = 1 + (rnd() % 50) as usize;
+            let levels = 1 + rnd() % 8;
+            let holes = rnd() % 4;
+            let d: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let r = rnd();
+                    if r % 8 < holes {
+                        f32::INFINITY
+                    } else {
+                        (r >> 8) as f32 % levels as f32 * 0.75 + (i % w) as f32 * 0.01
+                    }
+                })
+                .collect();
+            for (window, range) in [(2, 1.0f32), (5, 0.5), (20, 1.0), (100, 2.0), (1000, 0.0)] {
+                let mut a = d.clone();
+                let mut b = d.clone();
+                let mut s = SpeckleBuffers::new(w, h);
+                s.filter(&mut a, window, range);
+                // twice: buffers are reused
+                let mut a2 = d.clone();
+                s.filter(&mut a2, window, range);
+                flood_fill_filter(&mut b, w, h, window, range);
+                let same = |x: &[f32], y: &[f32]| {
+                    x.iter()
+                        .zip(y)
+                        .all(|(p, q)| p == q || (p.is_infinite() && q.is_infinite()))
+                };
+                assert!(
+                    same(&a, &b),
+                    "case {case} {w}x{h} window {window} range {range}"
+                );
+                assert!(same(&a2, &b), "case {case} (second call)");
+            }
+        }
+    }
+
+    #[test]
+    fn a_gentle_slope_is_one_region() {
+        let (w, h) = (50, 3);
+        let mut d: Vec<f32> = (0..w * h).map(|i| (i % w) as f32 * 0.5).collect();
+        let mut s = SpeckleBuffers::new(w, h);
+        s.filter(&mut d, 100, 1.0);
+        assert!(d.iter().all(|v| v.is_finite()));
+        s.filter(&mut d, 151, 1.0);
+        assert!(d.iter().all(|v| v.is_infinite()));
+    }
+}

@@ -1,0 +1,231 @@
+//! The stereo service: `stereo/frame` in, `stereo/disparity` out.
+//!
+//! The matcher reads the left and right images straight from the shared-memory sample and
+//! writes the disparity straight into the loaned output sample (u16, 4 fractional bits,
+//! 0xFFFF invalid), which carries the frame's geometry and its `source_stamp_ns`.
+
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use ipc_types::{
+    DisparityFrameHeader, Header, StereoFrameHeader, DISPARITY_ENCODING_U16_Q4,
+    DISPARITY_FRACTION_BITS, DISPARITY_INVALID, STALENESS_NS, STEREO_DISPARITY, STEREO_FRAME,
+};
+use serde::Deserialize;
+use service_runtime::config::check_range;
+use service_runtime::context::create_publisher_with_retry;
+use service_runtime::{apply_qos, monotonic_ns, ServiceContext, Validate};
+
+use crate::matcher::{MatcherConfig, StereoMatcher, FRACTION_BITS, INVALID_U16};
+
+const _: () = assert!(FRACTION_BITS == DISPARITY_FRACTION_BITS);
+const _: () = assert!(INVALID_U16 == DISPARITY_INVALID);
+
+/// The `[stereo]` section.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StereoConfig {
+    /// the matcher (`[stereo.matcher]`); every field has a default
+    #[serde(default)]
+    pub matcher: MatcherConfig,
+    /// frames older than this when they arrive are skipped, ms
+    #[serde(default = "default_max_age_ms")]
+    pub max_frame_age_ms: u64,
+}
+
+fn default_max_age_ms() -> u64 {
+    STALENESS_NS / 1_000_000
+}
+
+impl Validate for StereoConfig {
+    fn problems(&self) -> Vec<String> {
+        let mut p: Vec<String> = self
+            .matcher
+            .validate()
+            .into_iter()
+            .map(|m| format!("matcher.{m}"))
+            .collect();
+        check_range(&mut p, "max_frame_age_ms", self.max_frame_age_ms, 10, 5000);
+        p
+    }
+}
+
+/// Rate-limits a repeated log line to one a second, counting what it held back.
+#[derive(Debug, Default)]
+struct Throttle {
+    last_ns: u64,
+    held: u64,
+}
+
+impl Throttle {
+    fn ready(&mut self, now_ns: u64) -> Option<u64> {
+        if now_ns.saturating_sub(self.last_ns) >= 1_000_000_000 {
+            self.last_ns = now_ns;
+            Some(std::mem::take(&mut self.held))
+        } else {
+            self.held += 1;
+            None
+        }
+    }
+}
+
+type DisparityPublisher =
+    iceoryx2::port::publisher::Publisher<ipc::Service, [u16], DisparityFrameHeader>;
+
+/// The matcher and the publisher of one stream size.
+type Stage = (StereoMatcher, DisparityPublisher, (u32, u32));
+
+/// Runs the stereo stage until SIGTERM/SIGINT.
+pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
+    let node = ctx.node();
+    let frame_svc = apply_qos(
+        node.service_builder(&STEREO_FRAME.name.try_into()?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<StereoFrameHeader>(),
+        &STEREO_FRAME,
+    )
+    .open_or_create()
+    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", STEREO_FRAME.name))?;
+    let frames = frame_svc
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", STEREO_FRAME.name))?;
+    let disp_svc = apply_qos(
+        node.service_builder(&STEREO_DISPARITY.name.try_into()?)
+            .publish_subscribe::<[u16]>()
+            .user_header::<DisparityFrameHeader>(),
+        &STEREO_DISPARITY,
+    )
+    .open_or_create()
+    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", STEREO_DISPARITY.name))?;
+
+    // Sized by the first valid frame: the publisher's `Static` segment holds exactly one
+    // disparity map of that size.
+    let mut stage: Option<Stage> = None;
+    let max_age_ns = cfg.max_frame_age_ms * 1_000_000;
+    let mut seq = 0u64;
+    let mut bad_log = Throttle::default();
+    let mut old_log = Throttle::default();
+    let mut frames_in = 0u64;
+    let mut skipped_newer = 0u64;
+    loop {
+        let sample = loop {
+            match frames.receive() {
+                Ok(Some(s)) => {
+                    // Keep only the newest frame; a queue behind the matcher is latency.
+                    if frames.has_samples().unwrap_or(false) {
+                        skipped_newer += 1;
+                        continue;
+                    }
+                    break Some(s);
+                }
+                Ok(None) => break None,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "stereo/frame receive failed");
+                    break None;
+                }
+            }
+        };
+        if let Some(sample) = sample {
+            frames_in += 1;
+            let now = monotonic_ns();
+            let h = *sample.user_header();
+            let payload = sample.payload();
+            if let Err(e) = h.validate(payload.len()) {
+                if let Some(held) = bad_log.ready(now) {
+                    tracing::error!(error = %e, seq = h.header.seq, held, "rejected stereo frame");
+                }
+            } else if h.header.source_age_ns(now) > max_age_ns {
+                if let Some(held) = old_log.ready(now) {
+                    tracing::warn!(
+                        age_ms = h.header.source_age_ns(now) / 1_000_000,
+                        held,
+                        "skipped a stale stereo frame"
+                    );
+                }
+            } else {
+                let size = (h.width_px, h.height_px);
+                if stage.as_ref().is_some_and(|(_, _, s)| *s != size) {
+                    if let Some(held) = bad_log.ready(now) {
+                        tracing::error!(
+                            got = ?size,
+                            expected = ?stage.as_ref().map(|s| s.2),
+                            held,
+                            "rejected a stereo frame of another size than the stream's"
+                        );
+                    }
+                } else {
+                    if stage.is_none() {
+                        let matcher = StereoMatcher::new(cfg.matcher.clone(), size.0, size.1)?;
+                        let n = size.0 as usize * size.1 as usize;
+                        let publisher = create_publisher_with_retry(node, || {
+                            disp_svc
+                                .publisher_builder()
+                                .initial_max_slice_len(n)
+                                .allocation_strategy(AllocationStrategy::Static)
+                                .max_loaned_samples(STEREO_DISPARITY.publisher_loaned)
+                                .create()
+                        })
+                        .map_err(|e| anyhow::anyhow!("publish {}: {e:?}", STEREO_DISPARITY.name))?;
+                        tracing::info!(width = size.0, height = size.1, "stereo stream started");
+                        stage = Some((matcher, publisher, size));
+                    }
+                    if let Some((matcher, publisher, _)) = stage.as_mut() {
+                        let (left, right) = payload.split_at(h.image_bytes());
+                        let n = size.0 as usize * size.1 as usize;
+                        match publisher.loan_slice_uninit(n) {
+                            Ok(mut uninit) => {
+                                let out = uninit.payload_mut();
+                                // SAFETY: `out` is an exclusively borrowed region of `n`
+                                // u16 values; filling it makes every byte initialised.
+                                unsafe { std::ptr::write_bytes(out.as_mut_ptr(), 0xff, out.len()) };
+                                // SAFETY: initialised just above.
+                                let mut out = unsafe { uninit.assume_init() };
+                                match matcher.compute_u16_into(left, right, out.payload_mut()) {
+                                    Ok(_) => {
+                                        let mc = matcher.config();
+                                        *out.user_header_mut() = DisparityFrameHeader {
+                                            header: Header::new(
+                                                seq,
+                                                monotonic_ns(),
+                                                h.header.source_stamp_ns,
+                                            ),
+                                            width_px: size.0,
+                                            height_px: size.1,
+                                            encoding: DISPARITY_ENCODING_U16_Q4,
+                                            min_disparity_px: mc.min_disparity,
+                                            num_disparities: mc.num_disparities,
+                                            reserved: 0,
+                                            geometry: h.geometry,
+                                        };
+                                        match out.send() {
+                                            Ok(_) => seq += 1,
+                                            Err(e) => {
+                                                tracing::error!(error = ?e, "disparity not sent")
+                                            }
+                                        }
+                                    }
+                                    Err(e) => {
+                                        tracing::error!(error = %e, "matching failed; frame dropped")
+                                    }
+                                }
+                            }
+                            Err(e) => tracing::error!(error = ?e, "no disparity sample to loan"),
+                        }
+                    }
+                }
+            }
+            if frames_in.is_multiple_of(300) {
+                tracing::debug!(frames_in, skipped_newer, published = seq, "stereo progress");
+            }
+            drop(sample);
+            if !ctx.cycle(Duration::ZERO) {
+                return Ok(());
+            }
+            continue;
+        }
+        if !ctx.cycle(Duration::from_millis(2)) {
+            return Ok(());
+        }
+    }
+}
