@@ -23,7 +23,7 @@ use ipc_types::{
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use serde_json::{json, Value};
-use service_runtime::{apply_qos, iox2_config, monotonic_ns};
+use service_runtime::{iox2_config, monotonic_ns, open_topic};
 
 use crate::config::RunConfig;
 use crate::events::EventLog;
@@ -488,36 +488,18 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("create the launcher's iceoryx2 node: {e:?}"))?;
 
-    let hb_svc = apply_qos(
-        node.service_builder(&SYSTEM_HEARTBEAT.name.try_into()?)
-            .publish_subscribe::<Heartbeat>(),
-        &SYSTEM_HEARTBEAT,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", SYSTEM_HEARTBEAT.name))?;
+    let hb_svc = open_topic::<Heartbeat>(&node, &SYSTEM_HEARTBEAT)?;
     let hb_sub = hb_svc
         .subscriber_builder()
         .buffer_size(SYSTEM_HEARTBEAT.subscriber_buffer)
         .create()
         .map_err(|e| anyhow::anyhow!("subscribe heartbeats: {e:?}"))?;
-    let health_svc = apply_qos(
-        node.service_builder(&SYSTEM_HEALTH.name.try_into()?)
-            .publish_subscribe::<SystemHealth>(),
-        &SYSTEM_HEALTH,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", SYSTEM_HEALTH.name))?;
+    let health_svc = open_topic::<SystemHealth>(&node, &SYSTEM_HEALTH)?;
     let health_pub = health_svc
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("publish health: {e:?}"))?;
-    let state_svc = apply_qos(
-        node.service_builder(&CHAIR_STATE.name.try_into()?)
-            .publish_subscribe::<ChairState>(),
-        &CHAIR_STATE,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", CHAIR_STATE.name))?;
+    let state_svc = open_topic::<ChairState>(&node, &CHAIR_STATE)?;
     let state_sub = state_svc
         .subscriber_builder()
         .buffer_size(CHAIR_STATE.subscriber_buffer)

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use freespace_tests::{base_config, bin, fixture_service, kind, leftover_files, TestRun};
 use iceoryx2::prelude::*;
 use ipc_types::{ChairState, StereoFrameHeader, CHAIR_STATE, STEREO_FRAME};
-use service_runtime::{apply_qos, iox2_config};
+use service_runtime::{iox2_config, open_slice_topic, open_topic};
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
@@ -54,14 +54,8 @@ fn frames_flow_from_capture_to_a_subscriber() {
         kind(e) == "service_started" && e["service"] == "capture"
     });
     let node = node(&run.prefix);
-    let svc = apply_qos(
-        node.service_builder(&STEREO_FRAME.name.try_into().expect("name"))
-            .publish_subscribe::<[u8]>()
-            .user_header::<StereoFrameHeader>(),
-        &STEREO_FRAME,
-    )
-    .open_or_create()
-    .expect("open stereo/frame");
+    let svc =
+        open_slice_topic::<u8, StereoFrameHeader>(&node, &STEREO_FRAME).expect("open stereo/frame");
     let sub = svc.subscriber_builder().create().expect("subscribe");
     let start = Instant::now();
     let mut got: Vec<(StereoFrameHeader, f64, f64, bool)> = Vec::new();
@@ -198,13 +192,7 @@ fn actuation_never_applies_a_command_outside_the_limits() {
     let mut run = TestRun::start("limits", &cfg, &[]);
     run.wait_event(0, WAIT, driving);
     let node = node(&run.prefix);
-    let svc = apply_qos(
-        node.service_builder(&CHAIR_STATE.name.try_into().expect("name"))
-            .publish_subscribe::<ChairState>(),
-        &CHAIR_STATE,
-    )
-    .open_or_create()
-    .expect("open chair/state");
+    let svc = open_topic::<ChairState>(&node, &CHAIR_STATE).expect("open chair/state");
     let sub = svc
         .subscriber_builder()
         .buffer_size(4)
@@ -535,14 +523,8 @@ fn dir_source_replays_png_pairs_and_skips_a_corrupt_one() {
         kind(e) == "service_started" && e["service"] == "capture"
     });
     let node = node(&run.prefix);
-    let svc = apply_qos(
-        node.service_builder(&STEREO_FRAME.name.try_into().expect("name"))
-            .publish_subscribe::<[u8]>()
-            .user_header::<StereoFrameHeader>(),
-        &STEREO_FRAME,
-    )
-    .open_or_create()
-    .expect("open stereo/frame");
+    let svc =
+        open_slice_topic::<u8, StereoFrameHeader>(&node, &STEREO_FRAME).expect("open stereo/frame");
     let sub = svc.subscriber_builder().create().expect("subscribe");
     let start = Instant::now();
     let mut frames = 0;

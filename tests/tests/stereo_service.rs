@@ -11,7 +11,7 @@ use ipc_types::{
     DisparityFrameHeader, Header, StereoFrameHeader, DISPARITY_INVALID, PIXEL_FORMAT_RGB8,
     STEREO_DISPARITY, STEREO_FRAME,
 };
-use service_runtime::{apply_qos, iox2_config, monotonic_ns};
+use service_runtime::{iox2_config, monotonic_ns, open_slice_topic, open_topic};
 
 const WAIT: Duration = Duration::from_secs(30);
 
@@ -38,23 +38,11 @@ fn disparity_flows_and_malformed_frames_are_rejected() {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .expect("node");
-    let disp_svc = apply_qos(
-        node.service_builder(&STEREO_DISPARITY.name.try_into().expect("name"))
-            .publish_subscribe::<[u16]>()
-            .user_header::<DisparityFrameHeader>(),
-        &STEREO_DISPARITY,
-    )
-    .open_or_create()
-    .expect("open stereo/disparity");
+    let disp_svc = open_slice_topic::<u16, DisparityFrameHeader>(&node, &STEREO_DISPARITY)
+        .expect("open stereo/disparity");
     let disp = disp_svc.subscriber_builder().create().expect("subscribe");
-    let frame_svc = apply_qos(
-        node.service_builder(&STEREO_FRAME.name.try_into().expect("name"))
-            .publish_subscribe::<[u8]>()
-            .user_header::<StereoFrameHeader>(),
-        &STEREO_FRAME,
-    )
-    .open_or_create()
-    .expect("open stereo/frame");
+    let frame_svc =
+        open_slice_topic::<u8, StereoFrameHeader>(&node, &STEREO_FRAME).expect("open stereo/frame");
     // a second publisher on the frame topic, sending garbage
     let bad = frame_svc
         .publisher_builder()
@@ -164,13 +152,8 @@ fn distance_maps_flow_through_stereo_and_mapping() {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .expect("node");
-    let svc = apply_qos(
-        node.service_builder(&ipc_types::MAP_DISTANCE.name.try_into().expect("name"))
-            .publish_subscribe::<ipc_types::DistanceMap>(),
-        &ipc_types::MAP_DISTANCE,
-    )
-    .open_or_create()
-    .expect("open map/distance");
+    let svc = open_topic::<ipc_types::DistanceMap>(&node, &ipc_types::MAP_DISTANCE)
+        .expect("open map/distance");
     let sub = svc.subscriber_builder().create().expect("subscribe");
     let start = Instant::now();
     let (mut maps, mut with_gap) = (0, 0);

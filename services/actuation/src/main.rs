@@ -1,7 +1,7 @@
 //! `freespace-actuation`: the safety gate between the drive commands and the wheels.
 
 use clap::Parser;
-use service_runtime::{exit_code, init_tracing, load_section, ServiceArgs, ServiceContext};
+use service_runtime::ServiceArgs;
 
 /// Applies drive commands to the chair only while every safety condition holds; otherwise
 /// ramps to a stop at the deceleration limit and reports why on `chair/state`.
@@ -12,18 +12,12 @@ struct Cli {
     service: ServiceArgs,
 }
 
-fn run(cli: &Cli) -> anyhow::Result<()> {
-    let cfg: actuation::service::ActuationConfig = load_section(&cli.service.config, "actuation")?;
-    let mut ctx = ServiceContext::new(&cli.service, "actuation")?;
-    actuation::service::run(&mut ctx, &cfg)
-}
-
 fn main() {
     let cli = Cli::parse();
-    init_tracing("actuation");
-    let result = run(&cli);
-    if let Err(e) = &result {
-        tracing::error!("actuation failed: {e:#}");
-    }
-    std::process::exit(exit_code(&result));
+    service_runtime::run_service::<actuation::service::ActuationConfig>(
+        &cli.service,
+        "actuation",
+        "actuation",
+        actuation::service::run,
+    )
 }

@@ -11,7 +11,7 @@ use ipc_types::{
 use serde::Deserialize;
 use service_runtime::config::check_range;
 use service_runtime::context::create_publisher_with_retry;
-use service_runtime::{apply_qos, monotonic_ns, ServiceContext, Validate};
+use service_runtime::{monotonic_ns, open_topic, ServiceContext, Validate};
 
 use crate::drivers::serial::{SerialDriverConfig, SerialJoystickDriver};
 use crate::drivers::sim::SimDrive;
@@ -136,36 +136,18 @@ impl Throttle {
 /// sends the driver to neutral.
 pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()> {
     let node = ctx.node();
-    let drive_svc = apply_qos(
-        node.service_builder(&CONTROL_DRIVE.name.try_into()?)
-            .publish_subscribe::<DriveCommand>(),
-        &CONTROL_DRIVE,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", CONTROL_DRIVE.name))?;
+    let drive_svc = open_topic::<DriveCommand>(node, &CONTROL_DRIVE)?;
     let drive_sub = drive_svc
         .subscriber_builder()
         .buffer_size(CONTROL_DRIVE.subscriber_buffer)
         .create()
         .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", CONTROL_DRIVE.name))?;
-    let health_svc = apply_qos(
-        node.service_builder(&SYSTEM_HEALTH.name.try_into()?)
-            .publish_subscribe::<SystemHealth>(),
-        &SYSTEM_HEALTH,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", SYSTEM_HEALTH.name))?;
+    let health_svc = open_topic::<SystemHealth>(node, &SYSTEM_HEALTH)?;
     let health_sub = health_svc
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", SYSTEM_HEALTH.name))?;
-    let state_svc = apply_qos(
-        node.service_builder(&CHAIR_STATE.name.try_into()?)
-            .publish_subscribe::<ChairState>(),
-        &CHAIR_STATE,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", CHAIR_STATE.name))?;
+    let state_svc = open_topic::<ChairState>(node, &CHAIR_STATE)?;
 
     // A restarted actuator continues the odometry where the last one left it (the chair did
     // not teleport): chair/state keeps one sample of history.

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use service_runtime::{exit_code, init_tracing, load_section, ServiceArgs, ServiceContext};
+use service_runtime::{exit_code, init_tracing, load_section, ServiceArgs};
 
 /// Publishes stereo pairs at the camera rate from a sim world, a PNG folder, or a V4L2
 /// side-by-side camera, written in place into shared memory.
@@ -93,7 +93,7 @@ fn render_once(
     Ok(())
 }
 
-fn run(cli: &Cli) -> anyhow::Result<()> {
+fn render_command(cli: &Cli) -> anyhow::Result<()> {
     let cfg: capture::service::CaptureConfig = load_section(&cli.service.config, "capture")?;
     if let Some(Cmd::Render {
         scenario,
@@ -106,16 +106,24 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
     {
         return render_once(&cfg, scenario, out, [*x_m, *y_m, *yaw_rad], *t_s);
     }
-    let mut ctx = ServiceContext::new(&cli.service, "capture")?;
-    capture::service::run(&mut ctx, &cfg, &cli.service.config)
+    Ok(())
 }
 
 fn main() {
     let cli = Cli::parse();
-    init_tracing("capture");
-    let result = run(&cli);
-    if let Err(e) = &result {
-        tracing::error!("capture failed: {e:#}");
+    if cli.command.is_some() {
+        init_tracing("capture");
+        let result = render_command(&cli);
+        if let Err(e) = &result {
+            tracing::error!("capture render failed: {e:#}");
+        }
+        std::process::exit(exit_code(&result));
     }
-    std::process::exit(exit_code(&result));
+    let config_path = cli.service.config.clone();
+    service_runtime::run_service::<capture::service::CaptureConfig>(
+        &cli.service,
+        "capture",
+        "capture",
+        |ctx, cfg| capture::service::run(ctx, cfg, &config_path),
+    )
 }

@@ -13,7 +13,7 @@ use ipc_types::{
 use serde::Deserialize;
 use service_runtime::config::check_range;
 use service_runtime::context::create_publisher_with_retry;
-use service_runtime::{apply_qos, monotonic_ns, ServiceContext, Validate};
+use service_runtime::{monotonic_ns, open_slice_topic, open_topic, ServiceContext, Validate};
 
 use crate::dir::{DirSource, DirSourceConfig};
 use crate::render::{CameraModel, CameraMount, ChairPose, Renderer};
@@ -457,14 +457,7 @@ pub fn run(
         .unwrap_or_else(monotonic_ns);
 
     let node = ctx.node();
-    let frame_svc = apply_qos(
-        node.service_builder(&STEREO_FRAME.name.try_into()?)
-            .publish_subscribe::<[u8]>()
-            .user_header::<StereoFrameHeader>(),
-        &STEREO_FRAME,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", STEREO_FRAME.name))?;
+    let frame_svc = open_slice_topic::<u8, StereoFrameHeader>(node, &STEREO_FRAME)?;
     let image_bytes = cfg.camera.width_px as usize * cfg.camera.height_px as usize * 3;
     let frame_bytes = 2 * image_bytes;
     let publisher = create_publisher_with_retry(node, || {
@@ -476,13 +469,7 @@ pub fn run(
             .create()
     })
     .map_err(|e| anyhow::anyhow!("publish {}: {e:?}", STEREO_FRAME.name))?;
-    let state_svc = apply_qos(
-        node.service_builder(&CHAIR_STATE.name.try_into()?)
-            .publish_subscribe::<ChairState>(),
-        &CHAIR_STATE,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", CHAIR_STATE.name))?;
+    let state_svc = open_topic::<ChairState>(node, &CHAIR_STATE)?;
     let state_sub = state_svc
         .subscriber_builder()
         .create()

@@ -1,7 +1,7 @@
 //! `freespace-mapping`: the 2D distance map with its freespaces, from the disparity maps.
 
 use clap::Parser;
-use service_runtime::{exit_code, init_tracing, load_section, ServiceArgs, ServiceContext};
+use service_runtime::ServiceArgs;
 
 /// Turns every disparity map on `stereo/disparity` into 3D points in the chair's frame, the
 /// top-down grid and polar range scan, and the freespaces with their width and height, and
@@ -13,18 +13,12 @@ struct Cli {
     service: ServiceArgs,
 }
 
-fn run(cli: &Cli) -> anyhow::Result<()> {
-    let cfg: mapping::service::MappingServiceConfig = load_section(&cli.service.config, "mapping")?;
-    let mut ctx = ServiceContext::new(&cli.service, "mapping")?;
-    mapping::service::run(&mut ctx, &cfg)
-}
-
 fn main() {
     let cli = Cli::parse();
-    init_tracing("mapping");
-    let result = run(&cli);
-    if let Err(e) = &result {
-        tracing::error!("mapping failed: {e:#}");
-    }
-    std::process::exit(exit_code(&result));
+    service_runtime::run_service::<mapping::service::MappingServiceConfig>(
+        &cli.service,
+        "mapping",
+        "mapping",
+        mapping::service::run,
+    )
 }

@@ -9,7 +9,7 @@ use ipc_types::{
 use serde::Deserialize;
 use service_runtime::config::check_range;
 use service_runtime::context::create_publisher_with_retry;
-use service_runtime::{apply_qos, monotonic_ns, ServiceContext, Validate};
+use service_runtime::{monotonic_ns, open_slice_topic, open_topic, ServiceContext, Validate};
 
 use crate::{DisparityView, Mapper, MappingConfig};
 
@@ -45,25 +45,12 @@ impl Validate for MappingServiceConfig {
 /// Runs the mapping stage until SIGTERM/SIGINT.
 pub fn run(ctx: &mut ServiceContext, cfg: &MappingServiceConfig) -> anyhow::Result<()> {
     let node = ctx.node();
-    let disp_svc = apply_qos(
-        node.service_builder(&STEREO_DISPARITY.name.try_into()?)
-            .publish_subscribe::<[u16]>()
-            .user_header::<DisparityFrameHeader>(),
-        &STEREO_DISPARITY,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", STEREO_DISPARITY.name))?;
+    let disp_svc = open_slice_topic::<u16, DisparityFrameHeader>(node, &STEREO_DISPARITY)?;
     let disparities = disp_svc
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", STEREO_DISPARITY.name))?;
-    let map_svc = apply_qos(
-        node.service_builder(&MAP_DISTANCE.name.try_into()?)
-            .publish_subscribe::<DistanceMap>(),
-        &MAP_DISTANCE,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", MAP_DISTANCE.name))?;
+    let map_svc = open_topic::<DistanceMap>(node, &MAP_DISTANCE)?;
     let publisher = create_publisher_with_retry(node, || {
         map_svc
             .publisher_builder()

@@ -90,6 +90,46 @@ pub fn apply_qos<P: Debug + ?Sized + IceoryxSend, H: Debug + ZeroCopySend>(
         .max_nodes(32)
 }
 
+/// The port factory of a fixed-size topic.
+pub type Topic<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+/// The port factory of a slice topic with a user header (the frame topics).
+pub type SliceTopic<T, H> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [T], H>;
+
+/// Opens (or creates) a fixed-size topic with its sizing from `ipc_types`.
+pub fn open_topic<T: Debug + ZeroCopySend>(
+    node: &Node<ipc::Service>,
+    qos: &TopicQos,
+) -> Result<Topic<T>, ContextError> {
+    let name: ServiceName = qos
+        .name
+        .try_into()
+        .map_err(|e| ContextError::ipc(format!("topic name {}", qos.name), e))?;
+    apply_qos(node.service_builder(&name).publish_subscribe::<T>(), qos)
+        .open_or_create()
+        .map_err(|e| ContextError::ipc(format!("open {}", qos.name), e))
+}
+
+/// Opens (or creates) a slice topic with a user header (`stereo/frame`, `stereo/disparity`).
+pub fn open_slice_topic<T: Debug + ZeroCopySend, H: Debug + ZeroCopySend>(
+    node: &Node<ipc::Service>,
+    qos: &TopicQos,
+) -> Result<SliceTopic<T, H>, ContextError> {
+    let name: ServiceName = qos
+        .name
+        .try_into()
+        .map_err(|e| ContextError::ipc(format!("topic name {}", qos.name), e))?;
+    apply_qos(
+        node.service_builder(&name)
+            .publish_subscribe::<[T]>()
+            .user_header::<H>(),
+        qos,
+    )
+    .open_or_create()
+    .map_err(|e| ContextError::ipc(format!("open {}", qos.name), e))
+}
+
 /// A running service: its node, its heartbeat publisher, and the signal check.
 pub struct ServiceContext {
     name: String,
@@ -127,17 +167,7 @@ impl ServiceContext {
             .config(&cfg)
             .create::<ipc::Service>()
             .map_err(|e| ContextError::ipc("create node", e))?;
-        let service_name: ServiceName = SYSTEM_HEARTBEAT
-            .name
-            .try_into()
-            .map_err(|e| ContextError::ipc("heartbeat service name", e))?;
-        let service = apply_qos(
-            node.service_builder(&service_name)
-                .publish_subscribe::<Heartbeat>(),
-            &SYSTEM_HEARTBEAT,
-        )
-        .open_or_create()
-        .map_err(|e| ContextError::ipc("open system/heartbeat", e))?;
+        let service = open_topic::<Heartbeat>(&node, &SYSTEM_HEARTBEAT)?;
         let heartbeat = create_publisher_with_retry(&node, || {
             service
                 .publisher_builder()

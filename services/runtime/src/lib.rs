@@ -16,6 +16,29 @@ pub mod logging;
 
 pub use clock::monotonic_ns;
 pub use config::{load_section, ConfigError, Validate};
-pub use context::{apply_qos, iox2_config, ContextError, ServiceArgs, ServiceContext};
+pub use context::{
+    apply_qos, iox2_config, open_slice_topic, open_topic, ContextError, ServiceArgs, ServiceContext,
+};
 pub use exit::{exit_code, EXIT_CONFIG, EXIT_OK, EXIT_RUNTIME};
 pub use logging::init_tracing;
+
+/// The whole `main` of a service binary after argument parsing: tracing, the config
+/// section (validated before anything starts), the context, the service's loop, and the
+/// exit code (0 clean, 1 runtime failure, 78 config error).
+pub fn run_service<C: serde::de::DeserializeOwned + Validate>(
+    args: &ServiceArgs,
+    service: &str,
+    section: &str,
+    run: impl FnOnce(&mut ServiceContext, &C) -> anyhow::Result<()>,
+) -> ! {
+    init_tracing(service);
+    let result = (|| {
+        let cfg: C = load_section(&args.config, section)?;
+        let mut ctx = ServiceContext::new(args, service)?;
+        run(&mut ctx, &cfg)
+    })();
+    if let Err(e) = &result {
+        tracing::error!("{service} failed: {e:#}");
+    }
+    std::process::exit(exit_code(&result));
+}

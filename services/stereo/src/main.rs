@@ -1,7 +1,7 @@
 //! `freespace-stereo`: disparity maps from the stereo frames.
 
 use clap::Parser;
-use service_runtime::{exit_code, init_tracing, load_section, ServiceArgs, ServiceContext};
+use service_runtime::ServiceArgs;
 
 /// Matches every rectified stereo pair on `stereo/frame` with the thesis's SAD colour
 /// matcher and publishes the disparity on `stereo/disparity`, written in place into shared
@@ -13,18 +13,12 @@ struct Cli {
     service: ServiceArgs,
 }
 
-fn run(cli: &Cli) -> anyhow::Result<()> {
-    let cfg: stereo::service::StereoConfig = load_section(&cli.service.config, "stereo")?;
-    let mut ctx = ServiceContext::new(&cli.service, "stereo")?;
-    stereo::service::run(&mut ctx, &cfg)
-}
-
 fn main() {
     let cli = Cli::parse();
-    init_tracing("stereo");
-    let result = run(&cli);
-    if let Err(e) = &result {
-        tracing::error!("stereo failed: {e:#}");
-    }
-    std::process::exit(exit_code(&result));
+    service_runtime::run_service::<stereo::service::StereoConfig>(
+        &cli.service,
+        "stereo",
+        "stereo",
+        stereo::service::run,
+    )
 }

@@ -14,7 +14,7 @@ use ipc_types::{
 use serde::Deserialize;
 use service_runtime::config::check_range;
 use service_runtime::context::create_publisher_with_retry;
-use service_runtime::{apply_qos, monotonic_ns, ServiceContext, Validate};
+use service_runtime::{monotonic_ns, open_slice_topic, ServiceContext, Validate};
 
 use crate::matcher::{MatcherConfig, StereoMatcher, FRACTION_BITS, INVALID_U16};
 
@@ -78,26 +78,12 @@ type Stage = (StereoMatcher, DisparityPublisher, (u32, u32));
 /// Runs the stereo stage until SIGTERM/SIGINT.
 pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
     let node = ctx.node();
-    let frame_svc = apply_qos(
-        node.service_builder(&STEREO_FRAME.name.try_into()?)
-            .publish_subscribe::<[u8]>()
-            .user_header::<StereoFrameHeader>(),
-        &STEREO_FRAME,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", STEREO_FRAME.name))?;
+    let frame_svc = open_slice_topic::<u8, StereoFrameHeader>(node, &STEREO_FRAME)?;
     let frames = frame_svc
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", STEREO_FRAME.name))?;
-    let disp_svc = apply_qos(
-        node.service_builder(&STEREO_DISPARITY.name.try_into()?)
-            .publish_subscribe::<[u16]>()
-            .user_header::<DisparityFrameHeader>(),
-        &STEREO_DISPARITY,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open {}: {e:?}", STEREO_DISPARITY.name))?;
+    let disp_svc = open_slice_topic::<u16, DisparityFrameHeader>(node, &STEREO_DISPARITY)?;
 
     // Sized by the first valid frame: the publisher's `Static` segment holds exactly one
     // disparity map of that size.

@@ -13,7 +13,8 @@ use ipc_types::{
     DriveCommand, DriveMode, DriveReason, Header, StereoFrameHeader, CONTROL_DRIVE, STEREO_FRAME,
 };
 use service_runtime::{
-    apply_qos, exit_code, init_tracing, monotonic_ns, ServiceArgs, ServiceContext,
+    exit_code, init_tracing, monotonic_ns, open_slice_topic, open_topic, ServiceArgs,
+    ServiceContext,
 };
 
 #[derive(Debug, Parser)]
@@ -41,25 +42,12 @@ struct Cli {
 fn run(cli: &Cli) -> anyhow::Result<()> {
     let ctx = ServiceContext::new(&cli.service, "drive-fixture")?;
     let node = ctx.node();
-    let frame_svc = apply_qos(
-        node.service_builder(&STEREO_FRAME.name.try_into()?)
-            .publish_subscribe::<[u8]>()
-            .user_header::<StereoFrameHeader>(),
-        &STEREO_FRAME,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open stereo/frame: {e:?}"))?;
+    let frame_svc = open_slice_topic::<u8, StereoFrameHeader>(node, &STEREO_FRAME)?;
     let frames = frame_svc
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("subscribe stereo/frame: {e:?}"))?;
-    let drive_svc = apply_qos(
-        node.service_builder(&CONTROL_DRIVE.name.try_into()?)
-            .publish_subscribe::<DriveCommand>(),
-        &CONTROL_DRIVE,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("open control/drive: {e:?}"))?;
+    let drive_svc = open_topic::<DriveCommand>(node, &CONTROL_DRIVE)?;
     let publisher = drive_svc
         .publisher_builder()
         .create()

@@ -14,7 +14,7 @@ use clap::Parser;
 use freespace_tests::{base_config, fixture_service, kind, mono_ns, TestRun};
 use iceoryx2::prelude::*;
 use ipc_types::{StereoFrameHeader, STEREO_FRAME};
-use service_runtime::{apply_qos, iox2_config, monotonic_ns};
+use service_runtime::{iox2_config, monotonic_ns, open_slice_topic};
 
 #[derive(Debug, Parser)]
 #[command(about = "Stop and restart times after capture faults")]
@@ -44,14 +44,7 @@ fn main() -> anyhow::Result<()> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let svc = apply_qos(
-        node.service_builder(&STEREO_FRAME.name.try_into()?)
-            .publish_subscribe::<[u8]>()
-            .user_header::<StereoFrameHeader>(),
-        &STEREO_FRAME,
-    )
-    .open_or_create()
-    .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let svc = open_slice_topic::<u8, StereoFrameHeader>(&node, &STEREO_FRAME)?;
     let frames = svc
         .subscriber_builder()
         .create()

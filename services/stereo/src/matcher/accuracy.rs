@@ -197,7 +197,7 @@ fn env_f32(name: &str) -> Option<f32> {
 /// Prints accuracy (and with `FREESPACE_EVAL_TIME=1` timings) of the default colour, the
 /// default grey and the plain configs on every pair. Threshold overrides for tuning:
 /// `FREESPACE_EVAL_TEXTURE`, `FREESPACE_EVAL_UNIQ`, `FREESPACE_EVAL_SPECKLE`,
-/// `FREESPACE_EVAL_CAP` (prefilter cap).
+/// `FREESPACE_EVAL_CAP` (prefilter cap), `FREESPACE_EVAL_PREFILTER=none|mean`.
 #[test]
 #[ignore = "prints a report; needs the Middlebury data"]
 fn eval_pairs() {
@@ -224,6 +224,11 @@ fn eval_pairs() {
         }
         if let Some(v) = env_f32("FREESPACE_EVAL_CAP") {
             colour.prefilter_cap = v as u8;
+        }
+        match std::env::var("FREESPACE_EVAL_PREFILTER").as_deref() {
+            Ok("none") => colour.prefilter = super::PrefilterKind::None,
+            Ok("mean") => colour.prefilter = super::PrefilterKind::MeanNormalised,
+            _ => {}
         }
         let off = std::env::var("FREESPACE_EVAL_OFF").unwrap_or_default();
         colour.lr_check &= !off.contains("lr");
@@ -386,9 +391,45 @@ fn cpu_ns_all_threads() -> u64 {
         .sum()
 }
 
+/// The rendered corridor pair of the benches, 640x480 (no ground truth).
+fn rendered_vga() -> Option<Pair> {
+    use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/corridor.toml");
+    let scenario = capture::scenario::load_scenario(&path).ok()?;
+    let camera = CameraModel {
+        width_px: 640,
+        height_px: 480,
+        fx_px: 493.0,
+        fy_px: 493.0,
+        cx_px: 320.0,
+        cy_px: 240.0,
+        ..CameraModel::default()
+    };
+    let renderer = Renderer::new(camera, CameraMount::default()).ok()?;
+    let pose = ChairPose {
+        x_m: scenario.start.x_m,
+        y_m: scenario.start.y_m,
+        yaw_rad: scenario.start.yaw_rad,
+    };
+    let (mut l, mut r) = (vec![0; camera.rgb_len()], vec![0; camera.rgb_len()]);
+    renderer
+        .render_into(&scenario, pose, 0.0, &mut l, &mut r)
+        .ok()?;
+    Some(Pair {
+        name: "corridor640x480".into(),
+        width: 640,
+        height: 480,
+        ndisp: 64,
+        left: l,
+        right: r,
+        gt: Vec::new(),
+        region: Vec::new(),
+    })
+}
+
 /// Prints CPU ms per call (best of 7 batches of 10 calls) and wall ms (median of 20, best
-/// of 3) of the default colour config, 1 and 2 threads, on teddy, cones and motorcycle,
-/// and the colour M = 21 / M = 5 ratio on teddy.
+/// of 3) of the default colour config, 1 and 2 threads, on teddy, cones, motorcycle and
+/// the rendered 640x480 corridor, and the colour M = 21 / M = 5 ratio on teddy.
 #[test]
 #[ignore = "prints a report; needs the Middlebury data"]
 fn cpu_times() {
@@ -405,10 +446,17 @@ fn cpu_times() {
         }
         best
     };
-    for name in ["teddy", "cones", "motorcycle_q"] {
-        let pair = match load_pair(&dir, name) {
-            Ok(p) => p,
-            Err(e) => panic!("{e}"),
+    for name in ["teddy", "cones", "motorcycle_q", "corridor640x480"] {
+        let pair = if name == "corridor640x480" {
+            match rendered_vga() {
+                Some(p) => p,
+                None => continue,
+            }
+        } else {
+            match load_pair(&dir, name) {
+                Ok(p) => p,
+                Err(e) => panic!("{e}"),
+            }
         };
         let mut out = vec![0f32; (pair.width * pair.height) as usize];
         let mut line = format!("{name:13}");
