@@ -188,3 +188,50 @@ fn distance_maps_flow_through_stereo_and_mapping() {
     let left = leftover_files(&run.prefix);
     assert!(left.is_empty(), "left behind: {left:?}");
 }
+
+#[test]
+fn a_raw_distorted_sim_rig_is_rectified_before_stereo() {
+    let _g = serial();
+    // barrel distortion on both lenses and a rotated right camera: without rectification
+    // the rows would not correspond and block matching would find little
+    let cfg = base_config(stereo_service(), "")
+        + "\n[capture.rectify]\nsim_raw = { distortion = [-0.25, 0.02, 0.0, 0.0, 0.0], right_rotation_deg = [0.3, 0.0, 0.5] }\n";
+    let mut run = TestRun::start("rectify", &cfg, &[]);
+    run.wait_event(0, WAIT, |e| {
+        kind(e) == "service_started" && e["service"] == "stereo"
+    });
+    let iox = iox2_config(&run.prefix).expect("prefix");
+    let node = NodeBuilder::new()
+        .config(&iox)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("node");
+    let svc = open_slice_topic::<u16, DisparityFrameHeader>(&node, &STEREO_DISPARITY)
+        .expect("open stereo/disparity");
+    let sub = svc.subscriber_builder().create().expect("subscribe");
+    let start = Instant::now();
+    let mut densities = Vec::new();
+    while densities.len() < 5 {
+        assert!(start.elapsed() < WAIT, "only {} maps", densities.len());
+        match sub.receive().expect("receive") {
+            Some(s) => {
+                let h = *s.user_header();
+                h.validate(s.payload().len()).expect("valid");
+                let valid = s
+                    .payload()
+                    .iter()
+                    .filter(|&&d| d != DISPARITY_INVALID)
+                    .count();
+                densities.push(valid as f64 / s.payload().len() as f64);
+            }
+            None => std::thread::sleep(Duration::from_millis(5)),
+        }
+    }
+    let mean = densities.iter().sum::<f64>() / densities.len() as f64;
+    assert!(mean > 0.3, "rectified pairs match densely: {densities:?}");
+    drop(sub);
+    drop(svc);
+    drop(node);
+    assert_eq!(run.stop(Duration::from_secs(15)), Some(0));
+    assert!(leftover_files(&run.prefix).is_empty());
+}

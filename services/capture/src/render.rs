@@ -695,21 +695,48 @@ impl Renderer {
         left_rgb: &mut [u8],
         right_rgb: &mut [u8],
     ) -> Result<(), RenderError> {
+        let rows = 0..self.camera.height_px as usize;
+        self.render_rows_into(scenario, pose, t_s, rows, left_rgb, right_rgb)
+    }
+
+    /// Renders only the image rows in `rows` of both images (the buffers are whole
+    /// images; other rows are left as they are). A caller that must stay responsive (the
+    /// capture service beats its heartbeat between strips) renders a frame in strips.
+    pub fn render_rows_into(
+        &self,
+        scenario: &Scenario,
+        pose: ChairPose,
+        t_s: f64,
+        rows: std::ops::Range<usize>,
+        left_rgb: &mut [u8],
+        right_rgb: &mut [u8],
+    ) -> Result<(), RenderError> {
         let expected = self.camera.rgb_len();
         check_len("left_rgb", expected, left_rgb.len())?;
         check_len("right_rgb", expected, right_rgb.len())?;
         check_inputs(scenario, pose, t_s)?;
+        let height = self.camera.height_px as usize;
+        let rows = rows.start.min(height)..rows.end.min(height);
         let left = self.view(scenario, pose, t_s, 0.0);
         let right = self.view(scenario, pose, t_s, self.camera.baseline_m);
         let row_len = self.camera.width_px as usize * 3;
+        let byte_range = rows.start * row_len..rows.end * row_len;
+        let left_rgb = &mut left_rgb[byte_range.clone()];
+        let right_rgb = &mut right_rgb[byte_range];
         if let Some(raw) = &self.raw {
             let w = self.camera.width_px as usize;
+            let pix = rows.start * w..rows.end * w;
             left_rgb
                 .par_chunks_mut(row_len)
                 .zip(right_rgb.par_chunks_mut(row_len))
-                .zip(raw.left.par_chunks(w).zip(raw.right.par_chunks(w)))
+                .zip(
+                    raw.left[pix.clone()]
+                        .par_chunks(w)
+                        .zip(raw.right[pix].par_chunks(w)),
+                )
                 .enumerate()
-                .for_each(|(v, ((l, r), (lp, rp)))| {
+                .for_each(|(i, ((l, r), (lp, rp)))| {
+                    let v = rows.start + i;
                     let lrow = raw.left_rows.get(v).copied().unwrap_or((1, 0));
                     let rrow = raw.right_rows.get(v).copied().unwrap_or((1, 0));
                     render_row_raw(&left, lp, lrow, l);
@@ -721,9 +748,9 @@ impl Renderer {
             .par_chunks_mut(row_len)
             .zip(right_rgb.par_chunks_mut(row_len))
             .enumerate()
-            .for_each(|(v, (l, r))| {
-                self.render_row(&left, v, l);
-                self.render_row(&right, v, r);
+            .for_each(|(i, (l, r))| {
+                self.render_row(&left, rows.start + i, l);
+                self.render_row(&right, rows.start + i, r);
             });
         Ok(())
     }

@@ -15,9 +15,14 @@ use service_runtime::config::check_range;
 use service_runtime::context::create_publisher_with_retry;
 use service_runtime::{monotonic_ns, open_slice_topic, open_topic, ServiceContext, Validate};
 
+use crate::calibration::{load_stereo_calibration, StereoCalibration};
 use crate::dir::{DirSource, DirSourceConfig};
-use crate::render::{CameraModel, CameraMount, ChairPose, Renderer};
+use crate::rectify::StereoRectifier;
+use crate::render::{CameraModel, CameraMount, ChairPose, LensModel, RawOptics, Renderer};
 use crate::scenario::{load_scenario, resolve_scenario, Scenario};
+
+/// A sim frame is rendered in this many strips, with a heartbeat after each.
+const RENDER_STRIPS: usize = 4;
 
 /// Environment variable with the run's start time (CLOCK_MONOTONIC ns), so scenario time
 /// (moving obstacles) continues across a capture restart.
@@ -214,6 +219,33 @@ fn default_buffers() -> u32 {
     4
 }
 
+/// `[capture.rectify]`: rectify raw images before publishing (thesis 3.2.2-3.2.3), so every
+/// consumer sees rectified images.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RectifyConfig {
+    /// a stereo calibration: ROS `camera_info` YAML with `left:` and `right:` sections, or
+    /// an OpenCV stereo YAML (`K1 D1 R1 P1 K2 D2 R2 P2`); relative to the config file. For
+    /// the `dir` and `v4l2` sources.
+    #[serde(default)]
+    pub calibration: Option<PathBuf>,
+    /// sim only: render a raw (unrectified) rig and rectify it with its own calibration;
+    /// shows the rectification at work
+    #[serde(default)]
+    pub sim_raw: Option<SimRawConfig>,
+}
+
+/// A raw rig for the sim: lens distortion (plumb_bob) on both cameras and a small rotation
+/// of the right camera.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimRawConfig {
+    /// `[k1, k2, p1, p2, k3]` of both lenses
+    pub distortion: [f64; 5],
+    /// rotation of the right camera, degrees: `[pitch, yaw, roll]` in its optical frame
+    pub right_rotation_deg: [f64; 3],
+}
+
 /// The `[capture]` section.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -235,6 +267,9 @@ pub struct CaptureConfig {
     /// v4l2 source
     #[serde(default)]
     pub v4l2: Option<V4l2SectionConfig>,
+    /// rectification of raw sources
+    #[serde(default)]
+    pub rectify: RectifyConfig,
 }
 
 fn default_fps() -> f64 {
@@ -272,6 +307,31 @@ impl Validate for CaptureConfig {
         if let Some(v) = &self.v4l2 {
             check_range(&mut p, "v4l2.buffers", v.buffers, 2, 32);
         }
+        if self.rectify.sim_raw.is_some() && self.source != SourceKind::Sim {
+            p.push("rectify.sim_raw applies to source = \"sim\" only".into());
+        }
+        if self.rectify.calibration.is_some() && self.rectify.sim_raw.is_some() {
+            p.push("rectify: give either calibration (a file) or sim_raw, not both".into());
+        }
+        if let Some(raw) = &self.rectify.sim_raw {
+            if raw
+                .distortion
+                .iter()
+                .chain(&raw.right_rotation_deg)
+                .any(|v| !v.is_finite())
+            {
+                p.push(format!("rectify.sim_raw = {raw:?} must be finite"));
+            }
+            for (i, v) in raw.right_rotation_deg.iter().enumerate() {
+                check_range(
+                    &mut p,
+                    &format!("rectify.sim_raw.right_rotation_deg[{i}]"),
+                    *v,
+                    -5.0,
+                    5.0,
+                );
+            }
+        }
         p
     }
 }
@@ -302,6 +362,43 @@ enum Source {
     V4l2(crate::v4l2::V4l2Source),
 }
 
+/// Rectification of a raw source: the remap tables and the raw images they read.
+struct Rectification {
+    rectifier: StereoRectifier,
+    raw_left: Vec<u8>,
+    raw_right: Vec<u8>,
+    geometry: StereoGeometry,
+}
+
+impl Rectification {
+    fn new(cal: &StereoCalibration, camera: &CameraConfig, origin: &str) -> anyhow::Result<Self> {
+        let (w, h) = (cal.left.width_px, cal.left.height_px);
+        if (w, h) != (camera.width_px, camera.height_px) {
+            anyhow::bail!(
+                "{origin}: the calibration is for {w}x{h} images, but [capture.camera] says {}x{}",
+                camera.width_px,
+                camera.height_px
+            );
+        }
+        let rectifier = StereoRectifier::new(cal)?;
+        let (fx, fy, cx, cy, baseline) = cal.rectified_geometry();
+        let n = w as usize * h as usize * 3;
+        Ok(Self {
+            rectifier,
+            raw_left: vec![0; n],
+            raw_right: vec![0; n],
+            geometry: StereoGeometry {
+                fx_px: fx as f32,
+                fy_px: fy as f32,
+                cx_px: cx as f32,
+                cy_px: cy as f32,
+                baseline_m: baseline as f32,
+                reserved: 0,
+            },
+        })
+    }
+}
+
 /// What filling one frame gave.
 enum Fill {
     /// the buffers hold a new pair
@@ -316,7 +413,16 @@ impl Source {
             SourceKind::Sim => {
                 let path = cfg.scenario_path(config_path);
                 let scenario = load_scenario(&path)?;
-                let renderer = Renderer::new(cfg.camera.model(), cfg.camera.mount())?;
+                let mut renderer = Renderer::new(cfg.camera.model(), cfg.camera.mount())?;
+                if let Some(raw) = &cfg.rectify.sim_raw {
+                    let [k1, k2, p1, p2, k3] = raw.distortion;
+                    let lens = LensModel { k1, k2, p1, p2, k3 };
+                    renderer = renderer.with_raw_optics(RawOptics {
+                        left_lens: lens,
+                        right_lens: lens,
+                        right_rotation_rad: raw.right_rotation_deg.map(f64::to_radians),
+                    })?;
+                }
                 tracing::info!(scenario = %path.display(), "sim source ready");
                 Ok(Self::Sim {
                     renderer: Box::new(renderer),
@@ -367,16 +473,31 @@ impl Source {
         }
     }
 
-    fn fill(&mut self, pose: ChairPose, t_s: f64, left: &mut [u8], right: &mut [u8]) -> Fill {
+    fn fill(
+        &mut self,
+        pose: ChairPose,
+        t_s: f64,
+        left: &mut [u8],
+        right: &mut [u8],
+        beat: &dyn Fn(),
+    ) -> Fill {
         match self {
             Self::Sim { renderer, scenario } => {
-                match renderer.render_into(scenario, pose, t_s, left, right) {
-                    Ok(()) => Fill::Frame,
-                    Err(e) => {
+                // In strips, with a heartbeat between them: a frame that takes long on a
+                // busy machine is work, not a hang.
+                let height = renderer.camera().height_px as usize;
+                let strip = height.div_ceil(RENDER_STRIPS);
+                for start in (0..height).step_by(strip.max(1)) {
+                    let rows = start..(start + strip).min(height);
+                    if let Err(e) =
+                        renderer.render_rows_into(scenario, pose, t_s, rows, left, right)
+                    {
                         tracing::error!(error = %e, "render failed; frame dropped");
-                        Fill::Skip
+                        return Fill::Skip;
                     }
+                    beat();
                 }
+                Fill::Frame
             }
             Self::Dir { source, finished } => {
                 if *finished {
@@ -412,6 +533,37 @@ impl Source {
     fn renders_pose(&self) -> bool {
         matches!(self, Self::Sim { .. })
     }
+
+    /// Fills the rectified pair: straight into `left`/`right`, or through the raw buffers
+    /// and the remap tables when the source is raw.
+    fn fill_rectified(
+        &mut self,
+        rect: Option<&mut Rectification>,
+        pose: ChairPose,
+        t_s: f64,
+        left: &mut [u8],
+        right: &mut [u8],
+        beat: &dyn Fn(),
+    ) -> Fill {
+        let Some(rect) = rect else {
+            return self.fill(pose, t_s, left, right, beat);
+        };
+        match self.fill(pose, t_s, &mut rect.raw_left, &mut rect.raw_right, beat) {
+            Fill::Frame => {
+                match rect
+                    .rectifier
+                    .rectify_into(&rect.raw_left, &rect.raw_right, left, right)
+                {
+                    Ok(()) => Fill::Frame,
+                    Err(e) => {
+                        tracing::error!(error = %e, "rectification failed; frame dropped");
+                        Fill::Skip
+                    }
+                }
+            }
+            Fill::Skip => Fill::Skip,
+        }
+    }
 }
 
 fn start_pose() -> anyhow::Result<Option<ChairPose>> {
@@ -438,6 +590,25 @@ pub fn run(
     config_path: &Path,
 ) -> anyhow::Result<()> {
     let mut source = Source::open(cfg, config_path)?;
+    let mut rectification = match (&cfg.rectify.calibration, &source) {
+        (Some(file), _) => {
+            let base = config_path.parent().unwrap_or(Path::new("."));
+            let path = base.join(file);
+            let cal = load_stereo_calibration(&path)?;
+            Some(Rectification::new(
+                &cal,
+                &cfg.camera,
+                &path.display().to_string(),
+            )?)
+        }
+        (None, Source::Sim { renderer, .. }) if cfg.rectify.sim_raw.is_some() => Some(
+            Rectification::new(&renderer.calibration(), &cfg.camera, "the sim's raw rig")?,
+        ),
+        _ => None,
+    };
+    if rectification.is_some() {
+        tracing::info!("raw source: every frame is rectified before it is published");
+    }
     let start = match (start_pose()?, &source) {
         (Some(p), _) => p,
         (None, Source::Sim { scenario, .. }) => ChairPose {
@@ -476,7 +647,9 @@ pub fn run(
         .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", CHAIR_STATE.name))?;
 
     let period_ns = (1.0e9 / cfg.fps) as u64;
-    let geometry = cfg.camera.geometry();
+    let geometry = rectification
+        .as_ref()
+        .map_or_else(|| cfg.camera.geometry(), |r| r.geometry);
     let mut pose = start;
     let mut seq = 0u64;
     let mut next_frame_ns = monotonic_ns();
@@ -518,7 +691,15 @@ pub fn run(
                     // SAFETY: every byte was initialised just above.
                     let mut sample = unsafe { uninit.assume_init() };
                     let (left, right) = sample.payload_mut().split_at_mut(image_bytes);
-                    match source.fill(pose, t_s, left, right) {
+                    let beat = || ctx.beat(monotonic_ns());
+                    match source.fill_rectified(
+                        rectification.as_mut(),
+                        pose,
+                        t_s,
+                        left,
+                        right,
+                        &beat,
+                    ) {
                         Fill::Frame => {
                             *sample.user_header_mut() = StereoFrameHeader {
                                 header: Header::new(seq, stamp_ns, stamp_ns),

@@ -111,6 +111,8 @@ pub fn run(ctx: &mut ServiceContext, cfg: &MappingServiceConfig) -> anyhow::Resu
                         height = h.height_px,
                         "mapping stream started"
                     );
+                    // set-up of the stream is work, not a hang
+                    ctx.beat(monotonic_ns());
                 }
                 if let (Some(m), Ok(out)) = (mapper.as_mut(), publisher.loan()) {
                     let mut out = out;

@@ -155,6 +155,8 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
                         .map_err(|e| anyhow::anyhow!("publish {}: {e:?}", STEREO_DISPARITY.name))?;
                         tracing::info!(width = size.0, height = size.1, "stereo stream started");
                         stage = Some((matcher, publisher, size));
+                        // set-up of the stream is work, not a hang
+                        ctx.beat(monotonic_ns());
                     }
                     if let Some((matcher, publisher, _)) = stage.as_mut() {
                         let (left, right) = payload.split_at(h.image_bytes());

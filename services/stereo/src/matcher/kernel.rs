@@ -4,7 +4,10 @@
 //!
 //! The band kernel is written once, generic over the cost type (`u16` when the largest
 //! window cost fits, else `u32`) and the channel count, and compiled three times: with
-//! AVX-512 (F/BW/VL), with AVX2, and portable. [`Isa::detect`] picks one at run time.
+//! AVX-512 (F/BW/VL), with AVX2, and portable. [`Isa::detect`] picks one at run time. With
+//! AVX-512 and `u16` costs the per-row step (window sums, right-view minimum, argmin,
+//! uniqueness, subpixel neighbours) is hand-written with intrinsics in [`avx512`]; the
+//! preprocessing (planes, gradient, prefilter) is compiled per instruction set as well.
 
 use rayon::prelude::*;
 
