@@ -163,6 +163,100 @@ struct Rays {
     col_m: Vec<[f32; 3]>,
 }
 
+/// The grid's placement and what the per-point binning needs of the mount, copied out of
+/// the configuration once per frame.
+#[derive(Debug, Clone, Copy)]
+struct GridGeom {
+    origin_x_m: f32,
+    origin_y_m: f32,
+    cell_m: f32,
+    /// `1 / cell_m`
+    per_cell: f32,
+    translation_m: [f32; 3],
+    drop_off_max_range_m: f32,
+}
+
+impl GridGeom {
+    fn cell_of(&self, x_m: f32, y_m: f32) -> Option<usize> {
+        let row = (x_m - self.origin_x_m) * self.per_cell;
+        let col = (self.origin_y_m - y_m) * self.per_cell;
+        // on [0, n) truncation is the floor; below 0 (and NaN) fails the test
+        if row >= 0.0 && col >= 0.0 && row < GRID_ROWS as f32 && col < GRID_COLS as f32 {
+            Some(row as u32 as usize * GRID_COLS + col as u32 as usize)
+        } else {
+            None
+        }
+    }
+
+    fn cell_centre(&self, idx: usize) -> (f32, f32) {
+        let c = self.cell_m;
+        let row = (idx / GRID_COLS) as f32;
+        let col = (idx % GRID_COLS) as f32;
+        (
+            self.origin_x_m + (row + 0.5) * c,
+            self.origin_y_m - (col + 0.5) * c,
+        )
+    }
+
+    /// Angle key within a cell: tan of the angle from the cell centre's direction (grows
+    /// leftward); `None` where the cell holds the base origin.
+    fn angle_key(&self, idx: usize, x_m: f32, y_m: f32) -> Option<f32> {
+        let (cx, cy) = self.cell_centre(idx);
+        let dot = cx * x_m + cy * y_m;
+        (dot > 1.0e-6).then(|| (cx * y_m - cy * x_m) / dot)
+    }
+
+    /// Where a ray from the camera (direction `ray` per metre of depth) meets the floor
+    /// plane, and the depth there.
+    fn floor_hit(&self, plane: &GroundPlane, ray: [f32; 3]) -> Option<(f32, f32, f32)> {
+        let n = plane.normal;
+        let t = self.translation_m;
+        let n_ray = n[0] * ray[0] + n[1] * ray[1] + n[2] * ray[2];
+        if n_ray > -1.0e-6 {
+            return None;
+        }
+        let s = -plane.height_m(t) / n_ray;
+        if s.is_nan() || s <= 0.0 {
+            return None;
+        }
+        let x = t[0] + s * ray[0];
+        let y = t[1] + s * ray[1];
+        let max = self.drop_off_max_range_m;
+        (x * x + y * y <= max * max).then_some((x, y, s))
+    }
+
+    fn vote_missing_floor(
+        &self,
+        cells: &mut [CellStats],
+        plane: &GroundPlane,
+        ray: [f32; 3],
+        sigma_k: f32,
+    ) {
+        let Some((x, y, s)) = self.floor_hit(plane, ray) else {
+            return;
+        };
+        let Some(idx) = self.cell_of(x, y) else {
+            return;
+        };
+        let key = self.angle_key(idx, x, y);
+        let Some(c) = cells.get_mut(idx) else {
+            return;
+        };
+        c.drop += 1;
+        if let Some(key) = key {
+            c.drop_ext.add(
+                EdgePoint {
+                    x_m: x,
+                    y_m: y,
+                    depth_m: s,
+                    sigma_z_m: s * s * sigma_k,
+                },
+                key,
+            );
+        }
+    }
+}
+
 /// The mapping pipeline with every buffer it needs.
 #[derive(Debug)]
 pub struct Mapper {
@@ -175,6 +269,8 @@ pub struct Mapper {
     points: Vec<ClassifiedPoint>,
     /// unit-depth rays of pixels beyond the maximum range
     far_rays: Vec<[f32; 3]>,
+    /// every `FIT_STRIDE`th point (in `base`) within the floor fit's range
+    fit_points: Vec<[f32; 3]>,
     cells: Vec<CellStats>,
     standing: Vec<bool>,
     /// gap scan: nearest standing cell per bin
@@ -237,6 +333,7 @@ impl Mapper {
             },
             points: Vec::with_capacity(pixels),
             far_rays: Vec::with_capacity(pixels),
+            fit_points: Vec::with_capacity(pixels / FIT_STRIDE + 1),
             cells: vec![CellStats::default(); CELLS],
             standing: vec![false; CELLS],
             gap_range_m: [f32::INFINITY; POLAR_BINS],
@@ -376,6 +473,8 @@ impl Mapper {
     fn project<T: Copy>(&mut self, data: &[T], fb: f32, decode: impl Fn(T) -> f32) -> (u32, u32) {
         self.points.clear();
         self.far_rays.clear();
+        self.fit_points.clear();
+        let fit_max_r2 = self.cfg.ground_fit_max_range_m * self.cfg.ground_fit_max_range_m;
         let w = self.width_px as usize;
         let t = self.translation_m;
         let max_range = self.cfg.max_range_m;
@@ -397,12 +496,14 @@ impl Mapper {
                     self.far_rays.push(ray);
                     continue;
                 }
+                let q = [t[0] + ray[0] * z, t[1] + ray[1] * z, t[2] + ray[2] * z];
+                if self.points.len().is_multiple_of(FIT_STRIDE)
+                    && q[0] * q[0] + q[1] * q[1] <= fit_max_r2
+                {
+                    self.fit_points.push(q);
+                }
                 self.points.push(ClassifiedPoint {
-                    point_in_base: Point3::new(
-                        t[0] + ray[0] * z,
-                        t[1] + ray[1] * z,
-                        t[2] + ray[2] * z,
-                    ),
+                    point_in_base: Point3::new(q[0], q[1], q[2]),
                     height_m: 0.0,
                     depth_m: z,
                     sigma_z_m: z * z * sigma_k,
@@ -418,19 +519,17 @@ impl Mapper {
     /// round the previous fit (which drops what the wide seed band let in, e.g. the floor
     /// beyond a step down).
     fn fit_plane(&self) -> Option<GroundPlane> {
-        let max_r2 = self.cfg.ground_fit_max_range_m * self.cfg.ground_fit_max_range_m;
         let mut plane = GroundPlane::NOMINAL;
         let mut band = self.cfg.ground_fit_seed_band_m;
         for _ in 0..=FIT_REFITS {
             // sums of x x, x y, x, y y, y, 1, x z, y z, z
             let mut acc = [0.0f64; 9];
             let mut n = 0u32;
-            for p in self.points.iter().step_by(FIT_STRIDE) {
-                let q = p.point_in_base;
-                if q.x * q.x + q.y * q.y > max_r2 || plane.height_m([q.x, q.y, q.z]).abs() > band {
+            for &q in &self.fit_points {
+                if plane.height_m(q).abs() > band {
                     continue;
                 }
-                let (x, y, z) = (f64::from(q.x), f64::from(q.y), f64::from(q.z));
+                let (x, y, z) = (f64::from(q[0]), f64::from(q[1]), f64::from(q[2]));
                 acc[0] += x * x;
                 acc[1] += x * y;
                 acc[2] += x;
@@ -467,73 +566,19 @@ impl Mapper {
         (tilt_ok && offset_ok).then_some(plane)
     }
 
+    fn grid_geom(&self) -> GridGeom {
+        GridGeom {
+            origin_x_m: self.cfg.grid_origin_x_m,
+            origin_y_m: self.cfg.grid_origin_y_m(),
+            cell_m: self.cfg.grid_cell_m,
+            per_cell: 1.0 / self.cfg.grid_cell_m,
+            translation_m: self.translation_m,
+            drop_off_max_range_m: self.cfg.drop_off_max_range_m,
+        }
+    }
+
     fn cell_of(&self, x_m: f32, y_m: f32) -> Option<usize> {
-        let c = self.cfg.grid_cell_m;
-        let row = ((x_m - self.cfg.grid_origin_x_m) / c).floor();
-        let col = ((self.cfg.grid_origin_y_m() - y_m) / c).floor();
-        if row >= 0.0 && col >= 0.0 && row < GRID_ROWS as f32 && col < GRID_COLS as f32 {
-            Some(row as usize * GRID_COLS + col as usize)
-        } else {
-            None
-        }
-    }
-
-    fn cell_centre(&self, idx: usize) -> (f32, f32) {
-        let c = self.cfg.grid_cell_m;
-        let row = (idx / GRID_COLS) as f32;
-        let col = (idx % GRID_COLS) as f32;
-        (
-            self.cfg.grid_origin_x_m + (row + 0.5) * c,
-            self.cfg.grid_origin_y_m() - (col + 0.5) * c,
-        )
-    }
-
-    /// Angle key within a cell: tan of the angle from the cell centre's direction (grows
-    /// leftward); `None` where the cell holds the base origin.
-    fn angle_key(&self, idx: usize, x_m: f32, y_m: f32) -> Option<f32> {
-        let (cx, cy) = self.cell_centre(idx);
-        let dot = cx * x_m + cy * y_m;
-        (dot > 1.0e-6).then(|| (cx * y_m - cy * x_m) / dot)
-    }
-
-    /// Where a ray from the camera (direction `ray` per metre of depth) meets the floor
-    /// plane, and the depth there.
-    fn floor_hit(&self, plane: &GroundPlane, ray: [f32; 3]) -> Option<(f32, f32, f32)> {
-        let n = plane.normal;
-        let t = self.translation_m;
-        let n_ray = n[0] * ray[0] + n[1] * ray[1] + n[2] * ray[2];
-        if n_ray > -1.0e-6 {
-            return None;
-        }
-        let s = -plane.height_m(t) / n_ray;
-        if s.is_nan() || s <= 0.0 {
-            return None;
-        }
-        let x = t[0] + s * ray[0];
-        let y = t[1] + s * ray[1];
-        let max = self.cfg.drop_off_max_range_m;
-        (x * x + y * y <= max * max).then_some((x, y, s))
-    }
-
-    fn vote_missing_floor(&mut self, plane: &GroundPlane, ray: [f32; 3], sigma_k: f32) {
-        if let Some((x, y, s)) = self.floor_hit(plane, ray) {
-            if let Some(idx) = self.cell_of(x, y) {
-                let key = self.angle_key(idx, x, y);
-                let c = &mut self.cells[idx];
-                c.drop += 1;
-                if let Some(key) = key {
-                    c.drop_ext.add(
-                        EdgePoint {
-                            x_m: x,
-                            y_m: y,
-                            depth_m: s,
-                            sigma_z_m: s * s * sigma_k,
-                        },
-                        key,
-                    );
-                }
-            }
-        }
+        self.grid_geom().cell_of(x_m, y_m)
     }
 
     /// Pass 2: heights, classes and the per-cell statistics. Returns the counts of floor,
@@ -542,6 +587,7 @@ impl Mapper {
         for c in &mut self.cells {
             c.reset();
         }
+        let geo = self.grid_geom();
         let band = self.cfg.floor_band_m;
         let h = self.cfg.chair_height_m;
         let standing = self.cfg.standing_max_base_m;
@@ -549,9 +595,14 @@ impl Mapper {
         let fy = self.rays.geometry.fy_px;
         let t = self.translation_m;
         let mut counts = [0u32; 4];
-        for i in 0..self.points.len() {
-            let p = self.points[i];
-            let q = p.point_in_base;
+        let Self {
+            points,
+            cells,
+            far_rays,
+            ..
+        } = self;
+        for pt in points.iter_mut() {
+            let q = pt.point_in_base;
             let height = plane.height_m([q.x, q.y, q.z]);
             let class = if height.abs() <= band {
                 PointClass::Floor
@@ -562,65 +613,65 @@ impl Mapper {
             } else {
                 PointClass::DropOff
             };
-            let pt = &mut self.points[i];
             pt.height_m = height;
             pt.class = class;
             counts[class as usize] += 1;
+            let depth = pt.depth_m;
             if class == PointClass::DropOff {
                 let ray = [
-                    (q.x - t[0]) / p.depth_m,
-                    (q.y - t[1]) / p.depth_m,
-                    (q.z - t[2]) / p.depth_m,
+                    (q.x - t[0]) / depth,
+                    (q.y - t[1]) / depth,
+                    (q.z - t[2]) / depth,
                 ];
-                self.vote_missing_floor(&plane, ray, sigma_k);
+                geo.vote_missing_floor(cells, &plane, ray, sigma_k);
             }
-            let Some(idx) = self.cell_of(q.x, q.y) else {
+            let Some(idx) = geo.cell_of(q.x, q.y) else {
                 continue;
             };
-            let key = self.angle_key(idx, q.x, q.y);
-            let ep = EdgePoint {
+            let Some(c) = cells.get_mut(idx) else {
+                continue;
+            };
+            let ep = || EdgePoint {
                 x_m: q.x,
                 y_m: q.y,
-                depth_m: p.depth_m,
-                sigma_z_m: p.sigma_z_m,
+                depth_m: depth,
+                sigma_z_m: pt.sigma_z_m,
             };
-            let c = &mut self.cells[idx];
             match class {
                 PointClass::Floor => c.floor += 1,
                 PointClass::Obstacle => {
                     c.obstacle += 1;
                     c.obstacle_min_height_m = c.obstacle_min_height_m.min(height);
-                    if let Some(key) = key {
+                    if let Some(key) = geo.angle_key(idx, q.x, q.y) {
                         if height <= standing {
-                            c.obstacle_ext.add(ep, key);
+                            c.obstacle_ext.add(ep(), key);
                         } else {
-                            c.obstacle_high_ext.add(ep, key);
+                            c.obstacle_high_ext.add(ep(), key);
                         }
                     }
                 }
                 PointClass::Overhead => c.overhead += 1,
                 PointClass::DropOff => {
                     c.drop += 1;
-                    if let Some(key) = key {
-                        c.drop_ext.add(ep, key);
+                    if let Some(key) = geo.angle_key(idx, q.x, q.y) {
+                        c.drop_ext.add(ep(), key);
                     }
                 }
             }
             if height > standing && height < c.high.height_m {
                 // vertical share of the ray per metre of depth, for the height's sigma
-                let up = (q.z - t[2]) / p.depth_m;
-                let pixel_m = p.depth_m / fy;
+                let up = (q.z - t[2]) / depth;
+                let pixel_m = depth / fy;
                 c.high = HighPoint {
                     height_m: height,
                     x_m: q.x,
                     y_m: q.y,
-                    sigma_height_m: ((p.sigma_z_m * up).powi(2) + pixel_m * pixel_m).sqrt(),
+                    sigma_height_m: ((pt.sigma_z_m * up).powi(2) + pixel_m * pixel_m).sqrt(),
                 };
             }
         }
-        for i in 0..self.far_rays.len() {
-            let ray = self.far_rays[i];
-            self.vote_missing_floor(&plane, ray, sigma_k);
+        for &ray in far_rays.iter() {
+            geo.vote_missing_floor(cells, &plane, ray, sigma_k);
         }
         counts
     }
