@@ -1,6 +1,6 @@
 //! Replays a folder of rectified left/right PNG pairs.
 //!
-//! File names follow two patterns with one index placeholder each:
+//! File names follow two patterns with one index field each:
 //!
 //! - `{index}`: the decimal index without padding (`left_{index}.png` → `left_7.png`);
 //! - `{index:0N}`: zero-padded to N digits, N in 1..=20 (`left_{index:06}.png` →
@@ -152,7 +152,7 @@ pub enum DirError {
     },
 }
 
-/// A file name pattern with one `{index}` / `{index:0N}` placeholder.
+/// A file name pattern with one `{index}` / `{index:0N}` index field.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FilePattern {
     prefix: String,
@@ -172,7 +172,7 @@ impl FilePattern {
             return Err(bad("must be a file name without a folder"));
         }
         let Some(open) = pattern.find('{') else {
-            return Err(bad("needs a {index} or {index:0N} placeholder"));
+            return Err(bad("needs a {index} or {index:0N} field"));
         };
         let Some(close_rel) = pattern[open..].find('}') else {
             return Err(bad("unclosed '{'"));
@@ -180,7 +180,7 @@ impl FilePattern {
         let close = open + close_rel;
         let (prefix, rest) = (&pattern[..open], &pattern[close + 1..]);
         if rest.contains('{') || rest.contains('}') || prefix.contains('}') {
-            return Err(bad("must hold exactly one placeholder"));
+            return Err(bad("must hold exactly one {index} field"));
         }
         let inner = &pattern[open + 1..close];
         let width = match inner.strip_prefix("index") {
@@ -188,7 +188,7 @@ impl FilePattern {
             Some(spec) => {
                 let digits = spec
                     .strip_prefix(":0")
-                    .ok_or_else(|| bad("the placeholder is {index} or {index:0N}"))?;
+                    .ok_or_else(|| bad("the index field is {index} or {index:0N}"))?;
                 match digits.parse::<usize>() {
                     Ok(n)
                         if (1..=20).contains(&n) && digits.bytes().all(|b| b.is_ascii_digit()) =>
@@ -198,7 +198,7 @@ impl FilePattern {
                     _ => return Err(bad("the padding N in {index:0N} must be 1..=20")),
                 }
             }
-            None => return Err(bad("the placeholder is {index} or {index:0N}")),
+            None => return Err(bad("the index field is {index} or {index:0N}")),
         };
         Ok(Self {
             prefix: prefix.to_string(),

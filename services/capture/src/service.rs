@@ -300,7 +300,7 @@ impl Validate for CaptureConfig {
                 ("dir.right_pattern", &d.right_pattern),
             ] {
                 if !pat.contains("{index") {
-                    p.push(format!("{field} = {pat:?} has no {{index}} placeholder"));
+                    p.push(format!("{field} = {pat:?} has no {{index}} field"));
                 }
             }
         }
