@@ -295,6 +295,25 @@ impl Drop for TestRun {
     }
 }
 
+/// A node on a test run's prefix for the test itself to observe or inject on (signal
+/// handling off: the test process must not swallow the harness's signals).
+pub fn observer_node(prefix: &str) -> iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service> {
+    use iceoryx2::prelude::*;
+    let cfg = service_runtime::iox2_config(prefix).expect("prefix");
+    NodeBuilder::new()
+        .config(&cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .expect("node")
+}
+
+/// Serialises the process tests of one test binary: several runs of a 2-core machine's
+/// worth of processes at once would test the scheduler, not the software.
+pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// `event` field of an event.
 pub fn kind(v: &Value) -> &str {
     v["event"].as_str().unwrap_or("")

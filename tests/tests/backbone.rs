@@ -9,30 +9,15 @@
 
 #![allow(clippy::expect_used)] // test helpers: a panic is how a test fails
 
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use freespace_tests::{base_config, bin, fixture_service, kind, leftover_files, TestRun};
-use iceoryx2::prelude::*;
+use freespace_tests::{
+    base_config, bin, fixture_service, kind, leftover_files, observer_node, serial, TestRun,
+};
 use ipc_types::{ChairState, StereoFrameHeader, CHAIR_STATE, STEREO_FRAME};
-use service_runtime::{iox2_config, open_slice_topic, open_topic};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
+use service_runtime::{open_slice_topic, open_topic};
 
 const WAIT: Duration = Duration::from_secs(30);
-
-fn node(prefix: &str) -> Node<ipc::Service> {
-    let cfg = iox2_config(prefix).expect("prefix");
-    NodeBuilder::new()
-        .config(&cfg)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .expect("node")
-}
 
 /// Stops the run and checks it left no shared memory behind.
 fn finish(mut run: TestRun) -> Option<i32> {
@@ -53,7 +38,7 @@ fn frames_flow_from_capture_to_a_subscriber() {
     run.wait_event(0, WAIT, |e| {
         kind(e) == "service_started" && e["service"] == "capture"
     });
-    let node = node(&run.prefix);
+    let node = observer_node(&run.prefix);
     let svc =
         open_slice_topic::<u8, StereoFrameHeader>(&node, &STEREO_FRAME).expect("open stereo/frame");
     let sub = svc.subscriber_builder().create().expect("subscribe");
@@ -191,7 +176,7 @@ fn actuation_never_applies_a_command_outside_the_limits() {
     );
     let mut run = TestRun::start("limits", &cfg, &[]);
     run.wait_event(0, WAIT, driving);
-    let node = node(&run.prefix);
+    let node = observer_node(&run.prefix);
     let svc = open_topic::<ChairState>(&node, &CHAIR_STATE).expect("open chair/state");
     let sub = svc
         .subscriber_builder()
@@ -522,7 +507,7 @@ fn dir_source_replays_png_pairs_and_skips_a_corrupt_one() {
     run.wait_event(0, WAIT, |e| {
         kind(e) == "service_started" && e["service"] == "capture"
     });
-    let node = node(&run.prefix);
+    let node = observer_node(&run.prefix);
     let svc =
         open_slice_topic::<u8, StereoFrameHeader>(&node, &STEREO_FRAME).expect("open stereo/frame");
     let sub = svc.subscriber_builder().create().expect("subscribe");

@@ -5,21 +5,15 @@
 
 use std::time::{Duration, Instant};
 
-use freespace_tests::{base_config, kind, leftover_files, TestRun};
+use freespace_tests::{base_config, kind, leftover_files, observer_node, serial, TestRun};
 use iceoryx2::prelude::*;
 use ipc_types::{
     DisparityFrameHeader, Header, StereoFrameHeader, DISPARITY_INVALID, PIXEL_FORMAT_RGB8,
     STEREO_DISPARITY, STEREO_FRAME,
 };
-use service_runtime::{iox2_config, monotonic_ns, open_slice_topic, open_topic};
+use service_runtime::{monotonic_ns, open_slice_topic, open_topic};
 
 const WAIT: Duration = Duration::from_secs(30);
-
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 fn stereo_service() -> &'static str {
     "[[service]]\nname = \"stereo\"\nbin = \"freespace-stereo\"\n\n[stereo]\n[stereo.matcher]\nnum_disparities = 32\n"
@@ -32,12 +26,7 @@ fn disparity_flows_and_malformed_frames_are_rejected() {
     run.wait_event(0, WAIT, |e| {
         kind(e) == "service_started" && e["service"] == "stereo"
     });
-    let cfg = iox2_config(&run.prefix).expect("prefix");
-    let node = NodeBuilder::new()
-        .config(&cfg)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .expect("node");
+    let node = observer_node(&run.prefix);
     let disp_svc = open_slice_topic::<u16, DisparityFrameHeader>(&node, &STEREO_DISPARITY)
         .expect("open stereo/disparity");
     let disp = disp_svc.subscriber_builder().create().expect("subscribe");
@@ -146,12 +135,7 @@ fn distance_maps_flow_through_stereo_and_mapping() {
     run.wait_event(0, WAIT, |e| {
         kind(e) == "service_started" && e["service"] == "mapping"
     });
-    let cfg = iox2_config(&run.prefix).expect("prefix");
-    let node = NodeBuilder::new()
-        .config(&cfg)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .expect("node");
+    let node = observer_node(&run.prefix);
     let svc = open_topic::<ipc_types::DistanceMap>(&node, &ipc_types::MAP_DISTANCE)
         .expect("open map/distance");
     let sub = svc.subscriber_builder().create().expect("subscribe");
@@ -200,12 +184,7 @@ fn a_raw_distorted_sim_rig_is_rectified_before_stereo() {
     run.wait_event(0, WAIT, |e| {
         kind(e) == "service_started" && e["service"] == "stereo"
     });
-    let iox = iox2_config(&run.prefix).expect("prefix");
-    let node = NodeBuilder::new()
-        .config(&iox)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .expect("node");
+    let node = observer_node(&run.prefix);
     let svc = open_slice_topic::<u16, DisparityFrameHeader>(&node, &STEREO_DISPARITY)
         .expect("open stereo/disparity");
     let sub = svc.subscriber_builder().create().expect("subscribe");

@@ -57,7 +57,11 @@ fn percentile(sorted: &[u64], p: f64) -> u64 {
     sorted[idx.min(sorted.len() - 1)]
 }
 
-fn subscribe(prefix: &str, samples: usize) -> anyhow::Result<()> {
+type BenchTopic =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], Header>;
+
+/// The node and the frame topic of one measurement, the same on both sides.
+fn open_bench(prefix: &str) -> anyhow::Result<(Node<ipc::Service>, BenchTopic)> {
     let cfg = iox2_config(prefix)?;
     let node = NodeBuilder::new()
         .config(&cfg)
@@ -75,6 +79,11 @@ fn subscribe(prefix: &str, samples: usize) -> anyhow::Result<()> {
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok((node, svc))
+}
+
+fn subscribe(prefix: &str, samples: usize) -> anyhow::Result<()> {
+    let (node, svc) = open_bench(prefix)?;
     let sub = svc
         .subscriber_builder()
         .create()
@@ -117,23 +126,7 @@ struct Result1 {
 
 fn publish(size: usize, samples: usize, rate_hz: f64) -> anyhow::Result<Result1> {
     let prefix = format!("fsbench{}x{}_", std::process::id(), size);
-    let cfg = iox2_config(&prefix)?;
-    let node = NodeBuilder::new()
-        .config(&cfg)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let svc = node
-        .service_builder(&SERVICE.try_into()?)
-        .publish_subscribe::<[u8]>()
-        .user_header::<Header>()
-        .max_publishers(1)
-        .max_subscribers(1)
-        .subscriber_max_buffer_size(2)
-        .subscriber_max_borrowed_samples(1)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let (node, svc) = open_bench(&prefix)?;
     let publisher = svc
         .publisher_builder()
         .initial_max_slice_len(size)

@@ -12,9 +12,8 @@ use std::time::Duration;
 
 use clap::Parser;
 use freespace_tests::{base_config, fixture_service, kind, mono_ns, TestRun};
-use iceoryx2::prelude::*;
 use ipc_types::{StereoFrameHeader, STEREO_FRAME};
-use service_runtime::{iox2_config, monotonic_ns, open_slice_topic};
+use service_runtime::{monotonic_ns, open_slice_topic};
 
 #[derive(Debug, Parser)]
 #[command(about = "Stop and restart times after capture faults")]
@@ -38,12 +37,7 @@ fn main() -> anyhow::Result<()> {
         "restart_cap = 1000\nbackoff_initial_ms = 10\nbackoff_max_ms = 10",
     );
     let mut run = TestRun::start("wdt", &config, &[]);
-    let cfg = iox2_config(&run.prefix)?;
-    let node = NodeBuilder::new()
-        .config(&cfg)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let node = freespace_tests::observer_node(&run.prefix);
     let svc = open_slice_topic::<u8, StereoFrameHeader>(&node, &STEREO_FRAME)?;
     let frames = svc
         .subscriber_builder()
