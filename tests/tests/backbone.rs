@@ -103,6 +103,7 @@ fn actuation_stops_when_commands_stop() {
     );
     let mut run = TestRun::start("deadman", &cfg, &[]);
     let i = run.wait_event(0, WAIT, driving);
+    std::thread::sleep(Duration::from_millis(500));
     let (code, out) = run.ctl(&["fault", "drive-fixture", "crash"]);
     assert_eq!(code, 0, "{out}");
     // (a scheduling hiccup of the machine may stop the chair earlier, for a moment: the
@@ -111,9 +112,17 @@ fn actuation_stops_when_commands_stop() {
     let j = run.wait_event(inj, WAIT, |e| {
         kind(e) == "actuator_state" && e["state"] == "stopping" && e["reason"] == "deadman"
     });
-    run.wait_event(j, WAIT, |e| {
-        kind(e) == "actuator_state" && e["state"] == "stopped" && e["reason"] == "deadman"
+    // Once stopped it stays so; by then the last command's frame is older than the
+    // staleness limit too, which the gate ranks above the deadman.
+    let k = run.wait_event(j, WAIT, |e| {
+        kind(e) == "actuator_state" && e["state"] == "stopped"
     });
+    let reason = run.events[k]["reason"].as_str().unwrap_or("");
+    assert!(
+        reason == "deadman" || reason == "stale_source",
+        "{:?}",
+        run.events[k]
+    );
     finish(run);
 }
 

@@ -11,7 +11,7 @@ use ipc_types::{
 use serde::Deserialize;
 use service_runtime::config::check_range;
 use service_runtime::context::create_publisher_with_retry;
-use service_runtime::{monotonic_ns, open_topic, ServiceContext, Validate};
+use service_runtime::{monotonic_ns, open_topic, ServiceContext, Throttle, Validate};
 
 use crate::drivers::serial::{SerialDriverConfig, SerialJoystickDriver};
 use crate::drivers::sim::SimDrive;
@@ -111,25 +111,6 @@ fn open_driver(cfg: &ActuationConfig, start: Pose2) -> anyhow::Result<Box<dyn Dr
             )
         }
     })
-}
-
-/// Rate-limits a repeated error log to one line per second, counting what it skipped.
-#[derive(Debug, Default)]
-struct Throttle {
-    last_ns: u64,
-    skipped: u64,
-}
-
-impl Throttle {
-    fn ready(&mut self, now_ns: u64) -> Option<u64> {
-        if now_ns.saturating_sub(self.last_ns) >= 1_000_000_000 {
-            self.last_ns = now_ns;
-            Some(std::mem::take(&mut self.skipped))
-        } else {
-            self.skipped += 1;
-            None
-        }
-    }
 }
 
 /// Runs the actuator until SIGTERM/SIGINT; on the way out it ramps the chair to a stop and

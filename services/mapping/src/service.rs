@@ -9,7 +9,9 @@ use ipc_types::{
 use serde::Deserialize;
 use service_runtime::config::check_range;
 use service_runtime::context::create_publisher_with_retry;
-use service_runtime::{monotonic_ns, open_slice_topic, open_topic, ServiceContext, Validate};
+use service_runtime::{
+    monotonic_ns, open_slice_topic, open_topic, ServiceContext, Throttle, Validate,
+};
 
 use crate::{DisparityView, Mapper, MappingConfig};
 
@@ -62,7 +64,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &MappingServiceConfig) -> anyhow::Resu
     let max_age_ns = cfg.max_frame_age_ms * 1_000_000;
     let mut mapper: Option<Mapper> = None;
     let mut seq = 0u64;
-    let mut last_error_ns = 0u64;
+    let mut error_log = Throttle::default();
     loop {
         let sample = loop {
             match disparities.receive() {
@@ -95,9 +97,8 @@ pub fn run(ctx: &mut ServiceContext, cfg: &MappingServiceConfig) -> anyhow::Resu
         };
         match problem {
             Some(text) => {
-                if now.saturating_sub(last_error_ns) > 1_000_000_000 {
-                    tracing::error!("{text}");
-                    last_error_ns = now;
+                if let Some(held) = error_log.ready(now) {
+                    tracing::error!(held, "{text}");
                 }
             }
             None => {

@@ -22,6 +22,27 @@ pub use context::{
 pub use exit::{exit_code, EXIT_CONFIG, EXIT_OK, EXIT_RUNTIME};
 pub use logging::init_tracing;
 
+/// Rate-limits a repeated log line (a stream of bad samples) to one a second, counting the
+/// lines it held back so the one that goes out can say how many.
+#[derive(Debug, Default)]
+pub struct Throttle {
+    last_ns: u64,
+    held: u64,
+}
+
+impl Throttle {
+    /// `Some(held back since the last line)` when a line may go out at `now_ns`.
+    pub fn ready(&mut self, now_ns: u64) -> Option<u64> {
+        if self.last_ns == 0 || now_ns.saturating_sub(self.last_ns) >= 1_000_000_000 {
+            self.last_ns = now_ns;
+            Some(std::mem::take(&mut self.held))
+        } else {
+            self.held += 1;
+            None
+        }
+    }
+}
+
 /// The whole `main` of a service binary after argument parsing: tracing, the config
 /// section (validated before anything starts), the context, the service's loop, and the
 /// exit code (0 clean, 1 runtime failure, 78 config error).

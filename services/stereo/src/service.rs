@@ -14,7 +14,7 @@ use ipc_types::{
 use serde::Deserialize;
 use service_runtime::config::check_range;
 use service_runtime::context::create_publisher_with_retry;
-use service_runtime::{monotonic_ns, open_slice_topic, ServiceContext, Validate};
+use service_runtime::{monotonic_ns, open_slice_topic, ServiceContext, Throttle, Validate};
 
 use crate::matcher::{MatcherConfig, StereoMatcher, FRACTION_BITS, INVALID_U16};
 
@@ -47,25 +47,6 @@ impl Validate for StereoConfig {
             .collect();
         check_range(&mut p, "max_frame_age_ms", self.max_frame_age_ms, 10, 5000);
         p
-    }
-}
-
-/// Rate-limits a repeated log line to one a second, counting what it held back.
-#[derive(Debug, Default)]
-struct Throttle {
-    last_ns: u64,
-    held: u64,
-}
-
-impl Throttle {
-    fn ready(&mut self, now_ns: u64) -> Option<u64> {
-        if now_ns.saturating_sub(self.last_ns) >= 1_000_000_000 {
-            self.last_ns = now_ns;
-            Some(std::mem::take(&mut self.held))
-        } else {
-            self.held += 1;
-            None
-        }
     }
 }
 
