@@ -1,0 +1,1 @@
+//! Freespace estimation, `algorithms.md` sections 5, 6, 8 and 9.

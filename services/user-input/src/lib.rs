@@ -1,0 +1,1 @@
+//! Freespace user input (head-movement sensor), `algorithms.md` section 7.
