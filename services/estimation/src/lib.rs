@@ -1,1 +1,39 @@
-//! Freespace estimation, `algorithms.md` sections 5, 6, 8 and 9.
+//! Freespace estimation, `algorithms.md` sections 5, 6, 8 and 9 (thesis chapters 4 and 5):
+//! Bayesian recursive estimation of each freespace's width and height, the dynamic
+//! freespace on the chair's path, the user's intention from the head commands, the
+//! autonomous controls and the drive decision with its safety rules.
+//!
+//! The library knows nothing of IPC or clocks: [`Estimator::step`] takes the messages and
+//! `now_ns`, and returns an [`EstimatorOutput`] that [`EstimatorOutput::to_drive_command`]
+//! turns into the wire message. Every buffer (the fixed-capacity track table, every belief)
+//! is allocated in [`Estimator::new`]; nothing is allocated per frame.
+//!
+//! | module | what |
+//! |---|---|
+//! | [`histogram`] | histogram Bayes filter: random-walk prediction, Gaussian + outlier and censored updates |
+//! | [`binary`] | thesis parity: binary filter with a fixed sensor table, P_av |
+//! | [`tracks`] | ego-motion, association, the track table with per-track filters and decisions |
+//! | [`path`] | the polar scan along a path: free distance d_f, path width W_d |
+//! | [`dynamic`] | the dynamic freespace filter |
+//! | [`intention`] | the user intention filter |
+//! | [`control`] | the autonomous steering and speed law |
+//! | [`estimator`] | the per-frame decision and the safety rules |
+//! | [`eval`] | the evaluation harness's simulations (used by `estimation-eval` and a test) |
+//! | [`rng`] | seeded xoshiro256** with normals |
+
+pub mod binary;
+pub mod config;
+pub mod control;
+pub mod dynamic;
+pub mod estimator;
+pub mod eval;
+pub mod histogram;
+pub mod intention;
+pub mod path;
+pub mod rng;
+pub mod tracks;
+
+pub use config::{ConfigError, DecisionMode, EstimationConfig};
+pub use estimator::{EstimationError, Estimator, EstimatorOutput, Goal};
+pub use histogram::{FilterError, HistogramFilter};
+pub use tracks::{EgoMotion, TrackEstimate, TrackTable};

@@ -1,0 +1,233 @@
+//! `estimation-eval`: Monte Carlo evaluation of the estimation stage (`algorithms.md`
+//! section 10). See [`estimation::eval`] for the models.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use estimation::eval::{
+    run_approaches, run_neutral, run_tilts, ApproachReport, ApproachSim, HeadSim, NeutralReport,
+    TiltReport,
+};
+use estimation::EstimationConfig;
+use serde::Serialize;
+
+/// Monte Carlo evaluation of the freespace decision and the user-intention filter.
+///
+/// (a) Approaches: gaps whose true width lies within +-15 cm of d_s and whose bar height lies
+/// within +-15 cm of h; the chair approaches from 3.0 m at 0.5 m/s at 15 Hz until 1.0 m from
+/// the mouth; each frame's measurement has stereo error growing with range (sigma_width =
+/// sigma_d Z^2 / (f B) sqrt 2, f = 493 px, B = 0.12 m, sigma_d in 0.25..0.5 px) and outliers.
+/// The histogram BR, the thesis binary BR and the single-frame threshold decide on the same
+/// measurements; reported: share decided correctly, unsafe passes (too narrow by more than
+/// 2 cm, or too low), false refusals, frames to decide.
+///
+/// (b) Head intention: deliberate 20 deg tilts (share with P(u_user) > 0.8 within 0.5 s) and a
+/// neutral head (false switches to user mode per 10 minutes), each with sensor noise only,
+/// with tremor, and (a stress case) with slow posture wander. The head classification is modelled here (angle
+/// noise, first-order 0.2 s filter, section-7 windows), not taken from the user-input crate.
+#[derive(Debug, Parser)]
+#[command(name = "estimation-eval", version)]
+struct Args {
+    /// Approaches to simulate
+    #[arg(long, default_value_t = 1000)]
+    trials: u32,
+    /// Seed of every simulation (same seed, same figures)
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Deliberate-tilt trials
+    #[arg(long, default_value_t = 1000)]
+    tilt_trials: u32,
+    /// Simulated minutes of neutral head (each tremor amplitude gets as many)
+    #[arg(long, default_value_t = 60.0)]
+    neutral_minutes: f64,
+    /// Tremor amplitudes to run, degrees (at --tremor-hz; tilts are rerun with each)
+    #[arg(long, value_delimiter = ',', default_value = "5,10")]
+    tremor_deg: Vec<f32>,
+    /// Tremor frequency, Hz
+    #[arg(long, default_value_t = 5.0)]
+    tremor_hz: f32,
+    /// Head sensor noise per sample, degrees
+    #[arg(long, default_value_t = 1.5)]
+    head_noise_deg: f32,
+    /// Posture wander sigma of one extra stress scenario (tilts and neutral head with noise
+    /// and this wander), degrees; 0: no such scenario
+    #[arg(long, default_value_t = 3.0)]
+    wander_deg: f32,
+    /// Distance to the mouth at which the approach decision counts, metres
+    #[arg(long, default_value_t = 1.0)]
+    decision_distance: f32,
+    /// Outlier rate per frame (width and height each)
+    #[arg(long, default_value_t = 0.03)]
+    outlier_rate: f32,
+    /// Estimation config TOML (the estimation keys; default: the built-in defaults)
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Print one JSON document instead of the tables
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    approaches: ApproachReport,
+    tilts: Vec<TiltReport>,
+    neutral: Vec<NeutralReport>,
+}
+
+fn run(args: &Args) -> Result<Report> {
+    let cfg = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            EstimationConfig::from_toml_str(&text, &path.display().to_string())?
+        }
+        None => EstimationConfig::default(),
+    };
+    let sim = ApproachSim {
+        trials: args.trials,
+        seed: args.seed,
+        outlier_rate: args.outlier_rate,
+        decision_distance_m: args.decision_distance,
+        ..ApproachSim::default()
+    };
+    let approaches = run_approaches(&sim, &cfg).context("approach simulation")?;
+    let head = HeadSim {
+        seed: args.seed,
+        noise_deg: args.head_noise_deg,
+        tremor_hz: args.tremor_hz,
+        ..HeadSim::default()
+    };
+    let mut heads = vec![head.clone()];
+    heads.extend(args.tremor_deg.iter().map(|&a| HeadSim {
+        tremor_amplitude_deg: a,
+        ..head.clone()
+    }));
+    if args.wander_deg > 0.0 {
+        heads.push(HeadSim {
+            wander_sigma_deg: args.wander_deg,
+            ..head.clone()
+        });
+    }
+    let mut tilts = Vec::new();
+    let mut neutral = Vec::new();
+    for h in &heads {
+        tilts.push(run_tilts(h, args.tilt_trials, &cfg).context("tilt simulation")?);
+        neutral.push(run_neutral(h, args.neutral_minutes, &cfg).context("neutral simulation")?);
+    }
+    Ok(Report {
+        approaches,
+        tilts,
+        neutral,
+    })
+}
+
+fn scenario(h: &HeadSim) -> String {
+    let mut s = format!("noise {} deg", h.noise_deg);
+    if h.tremor_amplitude_deg > 0.0 {
+        s += &format!(
+            ", tremor {} deg at {} Hz",
+            h.tremor_amplitude_deg, h.tremor_hz
+        );
+    }
+    if h.wander_sigma_deg > 0.0 {
+        s += &format!(", wander {} deg", h.wander_sigma_deg);
+    }
+    s
+}
+
+fn print_tables(r: &Report) {
+    let a = &r.approaches;
+    println!(
+        "Approaches: {} ({} passable), {} frames each from {} m to {} m, seed {}",
+        a.sim.trials,
+        a.passable_trials,
+        a.frames_per_approach,
+        a.sim.start_distance_m,
+        a.sim.decision_distance_m,
+        a.sim.seed
+    );
+    println!(
+        "| method | correct | unsafe passes (narrow / low) | marginal passes | false refusals | decision cost | frames to decide (mean / p95) |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for m in &a.methods {
+        println!(
+            "| {} | {:.1} % ({}) | {} ({} / {}) | {} | {} | {:.0} | {:.1} / {} |",
+            m.method,
+            100.0 * m.correct_share,
+            m.correct,
+            m.unsafe_passes,
+            m.passes_too_narrow,
+            m.passes_too_low,
+            m.marginal_passes,
+            m.false_refusals,
+            m.decision_cost,
+            m.mean_frames_to_decide,
+            m.p95_frames_to_decide
+        );
+    }
+    println!();
+    println!(
+        "Deliberate tilts of {} deg:",
+        r.tilts.first().map_or(0.0, |t| t.sim.tilt_deg)
+    );
+    println!("| head | within 0.5 s | never | early | latency mean / median / p95 / max (s) |");
+    println!("|---|---|---|---|---|");
+    for t in &r.tilts {
+        println!(
+            "| {} | {:.1} % ({}/{}) | {} | {} | {:.3} / {:.3} / {:.3} / {:.3} |",
+            scenario(&t.sim),
+            100.0 * t.within_deadline_share,
+            t.within_deadline,
+            t.trials,
+            t.never,
+            t.early,
+            t.mean_latency_s,
+            t.median_latency_s,
+            t.p95_latency_s,
+            t.max_latency_s
+        );
+    }
+    println!();
+    println!("Neutral head:");
+    println!("| head | minutes | false switches | per 10 min | user-mode share | command-window frames |");
+    println!("|---|---|---|---|---|---|");
+    for n in &r.neutral {
+        println!(
+            "| {} | {} | {} | {:.2} | {:.5} | {} of {} |",
+            scenario(&n.sim),
+            n.minutes,
+            n.false_switches,
+            n.false_switches_per_10_min,
+            n.user_mode_share,
+            n.command_frames,
+            n.frames
+        );
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(report) => {
+            if args.json {
+                match serde_json::to_string_pretty(&report) {
+                    Ok(s) => println!("{s}"),
+                    Err(e) => {
+                        eprintln!("estimation-eval: {e}");
+                        return ExitCode::FAILURE;
+                    }
+                }
+            } else {
+                print_tables(&report);
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("estimation-eval: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

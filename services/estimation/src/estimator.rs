@@ -1,0 +1,905 @@
+//! The per-frame control decision (`algorithms.md` sections 5, 6, 8 and 9): one pure
+//! [`Estimator::step`] per distance map, from (map, chair state, head command, now) to a
+//! drive command. No IPC and no clock: `now_ns` is passed in and compared with the stamps in
+//! the messages' headers.
+//!
+//! Per frame:
+//! 1. the map and chair state are validated (an invalid one is an error: the caller skips
+//!    the sample and publishes [`Estimator::stop_output`]); a map not newer than the last one
+//!    is an error too (no double update);
+//! 2. inputs older than the staleness limit (the map's camera frame, the chair state) give a
+//!    stop with reason `StaleInputs` and change no belief;
+//! 3. the tracks move by the ego-motion between the last two odometry poses, predict, and
+//!    take this frame's freespaces ([`crate::tracks`]);
+//! 4. the head command becomes an observation: lost (none, stale, invalid, or quality
+//!    Lost), no command (neutral or rejected), or a command toward a direction, whose
+//!    evidence is scaled by the P(pass) of that direction ([`crate::intention`]);
+//! 5. the mode: user when P(u_user) > `user_threshold`, else auto;
+//! 6. auto: the passable track (by the configured decision mode) nearest the goal direction,
+//!    else the goal direction itself; the dynamic freespace along that path
+//!    ([`crate::dynamic`]); the steering law ([`crate::control`]) with d_f from the scan
+//!    ([`crate::path`]) or, heading through the chosen freespace, its mouth distance plus
+//!    the gap depth; while the dynamic freespace is not passable the speed is scaled down and
+//!    d_f is the distance to where the path narrows below d_s, so the chair stops at k_s
+//!    there and waits;
+//! 7. user: the head's proportional command, forward speed limited by d_f and k_s;
+//! 8. safety, in every mode: an obstacle in the corridor straight ahead or along the
+//!    steering direction nearer than k_s stops the chair; a lost head stream in user mode
+//!    stops it; the output is clamped to the configured limits and checked against
+//!    `DriveCommand::validate`.
+
+use ipc_types::{
+    ChairState, DistanceMap, DriveCommand, DriveMode, DriveReason, HeadCommand, HeadQuality,
+    HeadWindow, Header, MessageError,
+};
+
+use crate::config::{ConfigError, EstimationConfig};
+use crate::control::{speed_limit_mps, steer_toward_angle};
+use crate::dynamic::{DynamicEstimate, DynamicFreespace};
+use crate::histogram::FilterError;
+use crate::intention::{HeadObservation, IntentionFilter};
+use crate::path::{scan_path, PathScan};
+use crate::tracks::{wrap_angle_rad, EgoMotion, TrackEstimate, TrackTable};
+
+/// Errors of one estimator step (and of building one).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimationError {
+    /// The configuration is not usable.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The distance map failed `DistanceMap::validate`.
+    #[error("distance map rejected: {0}")]
+    InvalidMap(MessageError),
+    /// The chair state failed `ChairState::validate`.
+    #[error("chair state rejected: {0}")]
+    InvalidChairState(MessageError),
+    /// The distance map is not newer than the last one processed.
+    #[error("distance map source stamp {source_stamp_ns} ns is not after the last one, {last_source_stamp_ns} ns")]
+    OutOfOrder {
+        /// the map's source stamp
+        source_stamp_ns: u64,
+        /// the source stamp of the last map processed
+        last_source_stamp_ns: u64,
+    },
+    /// A filter rejected an input.
+    #[error(transparent)]
+    Filter(#[from] FilterError),
+}
+
+/// Where the autonomous mode wants to go.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Goal {
+    /// straight ahead of the chair
+    #[default]
+    StraightAhead,
+    /// a heading in the current `base`, radians (left positive)
+    HeadingInBase {
+        /// the heading
+        heading_rad: f32,
+    },
+    /// a point in the odometry (world) frame of `ChairState`; reached within
+    /// `goal_tolerance_m`
+    PointInWorld {
+        /// x, metres
+        x_m: f64,
+        /// y, metres
+        y_m: f64,
+    },
+    /// the direction of the user's last head command (semi-autonomous), straight ahead
+    /// before the first
+    UserDirection,
+}
+
+/// What one step decided, with the estimates behind it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorOutput {
+    /// drive mode
+    pub mode: DriveMode,
+    /// forward speed, m/s (0 in `Stop`)
+    pub speed_mps: f32,
+    /// yaw rate, rad/s, left positive (0 in `Stop`)
+    pub yaw_rate_radps: f32,
+    /// P(u_user)
+    pub p_user: f32,
+    /// P(pass) of the chosen freespace (by the decision mode), else P(W_d >= d_s)
+    pub p_pass: f32,
+    /// why
+    pub reason: DriveReason,
+    /// capture stamp of the map this decision used (0 when none)
+    pub source_stamp_ns: u64,
+    /// the freespace track steered to, if any
+    pub chosen: Option<TrackEstimate>,
+    /// the dynamic freespace along the path
+    pub dynamic: DynamicEstimate,
+    /// the scan along the path
+    pub path: PathScan,
+    /// steering angle theta, radians
+    pub steering_rad: f32,
+    /// the free distance d_f the speed was limited by, metres
+    pub free_distance_m: f32,
+    /// live tracks after this step
+    pub live_tracks: u32,
+}
+
+impl EstimatorOutput {
+    /// The wire message, with the given sequence number and creation stamp; its
+    /// `source_stamp_ns` is the map's (capped at `stamp_ns`).
+    pub fn to_drive_command(&self, seq: u64, stamp_ns: u64) -> DriveCommand {
+        DriveCommand {
+            header: Header::new(seq, stamp_ns, self.source_stamp_ns.min(stamp_ns)),
+            mode: self.mode as u32,
+            speed_mps: self.speed_mps,
+            yaw_rate_radps: self.yaw_rate_radps,
+            p_user: self.p_user,
+            p_pass: self.p_pass,
+            reason: self.reason as u32,
+        }
+    }
+}
+
+/// The head input of one frame, as the estimator reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum HeadInput {
+    Lost,
+    Neutral,
+    Command { forward: f32, turn: f32 },
+}
+
+/// The estimation stage: freespace tracks, dynamic freespace, user intention and the drive
+/// decision. Everything is allocated in [`Estimator::new`].
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    cfg: EstimationConfig,
+    tracks: TrackTable,
+    dynamic: DynamicFreespace,
+    intention: IntentionFilter,
+    goal: Goal,
+    last_source_ns: Option<u64>,
+    last_pose: Option<(f64, f64, f64)>,
+    last_user_direction_rad: Option<f32>,
+}
+
+impl Estimator {
+    /// An estimator with a validated configuration.
+    pub fn new(cfg: EstimationConfig) -> Result<Self, EstimationError> {
+        let cfg = cfg.validated()?;
+        Ok(Self {
+            tracks: TrackTable::new(&cfg)?,
+            dynamic: DynamicFreespace::new(&cfg)?,
+            intention: IntentionFilter::new(&cfg),
+            cfg,
+            goal: Goal::default(),
+            last_source_ns: None,
+            last_pose: None,
+            last_user_direction_rad: None,
+        })
+    }
+
+    /// Forgets everything: no tracks, priors, no last frame (the goal stays).
+    pub fn reset(&mut self) {
+        self.tracks.clear();
+        self.dynamic.reset();
+        self.intention.reset(&self.cfg);
+        self.last_source_ns = None;
+        self.last_pose = None;
+        self.last_user_direction_rad = None;
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &EstimationConfig {
+        &self.cfg
+    }
+
+    /// Sets the autonomous goal.
+    pub fn set_goal(&mut self, goal: Goal) {
+        self.goal = goal;
+    }
+
+    /// The track table.
+    pub fn tracks(&self) -> &TrackTable {
+        &self.tracks
+    }
+
+    /// P(u_user).
+    pub fn p_user(&self) -> f32 {
+        self.intention.p_user() as f32
+    }
+
+    /// A stop with `reason`, carrying the current beliefs.
+    pub fn stop_output(&self, reason: DriveReason, source_stamp_ns: u64) -> EstimatorOutput {
+        EstimatorOutput {
+            mode: DriveMode::Stop,
+            speed_mps: 0.0,
+            yaw_rate_radps: 0.0,
+            p_user: self.p_user(),
+            p_pass: 0.0,
+            reason,
+            source_stamp_ns,
+            chosen: None,
+            dynamic: self.dynamic.estimate(&self.cfg),
+            path: PathScan::default(),
+            steering_rad: 0.0,
+            free_distance_m: 0.0,
+            live_tracks: self.tracks.live_count() as u32,
+        }
+    }
+
+    fn head_input(&self, head: Option<&HeadCommand>, now_ns: u64) -> HeadInput {
+        let Some(h) = head else {
+            return HeadInput::Lost;
+        };
+        if h.validate().is_err()
+            || h.header.age_ns(now_ns) > self.cfg.staleness_limit_ns()
+            || h.quality == HeadQuality::Lost as u32
+        {
+            return HeadInput::Lost;
+        }
+        if h.window == HeadWindow::Command as u32 {
+            HeadInput::Command {
+                forward: h.forward_cmd,
+                turn: h.turn_cmd,
+            }
+        } else {
+            HeadInput::Neutral
+        }
+    }
+
+    /// P(pass) of the direction a head command points to: the best freespace in its sector,
+    /// the dynamic freespace for forward commands, and 1 when the corridor that way is free
+    /// for `open_direction_m` (or the command is backward, where nothing is seen).
+    fn direction_p_pass(&self, map: &DistanceMap, forward: f32, turn: f32) -> f32 {
+        if forward < 0.0 && forward.abs() >= turn.abs() {
+            return 1.0;
+        }
+        let dir = turn.atan2(forward.max(0.0));
+        let sector = self.cfg.direction_sector_deg.to_radians();
+        let mode = self.cfg.decision_mode;
+        let mut p = 0.0f32;
+        for e in self.tracks.estimates() {
+            if (wrap_angle_rad(f64::from(e.heading_rad - dir))).abs() <= f64::from(sector) {
+                p = p.max(e.p_pass_for(mode));
+            }
+        }
+        if dir.abs() <= sector {
+            p = p.max(self.dynamic.p_pass(&self.cfg));
+        }
+        let lo = map.polar_start_rad;
+        let hi = map.polar_start_rad + ipc_types::POLAR_BINS as f32 * map.polar_bin_rad;
+        let look = scan_path(map, dir.clamp(lo, hi), &self.cfg);
+        if look.free_distance_m >= self.cfg.open_direction_m {
+            p = 1.0;
+        }
+        p
+    }
+
+    /// One frame. See the module documentation for the order of things.
+    pub fn step(
+        &mut self,
+        map: &DistanceMap,
+        chair: &ChairState,
+        head: Option<&HeadCommand>,
+        now_ns: u64,
+    ) -> Result<EstimatorOutput, EstimationError> {
+        map.validate().map_err(EstimationError::InvalidMap)?;
+        chair
+            .validate()
+            .map_err(EstimationError::InvalidChairState)?;
+        let src = map.header.source_stamp_ns;
+        if let Some(last) = self.last_source_ns {
+            if src <= last {
+                return Err(EstimationError::OutOfOrder {
+                    source_stamp_ns: src,
+                    last_source_stamp_ns: last,
+                });
+            }
+        }
+        let limit = self.cfg.staleness_limit_ns();
+        if map.header.source_age_ns(now_ns) > limit || chair.header.age_ns(now_ns) > limit {
+            return Ok(self.stop_output(DriveReason::StaleInputs, src));
+        }
+        let cfg = &self.cfg;
+        let dt_s = match self.last_source_ns {
+            Some(last) => ((src - last) as f64 * 1.0e-9).min(f64::from(cfg.max_frame_interval_s)),
+            None => 0.0,
+        };
+        let pose = (chair.x_m, chair.y_m, chair.yaw_rad);
+        let motion = self
+            .last_pose
+            .map(|p| EgoMotion::from_world_poses(p, pose))
+            .unwrap_or_default();
+        let count = (map.freespace_count as usize).min(ipc_types::MAX_FREESPACES);
+        self.tracks.step(&motion, &map.freespaces[..count], cfg)?;
+        self.last_source_ns = Some(src);
+        self.last_pose = Some(pose);
+        let cfg = &self.cfg;
+
+        // user intention
+        let head_in = self.head_input(head, now_ns);
+        let obs = match head_in {
+            HeadInput::Lost => HeadObservation::Lost,
+            HeadInput::Neutral => HeadObservation::NoCommand,
+            HeadInput::Command { forward, turn } => {
+                if forward >= 0.0 || turn.abs() > forward.abs() {
+                    self.last_user_direction_rad = Some(turn.atan2(forward.max(0.0)));
+                }
+                HeadObservation::Command {
+                    direction_p_pass: self.direction_p_pass(map, forward, turn),
+                }
+            }
+        };
+        let p_user = self.intention.step(obs, cfg) as f32;
+        let user_mode = p_user > cfg.user_threshold;
+
+        // the goal direction, and whether the goal is reached
+        let mut goal_reached = false;
+        let goal_dir = match self.goal {
+            Goal::StraightAhead => 0.0,
+            Goal::HeadingInBase { heading_rad } if heading_rad.is_finite() => heading_rad,
+            Goal::HeadingInBase { .. } => 0.0,
+            Goal::PointInWorld { x_m, y_m } => {
+                let (dxw, dyw) = (x_m - chair.x_m, y_m - chair.y_m);
+                goal_reached = dxw.hypot(dyw) <= f64::from(cfg.goal_tolerance_m);
+                let (s, c) = chair.yaw_rad.sin_cos();
+                let (bx, by) = (c * dxw + s * dyw, -s * dxw + c * dyw);
+                if bx.is_finite() && by.is_finite() {
+                    by.atan2(bx) as f32
+                } else {
+                    0.0
+                }
+            }
+            Goal::UserDirection => self.last_user_direction_rad.unwrap_or(0.0),
+        };
+
+        // the auto target: the passable track nearest the goal direction
+        let mode = cfg.decision_mode;
+        let chosen = if user_mode {
+            None
+        } else {
+            self.tracks
+                .estimates()
+                .filter(|e| e.passes(mode) && e.centre_x_m > 0.0)
+                .min_by(|a, b| {
+                    let da = wrap_angle_rad(f64::from(a.heading_rad - goal_dir)).abs();
+                    let db = wrap_angle_rad(f64::from(b.heading_rad - goal_dir)).abs();
+                    da.total_cmp(&db)
+                })
+                .copied()
+        };
+        let max_steer = cfg.max_goal_steer_deg.to_radians();
+        let theta = if user_mode {
+            0.0
+        } else {
+            match &chosen {
+                Some(e) => e.centre_y_m.atan2(e.centre_x_m),
+                None => goal_dir.clamp(-max_steer, max_steer),
+            }
+        };
+
+        // the path, its dynamic freespace and the straight-ahead corridor
+        let path = scan_path(map, theta, cfg);
+        let ahead = if theta == 0.0 {
+            path
+        } else {
+            scan_path(map, 0.0, cfg)
+        };
+        let dynamic = self.dynamic.step(
+            dt_s,
+            f64::from(path.width_m),
+            f64::from(path.width_sigma_m),
+            cfg,
+        )?;
+        let cfg = &self.cfg;
+        let mut out = EstimatorOutput {
+            mode: DriveMode::Stop,
+            speed_mps: 0.0,
+            yaw_rate_radps: 0.0,
+            p_user,
+            p_pass: chosen.map_or(dynamic.p_pass, |e| e.p_pass_for(mode)),
+            reason: DriveReason::NoPassableFreespace,
+            source_stamp_ns: src,
+            chosen,
+            dynamic,
+            path,
+            steering_rad: theta,
+            free_distance_m: path.free_distance_m,
+            live_tracks: self.tracks.live_count() as u32,
+        };
+
+        let nearest_in_path = path.free_distance_m.min(ahead.free_distance_m);
+        if user_mode {
+            out.reason = DriveReason::UserCommand;
+            match head_in {
+                HeadInput::Lost => out.reason = DriveReason::HeadLost,
+                _ if nearest_in_path < cfg.safe_distance_m => {
+                    out.reason = DriveReason::ObstacleTooClose;
+                }
+                HeadInput::Neutral => out.mode = DriveMode::User,
+                HeadInput::Command { forward, turn } => {
+                    out.mode = DriveMode::User;
+                    let limit = speed_limit_mps(ahead.free_distance_m, cfg.max_user_speed_mps, cfg);
+                    out.speed_mps = if forward >= 0.0 {
+                        (forward * cfg.max_user_speed_mps).min(limit)
+                    } else {
+                        forward * cfg.max_reverse_speed_mps
+                    };
+                    out.yaw_rate_radps = turn * cfg.max_yaw_rate_radps;
+                    out.free_distance_m = ahead.free_distance_m;
+                }
+            }
+        } else if goal_reached {
+            out.reason = DriveReason::GoalReached;
+        } else if nearest_in_path < cfg.safe_distance_m {
+            out.reason = DriveReason::ObstacleTooClose;
+        } else {
+            // heading through the chosen freespace: its own edges do not shorten d_f
+            let through = |d: f32| match &chosen {
+                Some(e) if d >= e.distance_m - cfg.mouth_tolerance_m => {
+                    d.max(e.distance_m + cfg.gap_depth_m)
+                }
+                _ => d,
+            };
+            let mut d_f = through(path.free_distance_m);
+            let mut v_max = cfg.max_auto_speed_mps;
+            if !dynamic.passing {
+                d_f = d_f.min(through(path.safe_free_distance_m));
+                v_max *= cfg.slow_down_factor;
+            }
+            let (speed, yaw) = steer_toward_angle(theta, d_f, v_max, cfg);
+            out.free_distance_m = d_f;
+            out.reason = if chosen.is_some() || dynamic.passing {
+                DriveReason::Freespace
+            } else {
+                DriveReason::NoPassableFreespace
+            };
+            if !dynamic.passing && d_f <= cfg.safe_distance_m {
+                // at k_s: stop and wait until the belief recovers
+                out.reason = DriveReason::NoPassableFreespace;
+            } else {
+                out.mode = DriveMode::Auto;
+                out.speed_mps = speed;
+                out.yaw_rate_radps = yaw;
+            }
+        }
+        Ok(self.finish(out, now_ns))
+    }
+
+    /// Clamps the output to the limits, zeroes a stop, and checks it against the wire rules.
+    fn finish(&self, mut out: EstimatorOutput, now_ns: u64) -> EstimatorOutput {
+        let cfg = &self.cfg;
+        let clean = |v: f32, lo: f32, hi: f32| if v.is_finite() { v.clamp(lo, hi) } else { 0.0 };
+        if out.mode == DriveMode::Stop {
+            out.speed_mps = 0.0;
+            out.yaw_rate_radps = 0.0;
+        }
+        let top = if out.mode == DriveMode::User {
+            cfg.max_user_speed_mps
+        } else {
+            cfg.max_auto_speed_mps
+        };
+        out.speed_mps = clean(out.speed_mps, -cfg.max_reverse_speed_mps, top);
+        out.yaw_rate_radps = clean(
+            out.yaw_rate_radps,
+            -cfg.max_yaw_rate_radps,
+            cfg.max_yaw_rate_radps,
+        );
+        out.p_user = clean(out.p_user, 0.0, 1.0);
+        out.p_pass = clean(out.p_pass, 0.0, 1.0);
+        if let Err(e) = out.to_drive_command(0, now_ns.max(1)).validate() {
+            tracing::warn!(error = %e, "estimator output failed validation, stopping");
+            out.mode = DriveMode::Stop;
+            out.speed_mps = 0.0;
+            out.yaw_rate_radps = 0.0;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{chair_at, open_map};
+    use crate::path::tests::{put_gap_wall, put_point};
+    use ipc_types::Freespace;
+    use proptest::prelude::*;
+
+    const PERIOD_NS: u64 = 66_666_667;
+
+    fn gap(x: f32, y: f32, width: f32, height: f32) -> Freespace {
+        Freespace {
+            width_m: width,
+            height_m: height,
+            centre_x_m: x,
+            centre_y_m: y,
+            heading_rad: y.atan2(x),
+            distance_m: x.hypot(y),
+            width_sigma_m: 0.02,
+            height_sigma_m: 0.02,
+        }
+    }
+
+    /// A wall at `x` with one gap of `width` centred at `y`, its freespace in the message.
+    fn gap_map(x: f32, y: f32, width: f32, height: f32) -> DistanceMap {
+        let mut m = open_map();
+        put_gap_wall(&mut m, x, y - 0.5 * width, y + 0.5 * width);
+        m.freespace_count = 1;
+        m.freespaces[0] = gap(x, y, width, height);
+        m
+    }
+
+    fn head(window: HeadWindow, forward: f32, turn: f32, stamp_ns: u64) -> HeadCommand {
+        HeadCommand {
+            header: Header::new(0, stamp_ns, 0),
+            raw_voltage_v: [2.5, 2.5],
+            window: window as u32,
+            quality: HeadQuality::Good as u32,
+            forward_cmd: forward,
+            turn_cmd: turn,
+            ..HeadCommand::default()
+        }
+    }
+
+    /// Runs `frames` frames of the same map, the chair still; returns the last output.
+    fn run(
+        est: &mut Estimator,
+        map: &DistanceMap,
+        frames: u64,
+        first_frame: u64,
+        head_of: &dyn Fn(u64) -> Option<HeadCommand>,
+    ) -> EstimatorOutput {
+        let mut out = None;
+        for k in first_frame..first_frame + frames {
+            let src = 1_000_000_000 + k * PERIOD_NS;
+            let mut m = *map;
+            m.header = Header::new(k, src + 30_000_000, src);
+            let now = src + 31_000_000;
+            let h = head_of(now);
+            out = Some(
+                est.step(
+                    &m,
+                    &chair_at(0.0, 0.0, 0.0, now - 1_000_000),
+                    h.as_ref(),
+                    now,
+                )
+                .unwrap(),
+            );
+        }
+        out.unwrap()
+    }
+
+    fn estimator() -> Estimator {
+        Estimator::new(EstimationConfig::default()).unwrap()
+    }
+
+    fn neutral(now: u64) -> Option<HeadCommand> {
+        Some(head(HeadWindow::Neutral, 0.0, 0.0, now))
+    }
+
+    #[test]
+    fn drives_through_a_passable_gap_and_steers_to_its_centre() {
+        let mut est = estimator();
+        let out = run(&mut est, &gap_map(2.5, 0.3, 1.0, f32::MAX), 10, 0, &neutral);
+        assert_eq!(out.mode, DriveMode::Auto, "{out:?}");
+        assert_eq!(out.reason, DriveReason::Freespace);
+        assert!(out.speed_mps > 0.3 && out.speed_mps <= 0.6, "{out:?}");
+        let theta = 0.3f32.atan2(2.5);
+        assert!((out.steering_rad - theta).abs() < 0.01);
+        assert!((out.yaw_rate_radps - 1.5 * theta).abs() < 0.02);
+        assert!(out.chosen.is_some_and(|e| e.histogram_pass));
+        assert!(out.p_pass > 0.9);
+        assert!(out.to_drive_command(1, 2).validate().is_ok());
+    }
+
+    #[test]
+    fn a_narrow_gap_slows_the_chair_and_it_waits_at_the_safe_distance() {
+        let mut est = estimator();
+        let far = run(
+            &mut est,
+            &gap_map(2.0, 0.0, 0.76, f32::MAX),
+            10,
+            0,
+            &neutral,
+        );
+        assert!(far.chosen.is_none());
+        assert!(!far.dynamic.passing);
+        assert_eq!(far.reason, DriveReason::NoPassableFreespace);
+        // slowed: half speed at most, and limited by the narrowing 2 m ahead
+        assert!(far.speed_mps <= 0.3 + 1e-6, "{far:?}");
+        let mut est = estimator();
+        let near = run(
+            &mut est,
+            &gap_map(0.5, 0.0, 0.76, f32::MAX),
+            10,
+            0,
+            &neutral,
+        );
+        assert_eq!(near.mode, DriveMode::Stop, "{near:?}");
+        assert_eq!(near.reason, DriveReason::NoPassableFreespace);
+        assert_eq!(near.speed_mps, 0.0);
+    }
+
+    #[test]
+    fn an_obstacle_nearer_than_the_safe_distance_stops_in_every_mode() {
+        let mut m = open_map();
+        put_point(&mut m, 0.4, 0.05);
+        let mut est = estimator();
+        let out = run(&mut est, &m, 5, 0, &neutral);
+        assert_eq!(out.mode, DriveMode::Stop);
+        assert_eq!(out.reason, DriveReason::ObstacleTooClose);
+        // the user cannot drive into it either
+        let mut est = estimator();
+        let forward = |now| Some(head(HeadWindow::Command, 1.0, 0.0, now));
+        let out = run(&mut est, &m, 5, 0, &forward);
+        assert!(out.p_user > 0.8);
+        assert_eq!(out.mode, DriveMode::Stop);
+        assert_eq!(out.reason, DriveReason::ObstacleTooClose);
+    }
+
+    #[test]
+    fn speed_is_limited_by_the_free_distance_in_user_mode() {
+        let mut m = open_map();
+        put_point(&mut m, 1.25, 0.0);
+        let mut est = estimator();
+        let forward = |now| Some(head(HeadWindow::Command, 1.0, 0.2, now));
+        let out = run(&mut est, &m, 5, 0, &forward);
+        assert_eq!(out.mode, DriveMode::User);
+        assert_eq!(out.reason, DriveReason::UserCommand);
+        // (1.25 - 0.5) / 1.5 of 1.0 m/s
+        assert!((out.speed_mps - 0.5).abs() < 0.02, "{out:?}");
+        assert!((out.yaw_rate_radps - 0.16).abs() < 1e-5);
+    }
+
+    #[test]
+    fn head_lost_in_user_mode_stops_and_stays_stopped() {
+        let mut est = estimator();
+        let m = open_map();
+        let forward = |now| Some(head(HeadWindow::Command, 0.5, 0.0, now));
+        let out = run(&mut est, &m, 5, 0, &forward);
+        assert_eq!(out.mode, DriveMode::User);
+        for (i, lost) in [
+            &(|_| None) as &dyn Fn(u64) -> Option<HeadCommand>,
+            &|now| {
+                let mut h = head(HeadWindow::Command, 0.5, 0.0, now);
+                h.quality = HeadQuality::Lost as u32;
+                Some(h)
+            },
+            // stale head message
+            &|now: u64| Some(head(HeadWindow::Command, 0.5, 0.0, now - 400_000_000)),
+            // invalid head message
+            &|now| Some(head(HeadWindow::Command, f32::NAN, 0.0, now)),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let out = run(&mut est, &m, 30, 5 + 30 * i as u64, lost);
+            assert_eq!(out.mode, DriveMode::Stop, "{out:?}");
+            assert_eq!(out.reason, DriveReason::HeadLost);
+        }
+        // the head comes back neutral: the filter hands back to auto
+        let out = run(&mut est, &m, 5, 125, &neutral);
+        assert_eq!(out.mode, DriveMode::Auto, "{out:?}");
+    }
+
+    #[test]
+    fn stale_inputs_never_drive_and_change_nothing() {
+        let mut est = estimator();
+        let m = gap_map(2.5, 0.0, 1.0, f32::MAX);
+        run(&mut est, &m, 5, 0, &neutral);
+        let tracks_before: Vec<TrackEstimate> = est.tracks().estimates().copied().collect();
+        let src = 1_000_000_000 + 5 * PERIOD_NS;
+        let mut mm = m;
+        mm.header = Header::new(5, src + 30_000_000, src);
+        // the frame is 300 ms old
+        let now = src + 300_000_000;
+        let out = est
+            .step(&mm, &chair_at(0.0, 0.0, 0.0, now), None, now)
+            .unwrap();
+        assert_eq!(
+            (out.mode, out.reason),
+            (DriveMode::Stop, DriveReason::StaleInputs)
+        );
+        // the chair state is 300 ms old
+        let now = src + 31_000_000;
+        let out = est
+            .step(&mm, &chair_at(0.0, 0.0, 0.0, now - 300_000_000), None, now)
+            .unwrap();
+        assert_eq!(
+            (out.mode, out.reason),
+            (DriveMode::Stop, DriveReason::StaleInputs)
+        );
+        let tracks_after: Vec<TrackEstimate> = est.tracks().estimates().copied().collect();
+        assert_eq!(tracks_before, tracks_after);
+        // a map with no source frame is stale too
+        let mut none = mm;
+        none.header = Header::new(5, now, 0);
+        let mut fresh = estimator();
+        let out = fresh
+            .step(&none, &chair_at(0.0, 0.0, 0.0, now), None, now)
+            .unwrap();
+        assert_eq!(out.reason, DriveReason::StaleInputs);
+    }
+
+    #[test]
+    fn bad_and_out_of_order_maps_are_errors() {
+        let mut est = estimator();
+        let m = gap_map(2.5, 0.0, 1.0, f32::MAX);
+        run(&mut est, &m, 2, 0, &neutral);
+        let src = 1_000_000_000 + PERIOD_NS;
+        let mut again = m;
+        again.header = Header::new(1, src + 30_000_000, src);
+        let now = src + 31_000_000;
+        let chair = chair_at(0.0, 0.0, 0.0, now);
+        assert!(matches!(
+            est.step(&again, &chair, None, now),
+            Err(EstimationError::OutOfOrder { .. })
+        ));
+        let mut bad = m;
+        bad.header = Header::new(9, now + PERIOD_NS, now);
+        bad.freespaces[0].width_m = f32::NAN;
+        assert!(matches!(
+            est.step(&bad, &chair, None, now + PERIOD_NS),
+            Err(EstimationError::InvalidMap(_))
+        ));
+        let mut bad_chair = chair;
+        bad_chair.x_m = f64::INFINITY;
+        let mut ok = m;
+        ok.header = Header::new(9, now + PERIOD_NS, now);
+        assert!(matches!(
+            est.step(&ok, &bad_chair, None, now + PERIOD_NS),
+            Err(EstimationError::InvalidChairState(_))
+        ));
+        let bad_cfg = EstimationConfig {
+            pass_threshold: 2.0,
+            ..EstimationConfig::default()
+        };
+        assert!(matches!(
+            Estimator::new(bad_cfg),
+            Err(EstimationError::Config(_))
+        ));
+    }
+
+    #[test]
+    fn the_goal_picks_the_freespace_and_a_reached_goal_stops() {
+        let mut m = open_map();
+        put_gap_wall(&mut m, 2.5, -1.5, -0.5);
+        m.freespace_count = 2;
+        m.freespaces[0] = gap(2.5, -1.0, 1.0, f32::MAX);
+        m.freespaces[1] = gap(2.5, 1.0, 1.0, f32::MAX);
+        for (goal, side) in [
+            (Goal::HeadingInBase { heading_rad: 0.6 }, 1.0f32),
+            (Goal::HeadingInBase { heading_rad: -0.6 }, -1.0),
+            (Goal::PointInWorld { x_m: 5.0, y_m: 3.0 }, 1.0),
+        ] {
+            let mut est = estimator();
+            est.set_goal(goal);
+            let out = run(&mut est, &m, 8, 0, &neutral);
+            let chosen = out.chosen.unwrap();
+            assert_eq!(chosen.centre_y_m.signum(), side, "{goal:?}: {out:?}");
+            assert_eq!(out.yaw_rate_radps.signum(), side);
+        }
+        let mut est = estimator();
+        est.set_goal(Goal::PointInWorld { x_m: 0.1, y_m: 0.1 });
+        let out = run(&mut est, &m, 3, 0, &neutral);
+        assert_eq!(
+            (out.mode, out.reason),
+            (DriveMode::Stop, DriveReason::GoalReached)
+        );
+    }
+
+    #[test]
+    fn the_user_direction_goal_follows_the_last_head_command() {
+        let mut m = open_map();
+        m.freespace_count = 2;
+        m.freespaces[0] = gap(2.5, -1.0, 1.0, f32::MAX);
+        m.freespaces[1] = gap(2.5, 1.0, 1.0, f32::MAX);
+        let mut est = estimator();
+        est.set_goal(Goal::UserDirection);
+        // one short right twitch: not enough for user mode, but it sets the direction
+        run(&mut est, &m, 1, 0, &|now| {
+            Some(head(HeadWindow::Command, 0.0, -0.5, now))
+        });
+        let out = run(&mut est, &m, 10, 1, &neutral);
+        assert_eq!(out.mode, DriveMode::Auto);
+        assert!(out.chosen.unwrap().centre_y_m < 0.0, "{out:?}");
+    }
+
+    #[test]
+    fn a_command_toward_a_wall_is_slower_to_hand_over() {
+        let mut wall = open_map();
+        crate::path::tests::put_wall(&mut wall, 0.9, -2.0, 2.0);
+        let open = open_map();
+        let forward = |now| Some(head(HeadWindow::Command, 0.5, 0.0, now));
+        let mut a = estimator();
+        let mut b = estimator();
+        run(&mut a, &open, 20, 0, &neutral);
+        run(&mut b, &wall, 20, 0, &neutral);
+        let pa = run(&mut a, &open, 2, 20, &forward).p_user;
+        let pb = run(&mut b, &wall, 2, 20, &forward).p_user;
+        assert!(pa > 0.8, "{pa}");
+        assert!(pb < pa && pb < 0.8, "{pb}");
+    }
+
+    #[test]
+    fn ego_motion_keeps_one_track_over_an_approach() {
+        let mut est = estimator();
+        let mut x = 3.0f32;
+        for k in 0..40u64 {
+            let src = 1_000_000_000 + k * PERIOD_NS;
+            let mut m = gap_map(x, 0.4, 0.9, 2.0);
+            m.header = Header::new(k, src + 30_000_000, src);
+            let now = src + 31_000_000;
+            let chair = chair_at(f64::from(3.0 - x), 0.0, 0.0, now - 1_000_000);
+            est.step(&m, &chair, None, now).unwrap();
+            x -= 0.05;
+        }
+        assert_eq!(est.tracks().live_count(), 1);
+        assert_eq!(est.tracks().estimates().next().unwrap().hits, 40);
+    }
+
+    fn any_f32() -> impl Strategy<Value = f32> {
+        prop_oneof![
+            Just(f32::NAN),
+            Just(f32::INFINITY),
+            Just(f32::MAX),
+            Just(0.0f32),
+            -3.0f32..6.0,
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn every_output_is_a_valid_command_and_stale_never_drives(
+            frames in proptest::collection::vec(
+                (
+                    proptest::collection::vec((any_f32(), any_f32(), any_f32(), any_f32()), 0..4),
+                    proptest::collection::vec((0usize..POLAR_BINS_FOR_TEST, any_f32()), 0..20),
+                    0u64..400_000_000,
+                    0u32..3,
+                    any_f32(),
+                    any_f32(),
+                ),
+                1..20,
+            )
+        ) {
+            let mut est = estimator();
+            for (k, (fs, scan, age_ns, window, fwd, turn)) in frames.into_iter().enumerate() {
+                let src = 1_000_000_000 + k as u64 * PERIOD_NS;
+                let mut m = open_map();
+                m.header = Header::new(k as u64, src + 1, src);
+                for (i, r) in scan {
+                    m.polar_range_m[i] = r;
+                }
+                m.freespace_count = fs.len() as u32;
+                for (slot, (w, h, x, y)) in fs.into_iter().enumerate() {
+                    m.freespaces[slot] = Freespace {
+                        width_m: w, height_m: h, centre_x_m: x, centre_y_m: y,
+                        heading_rad: 0.0, distance_m: x.abs(), width_sigma_m: 0.02, height_sigma_m: 0.02,
+                    };
+                }
+                let now = src + age_ns;
+                let mut hc = head(HeadWindow::Neutral, fwd, turn, now);
+                hc.window = window;
+                let chair = chair_at(0.0, 0.0, 0.0, now);
+                match est.step(&m, &chair, Some(&hc), now) {
+                    Ok(out) => {
+                        prop_assert!(out.to_drive_command(k as u64, now.max(1)).validate().is_ok(), "{out:?}");
+                        if out.mode == DriveMode::Stop {
+                            prop_assert_eq!(out.speed_mps, 0.0);
+                            prop_assert_eq!(out.yaw_rate_radps, 0.0);
+                        }
+                        if age_ns > 250_000_000 {
+                            prop_assert_eq!(out.mode, DriveMode::Stop);
+                            prop_assert_eq!(out.reason, DriveReason::StaleInputs);
+                        }
+                        prop_assert!(out.speed_mps <= 1.0 && out.speed_mps >= -0.3);
+                        prop_assert!(out.yaw_rate_radps.abs() <= 0.8);
+                    }
+                    Err(EstimationError::InvalidMap(_)) => {}
+                    Err(e) => prop_assert!(false, "unexpected error {e}"),
+                }
+            }
+        }
+    }
+
+    const POLAR_BINS_FOR_TEST: usize = ipc_types::POLAR_BINS;
+}

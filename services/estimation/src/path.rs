@@ -1,0 +1,208 @@
+//! What the polar scan says about one straight path from the base origin (`algorithms.md`
+//! sections 6 and 8).
+//!
+//! Only the scan is read (the grid's obstacle and drop-off cells, and the mouths of gaps
+//! lower than h, are already in it at 0.5 deg resolution). Each bin with a finite range r is
+//! an obstacle point at the bin's centre angle a: `(r cos a, r sin a)` in `base`. In the
+//! path's frame (s along the path direction theta, l to its left):
+//!
+//! - free distance d_f: the smallest s > 0 of the points with `|l| <= corridor half-width`
+//!   (half the chair plus a margin): the nearest obstacle in the chair's swept corridor;
+//! - safe free distance: the same in the corridor of the safe diameter `|l| <= d_s / 2`:
+//!   where the path first becomes narrower than d_s;
+//! - path width W_d (the dynamic freespace measurement of section 6): among the points with
+//!   `0 < s <= h_obs` and `r < h_obs`, the nearest lateral clearance on the left plus the
+//!   nearest on the right, each side capped at half the dynamic grid (a side with no
+//!   obstacle within the look-ahead is "open"). Its sigma is the two bounding points'
+//!   lateral sigmas added in quadrature, each `max(floor, k r^2)`.
+//!
+//! Limits: the scan only covers the camera's field of view, so obstacles right beside the
+//! chair are not seen, and "no obstacle seen" counts as free.
+
+use ipc_types::{DistanceMap, POLAR_BINS};
+use serde::Serialize;
+
+use crate::config::EstimationConfig;
+
+/// The scan along one path direction.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct PathScan {
+    /// direction of the path in `base`, radians
+    pub direction_rad: f32,
+    /// nearest obstacle in the swept corridor along the path, metres (capped)
+    pub free_distance_m: f32,
+    /// nearest obstacle in the corridor of the safe diameter, metres (capped)
+    pub safe_free_distance_m: f32,
+    /// measured path width W_d, metres
+    pub width_m: f32,
+    /// one-sigma uncertainty of `width_m`, metres
+    pub width_sigma_m: f32,
+}
+
+/// The centre angle of polar bin `i`, radians.
+pub fn bin_angle_rad(map: &DistanceMap, i: usize) -> f32 {
+    map.polar_start_rad + (i as f32 + 0.5) * map.polar_bin_rad
+}
+
+/// Scans the path in direction `direction_rad`.
+pub fn scan_path(map: &DistanceMap, direction_rad: f32, cfg: &EstimationConfig) -> PathScan {
+    let cap = cfg.free_distance_cap_m;
+    let half = cfg.corridor_half_width_m();
+    let safe_half = 0.5 * cfg.safe_diameter_m;
+    let side_cap = 0.5 * cfg.dynamic_width_max_m;
+    let look = cfg.look_ahead_m;
+    let (sin_t, cos_t) = direction_rad.sin_cos();
+    let mut free = cap;
+    let mut safe = cap;
+    let (mut left, mut left_r) = (side_cap, f32::NAN);
+    let (mut right, mut right_r) = (side_cap, f32::NAN);
+    for (i, &r) in map.polar_range_m.iter().enumerate().take(POLAR_BINS) {
+        if !r.is_finite() || r < 0.0 {
+            continue;
+        }
+        let a = bin_angle_rad(map, i);
+        let (x, y) = (r * a.cos(), r * a.sin());
+        let s = x * cos_t + y * sin_t;
+        let l = -x * sin_t + y * cos_t;
+        if s <= 0.0 {
+            continue;
+        }
+        if l.abs() <= half && s < free {
+            free = s;
+        }
+        if l.abs() <= safe_half && s < safe {
+            safe = s;
+        }
+        if r < look && s <= look {
+            if l >= 0.0 {
+                if l < left {
+                    left = l;
+                    left_r = r;
+                }
+            } else if -l < right {
+                right = -l;
+                right_r = r;
+            }
+        }
+    }
+    let sigma = |r: f32| {
+        if r.is_finite() {
+            cfg.dynamic_sigma_floor_m
+                .max(cfg.scan_sigma_per_range2_per_m * r * r)
+        } else {
+            0.0
+        }
+    };
+    let (sl, sr) = (sigma(left_r), sigma(right_r));
+    PathScan {
+        direction_rad,
+        free_distance_m: free,
+        safe_free_distance_m: safe,
+        width_m: left + right,
+        width_sigma_m: (sl * sl + sr * sr).sqrt().max(cfg.dynamic_sigma_floor_m),
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// An empty map with the mapping stage's scan geometry (256 bins of 0.5 deg, centred).
+    pub(crate) fn empty_map() -> DistanceMap {
+        let bin = 0.5f32.to_radians();
+        DistanceMap {
+            polar_start_rad: -(POLAR_BINS as f32) * 0.5 * bin,
+            polar_bin_rad: bin,
+            ..DistanceMap::default()
+        }
+    }
+
+    /// Puts an obstacle point at `(x, y)` in `base` into the scan.
+    pub(crate) fn put_point(map: &mut DistanceMap, x: f32, y: f32) {
+        let a = y.atan2(x);
+        let b = ((a - map.polar_start_rad) / map.polar_bin_rad).floor();
+        if b >= 0.0 && (b as usize) < POLAR_BINS {
+            let r = x.hypot(y);
+            let cur = &mut map.polar_range_m[b as usize];
+            if r < *cur {
+                *cur = r;
+            }
+        }
+    }
+
+    /// A wall across the path at `x` from `y_right` to `y_left` (dense points).
+    pub(crate) fn put_wall(map: &mut DistanceMap, x: f32, y_right: f32, y_left: f32) {
+        let n = ((y_left - y_right) / 0.01).ceil() as usize;
+        for k in 0..=n {
+            put_point(map, x, y_right + k as f32 * 0.01);
+        }
+    }
+
+    /// A wall with a gap: from y = -2 to `gap_right` and from `gap_left` to y = 2, at `x`.
+    pub(crate) fn put_gap_wall(map: &mut DistanceMap, x: f32, gap_right: f32, gap_left: f32) {
+        put_wall(map, x, -2.0, gap_right);
+        put_wall(map, x, gap_left, 2.0);
+    }
+
+    #[test]
+    fn empty_scan_is_free_and_open() {
+        let cfg = EstimationConfig::default();
+        let p = scan_path(&empty_map(), 0.0, &cfg);
+        assert_eq!(p.free_distance_m, cfg.free_distance_cap_m);
+        assert_eq!(p.safe_free_distance_m, cfg.free_distance_cap_m);
+        assert!((p.width_m - cfg.dynamic_width_max_m).abs() < 1e-6);
+    }
+
+    #[test]
+    fn an_obstacle_in_the_corridor_sets_the_free_distance() {
+        let cfg = EstimationConfig::default();
+        let mut m = empty_map();
+        put_point(&mut m, 1.5, 0.1);
+        put_point(&mut m, 1.0, 0.9); // beside the corridor
+        let p = scan_path(&m, 0.0, &cfg);
+        assert!((p.free_distance_m - 1.5).abs() < 0.02, "{p:?}");
+        // the person in the path bounds the left side; the right side is open
+        assert!((p.width_m - 1.6).abs() < 0.02, "{p:?}");
+    }
+
+    #[test]
+    fn a_gap_sets_the_path_width_and_not_the_corridor() {
+        let cfg = EstimationConfig::default();
+        let mut m = empty_map();
+        put_gap_wall(&mut m, 2.0, -0.45, 0.45);
+        let p = scan_path(&m, 0.0, &cfg);
+        assert!((p.width_m - 0.90).abs() < 0.03, "{p:?}");
+        assert_eq!(p.free_distance_m, cfg.free_distance_cap_m);
+        assert_eq!(p.safe_free_distance_m, cfg.free_distance_cap_m);
+        // a gap wider than the corridor but narrower than d_s: the safe corridor meets its
+        // edges at the mouth
+        let mut m = empty_map();
+        put_gap_wall(&mut m, 2.0, -0.38, 0.38);
+        let p = scan_path(&m, 0.0, &cfg);
+        assert!((p.width_m - 0.76).abs() < 0.03, "{p:?}");
+        assert!((p.safe_free_distance_m - 2.0).abs() < 0.02, "{p:?}");
+        assert_eq!(p.free_distance_m, cfg.free_distance_cap_m);
+    }
+
+    #[test]
+    fn obstacles_beyond_the_look_ahead_do_not_narrow_the_path() {
+        let cfg = EstimationConfig::default();
+        let mut m = empty_map();
+        put_gap_wall(&mut m, 3.5, -0.3, 0.3);
+        let p = scan_path(&m, 0.0, &cfg);
+        assert!((p.width_m - cfg.dynamic_width_max_m).abs() < 1e-6, "{p:?}");
+        assert!((p.safe_free_distance_m - 3.5).abs() < 0.02);
+    }
+
+    #[test]
+    fn a_turned_path_sees_the_wall_at_its_slant_distance() {
+        let cfg = EstimationConfig::default();
+        let mut m = empty_map();
+        put_wall(&mut m, 2.0, -2.0, 2.0);
+        let p = scan_path(&m, 0.5, &cfg);
+        assert!(
+            (p.free_distance_m - 2.0 / 0.5f32.cos()).abs() < 0.4,
+            "{p:?}"
+        );
+    }
+}
