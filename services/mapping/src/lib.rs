@@ -30,6 +30,7 @@
 
 mod config;
 mod mapper;
+pub mod pictures;
 mod scan_csv;
 pub mod service;
 
