@@ -2,9 +2,12 @@
 //! the map safe to steer by.
 //!
 //! Left pixel `(x, y)` matches right pixel `(x - d, y)`. The cost is the sum of absolute
-//! differences over the `M x M` window, over R, G and B ([`CostMode::Color`]) or over the
-//! luminance ([`CostMode::Grey`]), after an optional prefilter. `d*` is the winner-take-all
-//! minimum over `d in [min_disparity, min_disparity + num_disparities)`, ties to the smaller d.
+//! differences over the `M x M` window, over R, G and B plus `luma_weight` times the
+//! luminance ([`CostMode::Color`]) or over the luminance ([`CostMode::Grey`]), after an
+//! optional prefilter, saturated at `u16::MAX` (only reachable for `M * M * max pixel cost
+//! > 65535`, i.e. M = 21 in colour; such windows are hopeless matches anyway). `d*` is the
+//! winner-take-all minimum over `d in [min_disparity, min_disparity + num_disparities)`,
+//! ties to the smaller d.
 //!
 //! Definitions shared by the fast path ([`StereoMatcher`]) and the plain reference
 //! ([`reference_match`]), which the tests hold equal:
@@ -98,6 +101,10 @@ pub enum BorderMode {
 pub struct MatcherConfig {
     /// colour (thesis) or grey SAD
     pub mode: CostMode,
+    /// colour mode only: weight of the (prefiltered) luminance's SAD added to the R, G, B
+    /// terms, 0..=3 (0 = the thesis's pure colour function). The luminance averages the
+    /// channels' noise down, which steadies the cost on weakly textured colour planes.
+    pub luma_weight: u32,
     /// prefilter of every channel
     pub prefilter: PrefilterKind,
     /// clip of the prefilter output, 1..=63 (OpenCV's `preFilterCap`)
@@ -135,13 +142,15 @@ pub struct MatcherConfig {
 }
 
 impl Default for MatcherConfig {
-    /// Colour SAD, 9x9, 64 disparities, x-Sobel prefilter, every refinement on. The
+    /// Colour SAD with the luminance at weight 3 (as much as the three colour planes
+    /// together), 9x9, 64 disparities, x-Sobel prefilter, every refinement on. The
     /// thresholds were chosen once over all five shared Middlebury pairs (no per-pair
     /// tuning): uniqueness ratio 0 (drop only exact ties with a far disparity; 0.10 dropped
     /// 5-8 % good pixels on teddy and venus), texture 0.5 grey levels, speckle 100 px / 1 px.
     fn default() -> Self {
         Self {
             mode: CostMode::Color,
+            luma_weight: 3,
             prefilter: PrefilterKind::XSobel,
             prefilter_cap: 31,
             block_size: 9,
@@ -187,6 +196,12 @@ impl MatcherConfig {
             problems.push(format!(
                 "block_size = {} must be odd and in 3..=21",
                 self.block_size
+            ));
+        }
+        if self.luma_weight > 3 {
+            problems.push(format!(
+                "luma_weight = {} must be in 0..=3",
+                self.luma_weight
             ));
         }
         if !(1..=MAX_NUM_DISPARITIES).contains(&self.num_disparities) {
@@ -240,8 +255,18 @@ impl MatcherConfig {
         problems
     }
 
-    /// Channels the cost sums over.
+    /// Planes the cost sums over: R, G, B (and the luminance with `luma_weight > 0`), or
+    /// the luminance.
     pub(crate) fn channels(&self) -> usize {
+        match self.mode {
+            CostMode::Color if self.luma_weight > 0 => 4,
+            CostMode::Color => 3,
+            CostMode::Grey => 1,
+        }
+    }
+
+    /// Planes the texture gradient sums over: R, G, B, or the luminance.
+    pub(crate) fn texture_channels(&self) -> usize {
         match self.mode {
             CostMode::Color => 3,
             CostMode::Grey => 1,
@@ -258,15 +283,31 @@ impl MatcherConfig {
         }
     }
 
-    /// Largest possible window cost.
+    /// Weight of plane `c` in the pixel cost: 1, or `luma_weight` for the luminance plane
+    /// of colour mode.
+    pub(crate) fn plane_weight(&self, c: usize) -> u32 {
+        if c == 3 {
+            self.luma_weight
+        } else {
+            1
+        }
+    }
+
+    /// Largest possible pixel cost (sum over the planes of weight x channel maximum).
+    pub(crate) fn max_pixel_cost(&self) -> u64 {
+        let w: u32 = (0..self.channels()).map(|c| self.plane_weight(c)).sum();
+        u64::from(w) * u64::from(self.channel_max())
+    }
+
+    /// Largest possible window cost (before the saturation at `u16::MAX`).
     pub(crate) fn max_window_cost(&self) -> u64 {
         let m2 = u64::from(self.block_size) * u64::from(self.block_size);
-        m2 * self.channels() as u64 * u64::from(self.channel_max())
+        m2 * self.max_pixel_cost()
     }
 
     /// The texture limit on the window sum of g: `threshold * M^2 * channels`.
     pub(crate) fn texture_limit(&self) -> f32 {
-        let n = (self.block_size * self.block_size) as f32 * self.channels() as f32;
+        let n = (self.block_size * self.block_size) as f32 * self.texture_channels() as f32;
         self.texture_threshold * n
     }
 }

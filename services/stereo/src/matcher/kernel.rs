@@ -23,7 +23,11 @@ pub(crate) trait Cost:
     Copy + Send + Sync + Ord + Default + std::fmt::Debug + 'static
 {
     const MAX: Self;
+    /// whether window sums can exceed `u16::MAX` and must be saturated before use
+    const SATURATE: bool;
     fn from_u16(v: u16) -> Self;
+    /// `min(self, u16::MAX)`
+    fn sat16(self) -> Self;
     fn to_u32(self) -> u32;
     fn wadd(self, o: Self) -> Self;
     fn wsub(self, o: Self) -> Self;
@@ -38,6 +42,11 @@ pub(crate) trait Cost:
 
 impl Cost for u16 {
     const MAX: Self = u16::MAX;
+    const SATURATE: bool = false;
+    #[inline(always)]
+    fn sat16(self) -> Self {
+        self
+    }
     #[inline(always)]
     fn from_u16(v: u16) -> Self {
         v
@@ -76,6 +85,11 @@ impl Cost for u16 {
 
 impl Cost for u32 {
     const MAX: Self = u32::MAX;
+    const SATURATE: bool = true;
+    #[inline(always)]
+    fn sat16(self) -> Self {
+        self.min(u32::from(u16::MAX))
+    }
     #[inline(always)]
     fn from_u16(v: u16) -> Self {
         u32::from(v)
@@ -160,6 +174,8 @@ pub(crate) struct Band<T> {
     colsum: Vec<T>,
     /// running window sums `[d]` of the current x
     boxc: Vec<T>,
+    /// the window sums saturated at `u16::MAX` (u32 costs only)
+    boxs: Vec<T>,
     /// right view: best cost and its disparity, indexed `w - 1 - x_r`
     right_cost: Vec<T>,
     right_disp: Vec<u16>,
@@ -181,6 +197,7 @@ impl<T: Cost> Band<T> {
             y1,
             colsum: vec![T::default(); g.w * g.nd],
             boxc: vec![T::default(); g.nd],
+            boxs: vec![T::default(); g.nd],
             right_cost: vec![T::MAX; g.rs],
             right_disp: vec![u16::MAX; g.rs],
             dint: vec![-1; g.w],
@@ -229,6 +246,24 @@ pub(crate) struct Workspace {
     dvals: Vec<u16>,
     bands: Bands,
     isa: Isa,
+    /// the fused AVX-512 band kernel runs (`Some(wide)`: window sums in u32, saturated)
+    fused: Option<bool>,
+    /// factor the luminance plane (C = 4) is pre-scaled by for the fused kernel
+    luma_scale: u8,
+}
+
+/// Whether the fused AVX-512 kernel covers `cfg` (`Some(wide)`): AVX-512, at most 256
+/// disparities, every plane difference summable in bytes (colour: the three colour planes
+/// <= 85 each, the weighted luminance <= 255; grey: always), column sums < 2^15.
+pub(crate) fn fused_kind(cfg: &MatcherConfig, isa: Isa) -> Option<bool> {
+    let cmax = u64::from(cfg.channel_max());
+    let bytes_ok = match cfg.channels() {
+        1 => true,
+        c => 3 * cmax <= 255 && (c == 3 || u64::from(cfg.luma_weight) * cmax <= 255),
+    };
+    let col_ok = u64::from(cfg.block_size) * cfg.max_pixel_cost() < 1 << 15;
+    (isa == Isa::Avx512 && cfg.num_disparities <= 256 && bytes_ok && col_ok)
+        .then(|| cfg.max_window_cost() > u64::from(u16::MAX))
 }
 
 impl Workspace {
@@ -255,7 +290,9 @@ impl Workspace {
         let ranges: Vec<(usize, usize)> = (0..h.div_ceil(band_rows))
             .map(|i| (i * band_rows, ((i + 1) * band_rows).min(h)))
             .collect();
-        let bands = if cfg.max_window_cost() <= u64::from(u16::MAX) {
+        let isa = Isa::detect();
+        let fused = fused_kind(cfg, isa);
+        let bands = if fused.is_some() || cfg.max_window_cost() <= u64::from(u16::MAX) {
             Bands::U16(ranges.iter().map(|&(a, b)| Band::new(a, b, &g)).collect())
         } else {
             Bands::U32(ranges.iter().map(|&(a, b)| Band::new(a, b, &g)).collect())
@@ -271,7 +308,13 @@ impl Workspace {
             lanes: (0..nd as u32).collect(),
             dvals: (0..nd).map(|l| (dmin + l) as u16).collect(),
             bands,
-            isa: Isa::detect(),
+            isa,
+            fused,
+            luma_scale: if fused.is_some() && c == 4 {
+                cfg.luma_weight as u8
+            } else {
+                1
+            },
         }
     }
 
@@ -297,22 +340,24 @@ impl Workspace {
                     .par_chunks_mut(c * w * br)
                     .zip(left.par_chunks(3 * w * br))
                     .zip(grad.par_chunks_mut(w * br))
-                    .for_each(|((p, src), gr)| base_rows_isa(isa, cfg.mode, w, src, p, Some(gr)));
+                    .for_each(|((p, src), gr)| base_rows_isa(isa, c, w, src, p, Some(gr)));
             },
             || {
                 base_r
                     .par_chunks_mut(c * w * br)
                     .zip(right.par_chunks(3 * w * br))
-                    .for_each(|(p, src)| base_rows_isa(isa, cfg.mode, w, src, p, None));
+                    .for_each(|(p, src)| base_rows_isa(isa, c, w, src, p, None));
             },
         );
         // phase 2: prefilter; the right planes reversed
         let (base_l, base_r) = (&self.base_l, &self.base_r);
+        let ls = self.luma_scale;
         match &mut self.bands {
             Bands::U16(b) => filter_phase(
                 isa,
                 cfg,
                 &g,
+                ls,
                 br,
                 base_l,
                 base_r,
@@ -324,6 +369,7 @@ impl Workspace {
                 isa,
                 cfg,
                 &g,
+                ls,
                 br,
                 base_l,
                 base_r,
@@ -345,13 +391,24 @@ impl Workspace {
             texture: cfg.texture.then(|| cfg.texture_limit()),
             subpixel: cfg.subpixel,
             baseline: cfg.border == BorderMode::Baseline,
+            lw: if self.fused.is_some() {
+                1
+            } else {
+                cfg.luma_weight as u16
+            },
         };
         let _ = h;
+        let fused = self.fused;
         match &mut self.bands {
-            Bands::U16(b) => b
-                .par_iter_mut()
-                .zip(out.par_chunks_mut(w * br))
-                .for_each(|(band, o)| run_band(isa, &ctx, band, o)),
+            Bands::U16(b) => {
+                b.par_iter_mut()
+                    .zip(out.par_chunks_mut(w * br))
+                    .for_each(|(band, o)| match fused {
+                        #[cfg(target_arch = "x86_64")]
+                        Some(wide) => run_fused(&ctx, wide, band, o),
+                        _ => run_band(isa, &ctx, band, o),
+                    })
+            }
             Bands::U32(b) => b
                 .par_iter_mut()
                 .zip(out.par_chunks_mut(w * br))
@@ -363,7 +420,7 @@ impl Workspace {
 /// [`base_rows`] compiled for the selected instruction set.
 fn base_rows_isa(
     isa: Isa,
-    mode: super::CostMode,
+    mode: usize,
     w: usize,
     src: &[u8],
     planes: &mut [u8],
@@ -371,12 +428,12 @@ fn base_rows_isa(
 ) {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,bmi1,bmi2")]
-    fn avx512(m: super::CostMode, w: usize, s: &[u8], p: &mut [u8], g: Option<&mut [u16]>) {
+    fn avx512(m: usize, w: usize, s: &[u8], p: &mut [u8], g: Option<&mut [u16]>) {
         base_rows(m, w, s, p, g);
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,bmi1,bmi2")]
-    fn avx2(m: super::CostMode, w: usize, s: &[u8], p: &mut [u8], g: Option<&mut [u16]>) {
+    fn avx2(m: usize, w: usize, s: &[u8], p: &mut [u8], g: Option<&mut [u16]>) {
         base_rows(m, w, s, p, g);
     }
     match isa {
@@ -396,6 +453,7 @@ fn base_rows_isa(
 fn filter_band_body<T: Cost>(
     cfg: &MatcherConfig,
     g: &Geometry,
+    luma_scale: u8,
     base_l: &[u8],
     base_r: &[u8],
     l: &mut [u8],
@@ -409,6 +467,15 @@ fn filter_band_body<T: Cost>(
         filter_row(cfg, base_l, w, h, y, lo, w, false, &mut band.scratch);
         let ro = &mut r[k * c * rs..(k + 1) * c * rs];
         filter_row(cfg, base_r, w, h, y, ro, rs, true, &mut band.scratch);
+        if c == 4 && luma_scale > 1 {
+            // exact: |s a - s b| = s |a - b|, and s a <= 255 (see fused_kind)
+            for v in lo[3 * w..4 * w]
+                .iter_mut()
+                .chain(&mut ro[3 * rs..3 * rs + w])
+            {
+                *v *= luma_scale;
+            }
+        }
     }
 }
 
@@ -418,6 +485,7 @@ fn filter_phase<T: Cost>(
     isa: Isa,
     cfg: &MatcherConfig,
     g: &Geometry,
+    luma_scale: u8,
     br: usize,
     base_l: &[u8],
     base_r: &[u8],
@@ -431,13 +499,14 @@ fn filter_phase<T: Cost>(
     fn avx512<T: Cost>(
         cfg: &MatcherConfig,
         g: &Geometry,
+        ls: u8,
         base_l: &[u8],
         base_r: &[u8],
         l: &mut [u8],
         r: &mut [u8],
         band: &mut Band<T>,
     ) {
-        filter_band_body(cfg, g, base_l, base_r, l, r, band);
+        filter_band_body(cfg, g, ls, base_l, base_r, l, r, band);
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,bmi1,bmi2")]
@@ -445,13 +514,14 @@ fn filter_phase<T: Cost>(
     fn avx2<T: Cost>(
         cfg: &MatcherConfig,
         g: &Geometry,
+        ls: u8,
         base_l: &[u8],
         base_r: &[u8],
         l: &mut [u8],
         r: &mut [u8],
         band: &mut Band<T>,
     ) {
-        filter_band_body(cfg, g, base_l, base_r, l, r, band);
+        filter_band_body(cfg, g, ls, base_l, base_r, l, r, band);
     }
     let (w, c, rs) = (g.w, g.c, g.rs);
     fl.par_chunks_mut(c * w * br)
@@ -460,11 +530,11 @@ fn filter_phase<T: Cost>(
         .for_each(|((l, r), band)| match isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: Isa::Avx512 is only chosen after runtime detection of these features.
-            Isa::Avx512 => unsafe { avx512(cfg, g, base_l, base_r, l, r, band) },
+            Isa::Avx512 => unsafe { avx512(cfg, g, luma_scale, base_l, base_r, l, r, band) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: Isa::Avx2 is only chosen after runtime detection of AVX2.
-            Isa::Avx2 => unsafe { avx2(cfg, g, base_l, base_r, l, r, band) },
-            _ => filter_band_body(cfg, g, base_l, base_r, l, r, band),
+            Isa::Avx2 => unsafe { avx2(cfg, g, luma_scale, base_l, base_r, l, r, band) },
+            _ => filter_band_body(cfg, g, luma_scale, base_l, base_r, l, r, band),
         });
 }
 
@@ -490,6 +560,36 @@ pub(crate) struct Ctx<'a> {
     texture: Option<f32>,
     subpixel: bool,
     baseline: bool,
+    /// weight of the luminance plane (C = 4) in the generic kernel (the fused one reads the
+    /// plane pre-scaled)
+    lw: u16,
+}
+
+/// The fused AVX-512 band kernel for `(NV, C, wide)`; only called when [`fused_kind`]
+/// chose it (so AVX-512 F/BW/VL were detected).
+#[cfg(target_arch = "x86_64")]
+fn run_fused(ctx: &Ctx<'_>, wide: bool, band: &mut Band<u16>, out: &mut [f32]) {
+    macro_rules! go {
+        ($nv:literal) => {
+            // SAFETY: fused_kind only returns Some after runtime detection of AVX-512
+            unsafe {
+                match (ctx.g.c, wide) {
+                    (1, false) => avx512::band_fused::<$nv, 1, false>(ctx, band, out),
+                    (1, true) => avx512::band_fused::<$nv, 1, true>(ctx, band, out),
+                    (3, false) => avx512::band_fused::<$nv, 3, false>(ctx, band, out),
+                    (3, true) => avx512::band_fused::<$nv, 3, true>(ctx, band, out),
+                    (_, false) => avx512::band_fused::<$nv, 4, false>(ctx, band, out),
+                    (_, true) => avx512::band_fused::<$nv, 4, true>(ctx, band, out),
+                }
+            }
+        };
+    }
+    match ctx.g.nd.div_ceil(32) {
+        1 => go!(1),
+        2 => go!(2),
+        3 | 4 => go!(4),
+        _ => go!(8),
+    }
 }
 
 fn run_band<T: Cost>(isa: Isa, ctx: &Ctx<'_>, band: &mut Band<T>, out: &mut [f32]) {
@@ -499,14 +599,21 @@ fn run_band<T: Cost>(isa: Isa, ctx: &Ctx<'_>, band: &mut Band<T>, out: &mut [f32
         (Isa::Avx512, 3) => unsafe { band_avx512::<T, 3>(ctx, band, out) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
+        (Isa::Avx512, 4) => unsafe { band_avx512::<T, 4>(ctx, band, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
         (Isa::Avx512, _) => unsafe { band_avx512::<T, 1>(ctx, band, out) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: Isa::Avx2 is only chosen after runtime detection of AVX2.
         (Isa::Avx2, 3) => unsafe { band_avx2::<T, 3>(ctx, band, out) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
+        (Isa::Avx2, 4) => unsafe { band_avx2::<T, 4>(ctx, band, out) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
         (Isa::Avx2, _) => unsafe { band_avx2::<T, 1>(ctx, band, out) },
         (_, 3) => band_body::<T, 3>(ctx, band, out, row::<T>),
+        (_, 4) => band_body::<T, 4>(ctx, band, out, row::<T>),
         _ => band_body::<T, 1>(ctx, band, out, row::<T>),
     }
 }
@@ -548,10 +655,16 @@ fn left_px<const C: usize>(ctx: &Ctx<'_>, r: usize, x: usize) -> [u8; C] {
     std::array::from_fn(|c| ctx.fl[(r * g.c + c) * g.w + x])
 }
 
-/// `cs += pixel cost of row r` for one x.
+/// `cs += pixel cost of row r` for one x (`lw`: weight of the luminance plane of C = 4).
 #[inline(always)]
-fn col_add<T: Cost, const C: usize>(cs: &mut [T], a: [u8; C], r: [&[u8]; C]) {
-    if C == 3 {
+fn col_add<T: Cost, const C: usize>(cs: &mut [T], a: [u8; C], r: [&[u8]; C], lw: u16) {
+    if C == 4 {
+        let it = cs.iter_mut().zip(r[0]).zip(r[1]).zip(r[2]).zip(r[3]);
+        for ((((c, &p0), &p1), &p2), &p3) in it {
+            let s = ad(a[0], p0) + ad(a[1], p1) + ad(a[2], p2) + lw * ad(a[3], p3);
+            *c = c.wadd(T::from_u16(s));
+        }
+    } else if C == 3 {
         for (((c, &p0), &p1), &p2) in cs.iter_mut().zip(r[0]).zip(r[1]).zip(r[2]) {
             let s = ad(a[0], p0) + ad(a[1], p1) + ad(a[2], p2);
             *c = c.wadd(T::from_u16(s));
@@ -571,8 +684,19 @@ fn col_update<T: Cost, const C: usize>(
     r: [&[u8]; C],
     b: [u8; C],
     s: [&[u8]; C],
+    lw: u16,
 ) {
-    if C == 3 {
+    if C == 4 {
+        let it = cs
+            .iter_mut()
+            .zip(r[0].iter().zip(r[1]).zip(r[2].iter().zip(r[3])))
+            .zip(s[0].iter().zip(s[1]).zip(s[2].iter().zip(s[3])));
+        for ((c, ((&p0, &p1), (&p2, &p3))), ((&q0, &q1), (&q2, &q3))) in it {
+            let add = ad(a[0], p0) + ad(a[1], p1) + ad(a[2], p2) + lw * ad(a[3], p3);
+            let sub = ad(b[0], q0) + ad(b[1], q1) + ad(b[2], q2) + lw * ad(b[3], q3);
+            *c = c.wadd(T::from_u16(add)).wsub(T::from_u16(sub));
+        }
+    } else if C == 3 {
         let it = cs
             .iter_mut()
             .zip(r[0])
@@ -663,7 +787,12 @@ fn band_body<T: Cost, const C: usize>(
     for j in -m..=m {
         let r = clamp_row(y0 as isize + j, h);
         for (x, cs) in band.colsum.chunks_exact_mut(nd).enumerate() {
-            col_add::<T, C>(cs, left_px::<C>(ctx, r, x), right_lanes::<C>(ctx, r, x));
+            col_add::<T, C>(
+                cs,
+                left_px::<C>(ctx, r, x),
+                right_lanes::<C>(ctx, r, x),
+                ctx.lw,
+            );
         }
         if ctx.texture.is_some() {
             for (s, &v) in band.gcol.iter_mut().zip(&ctx.grad[r * w..(r + 1) * w]) {
@@ -683,6 +812,7 @@ fn band_body<T: Cost, const C: usize>(
                         right_lanes::<C>(ctx, ra, x),
                         left_px::<C>(ctx, rsub, x),
                         right_lanes::<C>(ctx, rsub, x),
+                        ctx.lw,
                     );
                 }
                 if ctx.texture.is_some() {
@@ -707,6 +837,7 @@ pub(crate) fn row<T: Cost>(ctx: &Ctx<'_>, band: &mut Band<T>, y: usize, out: &mu
     let Band {
         colsum,
         boxc,
+        boxs,
         right_cost,
         right_disp,
         dint,
@@ -739,7 +870,14 @@ pub(crate) fn row<T: Cost>(ctx: &Ctx<'_>, band: &mut Band<T>, y: usize, out: &mu
             continue;
         }
         let nvalid = (x - m - dmin + 1).min(nd);
-        let b = &boxc[..nvalid];
+        let b = if T::SATURATE {
+            for (o, &v) in boxs.iter_mut().zip(&boxc[..nvalid]) {
+                *o = v.sat16();
+            }
+            &boxs[..nvalid]
+        } else {
+            &boxc[..nvalid]
+        };
         if ctx.lr.is_some() {
             let k = w - 1 - x + dmin;
             right_update(

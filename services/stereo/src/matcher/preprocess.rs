@@ -3,7 +3,7 @@
 //!
 //! Plane layout: row-interleaved planes, `[y][c][x]`, so a band of rows is contiguous.
 
-use super::{CostMode, MatcherConfig, PrefilterKind, MEAN_PREFILTER_SIZE};
+use super::{MatcherConfig, PrefilterKind, MEAN_PREFILTER_SIZE};
 
 /// OpenCV's BGR2GRAY fixed-point weights (shift 14).
 const LUMA_R: u32 = 4899;
@@ -23,49 +23,50 @@ pub(crate) fn luma(r: u8, g: u8, b: u8) -> u8 {
     y.min(255) as u8
 }
 
-/// Converts rows of RGB8 (`rgb`, whole rows) into channel planes `[y][c][x]` (`planes`, the
-/// same rows), and, when `grad` is given, the texture gradient
-/// `g(x) = sum_c |I_c(x + 1) - I_c(x - 1)|` (x clamped) per pixel.
+/// Converts rows of RGB8 (`rgb`, whole rows) into `channels` planes `[y][c][x]` (`planes`,
+/// the same rows): R, G, B (3), R, G, B and the luminance (4), or the luminance (1). When
+/// `grad` is given, also the texture gradient `g(x) = sum_c |I_c(x + 1) - I_c(x - 1)|`
+/// (x clamped) per pixel, over R, G, B (3 or 4 planes) or the luminance (1).
 #[inline(always)]
 pub(crate) fn base_rows(
-    mode: CostMode,
+    channels: usize,
     width: usize,
     rgb: &[u8],
     planes: &mut [u8],
     grad: Option<&mut [u16]>,
 ) {
-    let channels = match mode {
-        CostMode::Color => 3,
-        CostMode::Grey => 1,
-    };
     let row_planes = channels * width;
     for (src, dst) in rgb
         .chunks_exact(3 * width)
         .zip(planes.chunks_exact_mut(row_planes))
     {
-        match mode {
-            CostMode::Color => {
-                let (p0, rest) = dst.split_at_mut(width);
-                let (p1, p2) = rest.split_at_mut(width);
-                for (((px, a), b), c) in src.chunks_exact(3).zip(p0).zip(p1).zip(p2) {
-                    *a = px[0];
-                    *b = px[1];
-                    *c = px[2];
-                }
+        if channels >= 3 {
+            let (p0, rest) = dst.split_at_mut(width);
+            let (p1, rest) = rest.split_at_mut(width);
+            let (p2, p3) = rest.split_at_mut(width);
+            for (((px, a), b), c) in src.chunks_exact(3).zip(p0).zip(p1).zip(p2) {
+                *a = px[0];
+                *b = px[1];
+                *c = px[2];
             }
-            CostMode::Grey => {
-                for (px, y) in src.chunks_exact(3).zip(dst.iter_mut()) {
+            if channels == 4 {
+                for (px, y) in src.chunks_exact(3).zip(p3.iter_mut()) {
                     *y = luma(px[0], px[1], px[2]);
                 }
+            }
+        } else {
+            for (px, y) in src.chunks_exact(3).zip(dst.iter_mut()) {
+                *y = luma(px[0], px[1], px[2]);
             }
         }
     }
     if let Some(grad) = grad {
+        let tex = channels.min(3);
         for (p, g) in planes
             .chunks_exact(row_planes)
             .zip(grad.chunks_exact_mut(width))
         {
-            gradient_row(p, channels, width, g);
+            gradient_row(p, tex, width, g);
         }
     }
 }

@@ -30,8 +30,8 @@ pub fn reference_match(
     // channel planes [y][c][x], prefiltered, both in image order
     let mut base_l = vec![0u8; h * c * w];
     let mut base_r = vec![0u8; h * c * w];
-    base_rows(cfg.mode, w, left_rgb, &mut base_l, None);
-    base_rows(cfg.mode, w, right_rgb, &mut base_r, None);
+    base_rows(c, w, left_rgb, &mut base_l, None);
+    base_rows(c, w, right_rgb, &mut base_r, None);
     let mut fl = vec![0u8; h * c * w];
     let mut fr = vec![0u8; h * c * w];
     let mut scratch = vec![0i32; w];
@@ -56,7 +56,7 @@ pub fn reference_match(
 
     // texture sums on the unfiltered planes
     let grad = |y: usize, x: usize| -> u32 {
-        (0..c)
+        (0..cfg.texture_channels())
             .map(|ch| {
                 let a = at(&base_l, y, ch, x.saturating_sub(1));
                 let b = at(&base_l, y, ch, (x + 1).min(w - 1));
@@ -76,11 +76,11 @@ pub fn reference_match(
                 for ch in 0..c {
                     let a = at(&fl, yy, ch, xc);
                     let b = at(&fr, yy, ch, xc - d);
-                    s += u64::from(a.abs_diff(b));
+                    s += u64::from(cfg.plane_weight(ch)) * u64::from(a.abs_diff(b));
                 }
             }
         }
-        s
+        s.min(u64::from(u16::MAX))
     };
     let valid = |x: usize, d: usize| d >= dmin && d < dmax && d + m <= x;
 

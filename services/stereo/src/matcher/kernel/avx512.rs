@@ -247,3 +247,425 @@ pub(super) fn row_u16<const NV: usize>(
         }
     }
 }
+
+/// Mask of the first `n` (clamped to 0..=64) byte lanes.
+#[inline(always)]
+fn first_lanes64(n: isize) -> u64 {
+    if n <= 0 {
+        0
+    } else if n >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << n) - 1
+    }
+}
+
+/// Read-only view of the planes for the fused kernel, with the lengths its unchecked loads
+/// were checked against.
+struct Planes {
+    fl: *const u8,
+    fr: *const u8,
+    w: usize,
+    rs: usize,
+    dmin: usize,
+}
+
+/// The pixel cost of left pixel `x` on row `r` for every lane, `NV` u16 vectors: the byte
+/// absolute differences of planes 0..3 summed in u8 (each plane <= 85 by the fused
+/// kernel's precondition), widened, plus plane 3 (pre-scaled by its weight, <= 255).
+///
+/// # Safety
+/// `r` is a row of the planes, `x < w`, the planes hold `C` planes of at least `r + 1`
+/// rows with strides `w` (left) and `rs >= w + dmin + nd` (right), and `m64[q]` enables
+/// only lanes `< nd - 64 q`.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2")]
+unsafe fn pixel_cost<const NV: usize, const C: usize>(
+    p: &Planes,
+    m64: &[u64; 4],
+    r: usize,
+    x: usize,
+    o: &mut [__m512i; NV],
+) {
+    let k = p.w - 1 - x + p.dmin;
+    for q in 0..NV.div_ceil(2) {
+        let mut acc = _mm512_setzero_si512();
+        for c in 0..C.min(3) {
+            // SAFETY: by the caller's contract
+            let (a, b) = unsafe {
+                let a = _mm512_set1_epi8(*p.fl.add((r * C + c) * p.w + x) as i8);
+                let b = _mm512_maskz_loadu_epi8(
+                    m64[q],
+                    p.fr.add((r * C + c) * p.rs + k + 64 * q).cast(),
+                );
+                (a, b)
+            };
+            let d = _mm512_or_si512(_mm512_subs_epu8(a, b), _mm512_subs_epu8(b, a));
+            acc = _mm512_add_epi8(acc, d);
+        }
+        let mut lo = _mm512_cvtepu8_epi16(_mm512_castsi512_si256(acc));
+        let mut hi = _mm512_cvtepu8_epi16(_mm512_extracti64x4_epi64::<1>(acc));
+        if C == 4 {
+            // SAFETY: as above
+            let (a, b) = unsafe {
+                let a = _mm512_set1_epi8(*p.fl.add((r * C + 3) * p.w + x) as i8);
+                let b = _mm512_maskz_loadu_epi8(
+                    m64[q],
+                    p.fr.add((r * C + 3) * p.rs + k + 64 * q).cast(),
+                );
+                (a, b)
+            };
+            let d = _mm512_or_si512(_mm512_subs_epu8(a, b), _mm512_subs_epu8(b, a));
+            lo = _mm512_add_epi16(lo, _mm512_cvtepu8_epi16(_mm512_castsi512_si256(d)));
+            hi = _mm512_add_epi16(hi, _mm512_cvtepu8_epi16(_mm512_extracti64x4_epi64::<1>(d)));
+        }
+        o[2 * q] = lo;
+        if 2 * q + 1 < NV {
+            o[2 * q + 1] = hi;
+        }
+    }
+}
+
+/// The whole band with the column-sum update fused into the row step: column `x + m` of
+/// the new row is updated (`+ cost(row y + m) - cost(row y - m - 1)`) right before the
+/// window sum takes it in, so every column is loaded and stored once per row and the
+/// window's columns stay in L1. Column sums are u16 (exact: `M * max pixel cost < 2^15`
+/// by the caller's choice); window sums are u16 (`WIDE = false`, exact) or u32 narrowed
+/// with saturation to u16 (`WIDE = true`, the saturated cost of the definition).
+///
+/// Preconditions (checked by the caller, [`super::fused_kind`]): AVX-512 F/BW/VL,
+/// `NV * 32 >= nd`, `C == ctx.g.c`, planes 0..3 <= 85 and plane 3 pre-scaled <= 255.
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,sse4.1,bmi1,bmi2")]
+pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
+    ctx: &Ctx<'_>,
+    band: &mut Band<u16>,
+    out: &mut [f32],
+) {
+    let g = ctx.g;
+    let (w, h, m, nd, dmin, rs) = (g.w, g.h, g.m, g.nd, g.dmin, g.rs);
+    let (y0, y1) = (band.y0, band.y1);
+    // bounds the unchecked accesses below rely on; by construction they always hold, and
+    // a violation gives no estimates rather than an unchecked access
+    if band.colsum.len() < w * nd
+        || band.right_cost.len() < rs
+        || band.right_disp.len() < rs
+        || rs < w + dmin + nd
+        || band.dint.len() < w
+        || band.gcol.len() < w
+        || band.snum.len() < w
+        || band.sden.len() < w
+        || out.len() < (y1 - y0) * w
+        || ctx.dvals.len() < nd
+        || ctx.fl.len() < h * C * w
+        || ctx.fr.len() < h * C * rs
+        || ctx.grad.len() < h * w
+        || NV * L < nd
+        || g.c != C
+        || y1 > h
+        || NV > 8
+    {
+        out.fill(f32::INFINITY);
+        return;
+    }
+    let planes = Planes {
+        fl: ctx.fl.as_ptr(),
+        fr: ctx.fr.as_ptr(),
+        w,
+        rs,
+        dmin,
+    };
+    let mut m64 = [0u64; 4];
+    for (q, mk) in m64.iter_mut().enumerate() {
+        *mk = first_lanes64(nd as isize - (64 * q) as isize);
+    }
+    let mut nd_mask = [0u32; NV];
+    for (j, mk) in nd_mask.iter_mut().enumerate() {
+        *mk = first_lanes(nd as isize - (j * L) as isize);
+    }
+    let Band {
+        colsum,
+        right_cost,
+        right_disp,
+        dint,
+        gcol,
+        snum,
+        sden,
+        ..
+    } = band;
+    let cs = colsum.as_mut_ptr();
+    // SAFETY (every masked column load/store): x < w, lanes < nd, colsum.len() >= w * nd
+    macro_rules! load_col {
+        ($x:expr) => {{
+            let mut v = [_mm512_setzero_si512(); NV];
+            for (j, vj) in v.iter_mut().enumerate() {
+                *vj =
+                    unsafe { _mm512_maskz_loadu_epi16(nd_mask[j], cs.add($x * nd + j * L).cast()) };
+            }
+            v
+        }};
+    }
+    macro_rules! store_col {
+        ($x:expr, $v:expr) => {{
+            for (j, vj) in $v.iter().enumerate() {
+                unsafe {
+                    _mm512_mask_storeu_epi16(cs.add($x * nd + j * L).cast(), nd_mask[j], *vj)
+                };
+            }
+        }};
+    }
+    let mut dv = [_mm512_setzero_si512(); NV];
+    for (j, d) in dv.iter_mut().enumerate() {
+        // SAFETY: dvals.len() >= nd
+        *d = unsafe { _mm512_maskz_loadu_epi16(nd_mask[j], ctx.dvals.as_ptr().add(j * L).cast()) };
+    }
+    let all = _mm512_set1_epi16(-1);
+    let clamp_row = |y: isize| y.clamp(0, h as isize - 1) as usize;
+    let mi = m as isize;
+    // initial column sums for row y0
+    gcol.fill(0);
+    let mut pc = [_mm512_setzero_si512(); NV];
+    for x in 0..w {
+        let mut acc = [_mm512_setzero_si512(); NV];
+        for j in -mi..=mi {
+            let r = clamp_row(y0 as isize + j);
+            // SAFETY: r < h, x < w; the plane lengths were checked
+            unsafe { pixel_cost::<NV, C>(&planes, &m64, r, x, &mut pc) };
+            for (a, p) in acc.iter_mut().zip(&pc) {
+                *a = _mm512_add_epi16(*a, *p);
+            }
+        }
+        store_col!(x, acc);
+    }
+    if ctx.texture.is_some() {
+        for j in -mi..=mi {
+            let r = clamp_row(y0 as isize + j);
+            for (s, &v) in gcol.iter_mut().zip(&ctx.grad[r * w..(r + 1) * w]) {
+                *s += u32::from(v);
+            }
+        }
+    }
+    let row_border_any = ctx.baseline;
+    for y in y0..y1 {
+        let ra = clamp_row(y as isize + mi);
+        let rsub = clamp_row(y as isize - mi - 1);
+        let upd = y > y0 && ra != rsub;
+        if upd && ctx.texture.is_some() {
+            let add = &ctx.grad[ra * w..(ra + 1) * w];
+            let sub = &ctx.grad[rsub * w..(rsub + 1) * w];
+            for ((s, &a), &b) in gcol.iter_mut().zip(add).zip(sub) {
+                *s = *s + u32::from(a) - u32::from(b);
+            }
+        }
+        // next column still to update on this row
+        let mut next = if upd { 0usize } else { w };
+        let (mut pa, mut ps) = ([_mm512_setzero_si512(); NV], [_mm512_setzero_si512(); NV]);
+        // column xc of this row: updated (once, in increasing order) or loaded
+        macro_rules! get_col {
+            ($xc:expr) => {{
+                let xc: usize = $xc;
+                if xc >= next {
+                    let mut v = [_mm512_setzero_si512(); NV];
+                    while next <= xc {
+                        v = load_col!(next);
+                        // SAFETY: ra, rsub < h, next < w
+                        unsafe {
+                            pixel_cost::<NV, C>(&planes, &m64, ra, next, &mut pa);
+                            pixel_cost::<NV, C>(&planes, &m64, rsub, next, &mut ps);
+                        }
+                        for ((vj, a), s) in v.iter_mut().zip(&pa).zip(&ps) {
+                            *vj = _mm512_sub_epi16(_mm512_add_epi16(*vj, *a), *s);
+                        }
+                        store_col!(next, v);
+                        next += 1;
+                    }
+                    v
+                } else {
+                    load_col!(xc)
+                }
+            }};
+        }
+        right_cost.fill(u16::MAX);
+        right_disp.fill(u16::MAX);
+        let mut bx: [__m512i; NV] = [_mm512_setzero_si512(); NV];
+        let mut bw: [[__m512i; 2]; NV] = [[_mm512_setzero_si512(); 2]; NV];
+        let mut tsum: u32 = 0;
+        for i in 0..=2 * m {
+            let xc = i.saturating_sub(m).min(w - 1);
+            let c = get_col!(xc);
+            for j in 0..NV {
+                if WIDE {
+                    bw[j][0] = _mm512_add_epi32(
+                        bw[j][0],
+                        _mm512_cvtepu16_epi32(_mm512_castsi512_si256(c[j])),
+                    );
+                    bw[j][1] = _mm512_add_epi32(
+                        bw[j][1],
+                        _mm512_cvtepu16_epi32(_mm512_extracti64x4_epi64::<1>(c[j])),
+                    );
+                } else {
+                    bx[j] = _mm512_add_epi16(bx[j], c[j]);
+                }
+            }
+            tsum += gcol[xc];
+        }
+        let row_border = row_border_any && (y < m || y + m >= h);
+        let orow = &mut out[(y - y0) * w..(y - y0 + 1) * w];
+        for x in 0..w {
+            if x > 0 {
+                let xa = (x + m).min(w - 1);
+                let xs = x.saturating_sub(m + 1);
+                if xa != xs {
+                    let ca = get_col!(xa);
+                    let cs_ = load_col!(xs);
+                    for j in 0..NV {
+                        if WIDE {
+                            // |difference| < 2^15: exact in i16
+                            let d = _mm512_sub_epi16(ca[j], cs_[j]);
+                            bw[j][0] = _mm512_add_epi32(
+                                bw[j][0],
+                                _mm512_cvtepi16_epi32(_mm512_castsi512_si256(d)),
+                            );
+                            bw[j][1] = _mm512_add_epi32(
+                                bw[j][1],
+                                _mm512_cvtepi16_epi32(_mm512_extracti64x4_epi64::<1>(d)),
+                            );
+                        } else {
+                            bx[j] = _mm512_sub_epi16(_mm512_add_epi16(bx[j], ca[j]), cs_[j]);
+                        }
+                    }
+                    tsum = tsum + gcol[xa] - gcol[xs];
+                }
+            }
+            if WIDE {
+                for j in 0..NV {
+                    let lo = _mm512_cvtusepi32_epi16(bw[j][0]);
+                    let hi = _mm512_cvtusepi32_epi16(bw[j][1]);
+                    bx[j] = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi);
+                }
+            }
+            dint[x] = -1;
+            orow[x] = f32::INFINITY;
+            if x < m + dmin {
+                continue;
+            }
+            let nvalid = (x - m - dmin + 1).min(nd);
+            let mut vm = [0u32; NV];
+            let mut v = [all; NV];
+            for j in 0..NV {
+                vm[j] = first_lanes(nvalid as isize - (j * L) as isize);
+                v[j] = _mm512_mask_mov_epi16(all, vm[j], bx[j]);
+            }
+            if ctx.lr.is_some() {
+                let k = w - 1 - x + dmin;
+                for j in 0..NV {
+                    if vm[j] == 0 {
+                        break;
+                    }
+                    // SAFETY: k + j * L + lanes < k + nvalid <= rs (checked above)
+                    unsafe {
+                        let pcst = right_cost.as_mut_ptr().add(k + j * L);
+                        let pd = right_disp.as_mut_ptr().add(k + j * L);
+                        let rc = _mm512_maskz_loadu_epi16(vm[j], pcst.cast());
+                        let better = _mm512_mask_cmplt_epu16_mask(vm[j], v[j], rc);
+                        _mm512_mask_storeu_epi16(pcst.cast(), better, v[j]);
+                        _mm512_mask_storeu_epi16(pd.cast(), better, dv[j]);
+                    }
+                }
+            }
+            if row_border || (ctx.baseline && x + m >= w) {
+                continue;
+            }
+            if let Some(limit) = ctx.texture {
+                if (tsum as f32) < limit {
+                    continue;
+                }
+            }
+            let mut mn = v[0];
+            for vj in v.iter().skip(1) {
+                mn = _mm512_min_epu16(mn, *vj);
+            }
+            let cbest = hmin(mn);
+            let bc = _mm512_set1_epi16(cbest as i16);
+            let mut eq = [0u32; NV];
+            for (e, vj) in eq.iter_mut().zip(&v) {
+                *e = _mm512_cmpeq_epu16_mask(*vj, bc);
+            }
+            let mut ls = 0usize;
+            for (j, &e) in eq.iter().enumerate() {
+                if e != 0 {
+                    ls = j * L + e.trailing_zeros() as usize;
+                    break;
+                }
+            }
+            if ctx.uniq == Some(1.0) {
+                // as in row_u16: dropped iff an equal lane lies above ls + 1
+                if cbest != u16::MAX {
+                    let mut tie = 0u32;
+                    for (j, &e) in eq.iter().enumerate() {
+                        let t = ls as isize + 2 - (j * L) as isize;
+                        tie |= e & !first_lanes(t);
+                    }
+                    if tie != 0 {
+                        continue;
+                    }
+                }
+            } else if let Some(factor) = ctx.uniq {
+                let mut m2 = all;
+                for (j, vj) in v.iter().enumerate() {
+                    let sh = ls as isize + 1 - (j * L) as isize;
+                    let ex = if (0..(L as isize + 2)).contains(&sh) {
+                        ((0b111u64 << sh) >> 2) as u32
+                    } else {
+                        0
+                    };
+                    m2 = _mm512_min_epu16(m2, _mm512_mask_mov_epi16(*vj, ex, all));
+                }
+                let c2 = hmin(m2);
+                if c2 != u16::MAX && f32::from(cbest) >= factor * f32::from(c2) {
+                    continue;
+                }
+            }
+            let (mut num, mut den) = (0i32, 0i32);
+            if ctx.subpixel && ls >= 1 && ls + 1 < nvalid {
+                macro_rules! pick {
+                    ($i:expr) => {{
+                        let i: usize = $i;
+                        let idx = _mm512_set1_epi16((i % L) as i16);
+                        let p = _mm512_permutexvar_epi16(idx, v[i / L]);
+                        _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) & 0xFFFF
+                    }};
+                }
+                let (cm, cp) = (pick!(ls - 1), pick!(ls + 1));
+                num = cm - cp;
+                den = 2 * (cm + cp - 2 * i32::from(cbest));
+            }
+            snum[x] = num;
+            sden[x] = den;
+            dint[x] = (dmin + ls) as i32;
+        }
+        for (((o, &d), &nu), &de) in orow
+            .iter_mut()
+            .zip(dint.iter())
+            .zip(snum.iter())
+            .zip(sden.iter())
+        {
+            if d >= 0 {
+                let f = if de > 0 { nu as f32 / de as f32 } else { 0.0 };
+                *o = d as f32 + f;
+            }
+        }
+        if let Some(max_diff) = ctx.lr {
+            for x in 0..w {
+                let d = dint[x];
+                if d < 0 {
+                    continue;
+                }
+                let k = w - 1 - (x - d as usize);
+                let dr = right_disp[k];
+                if dr == u16::MAX || (d - i32::from(dr)).unsigned_abs() as f32 > max_diff {
+                    orow[x] = f32::INFINITY;
+                }
+            }
+        }
+    }
+}
