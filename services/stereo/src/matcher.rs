@@ -426,7 +426,11 @@ impl StereoMatcher {
         let work = kernel::Workspace::new(&cfg, width_px as usize, height_px as usize, threads);
         let n = width_px as usize * height_px as usize;
         Ok(Self {
-            speckle: speckle::SpeckleBuffers::new(width_px as usize, height_px as usize),
+            speckle: speckle::SpeckleBuffers::new(
+                width_px as usize,
+                height_px as usize,
+                work.band_rows(),
+            ),
             cfg,
             pool,
             work,
@@ -470,15 +474,17 @@ impl StereoMatcher {
         check_len("out_disparity_px", n, out_disparity_px.len())?;
         let cfg = &self.cfg;
         let work = &mut self.work;
-        self.pool
-            .install(|| work.run(cfg, left_rgb, right_rgb, out_disparity_px));
-        if cfg.speckle {
-            self.speckle.filter(
-                out_disparity_px,
-                cfg.speckle_window_px as usize,
-                cfg.speckle_range_px,
-            );
-        }
+        let speckle = &mut self.speckle;
+        self.pool.install(|| {
+            work.run(cfg, left_rgb, right_rgb, out_disparity_px);
+            if cfg.speckle {
+                speckle.filter(
+                    out_disparity_px,
+                    cfg.speckle_window_px as usize,
+                    cfg.speckle_range_px,
+                );
+            }
+        });
         let valid_px = out_disparity_px.iter().filter(|d| d.is_finite()).count();
         Ok(MatchStats {
             valid_px,

@@ -326,6 +326,11 @@ impl Workspace {
         self.g.h
     }
 
+    /// Rows per band.
+    pub(crate) fn band_rows(&self) -> usize {
+        self.band_rows
+    }
+
     /// One frame (inside the matcher's pool). Buffer lengths are checked by the caller.
     pub(crate) fn run(&mut self, cfg: &MatcherConfig, left: &[u8], right: &[u8], out: &mut [f32]) {
         let g = self.g;

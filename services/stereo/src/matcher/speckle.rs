@@ -1,15 +1,21 @@
 //! Speckle filter: removes small 4-connected regions of similar disparity.
 
+use rayon::prelude::*;
+
 /// Preallocated buffers of the speckle filter.
 #[derive(Debug, Clone)]
 pub(crate) struct SpeckleBuffers {
     width: usize,
     height: usize,
-    /// union-find parent per pixel (a pixel index, always `<=` the pixel's own index);
-    /// `NONE` for pixels without an estimate
+    /// rows per band of the parallel labelling
+    band_rows: usize,
+    /// union-find parent per pixel (a global pixel index, always `<=` the pixel's own
+    /// index); `NONE` for pixels without an estimate
     parent: Vec<u32>,
     /// pixels per region, indexed by the region's root pixel
     count: Vec<u32>,
+    /// roots linked to another root across a band border (capacity: every border pixel)
+    linked: Vec<u32>,
 }
 
 /// Parent of a pixel without an estimate.
@@ -29,95 +35,156 @@ fn find(parent: &mut [u32], mut p: usize) -> usize {
     }
 }
 
+/// Labels one band of rows (`disp`, `parent`, `count`: the band's pixels, the band's first
+/// pixel at global index `base`): union-find inside the band, then every pixel's parent set
+/// to its band root (as a global index) and `count[root - base]` to the root's pixel count.
+fn label_band(
+    disp: &[f32],
+    parent: &mut [u32],
+    count: &mut [u32],
+    w: usize,
+    base: usize,
+    range_px: f32,
+) {
+    let n = disp.len();
+    let h = n / w;
+    let near = |a: f32, b: f32| b.is_finite() && (b - a).abs() <= range_px;
+    // pass 1 with band-local indices
+    for y in 0..h {
+        let row = y * w;
+        for x in 0..w {
+            let p = row + x;
+            let dp = disp[p];
+            if !dp.is_finite() {
+                parent[p] = NONE;
+                continue;
+            }
+            let left = x > 0 && near(dp, disp[p - 1]);
+            let up = y > 0 && near(dp, disp[p - w]);
+            parent[p] = match (left, up) {
+                (false, false) => p as u32,
+                (true, false) => parent[p - 1],
+                (false, true) => parent[p - w],
+                (true, true) => {
+                    let a = find(parent, p - 1);
+                    let b = find(parent, p - w);
+                    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                    parent[hi] = lo as u32;
+                    lo as u32
+                }
+            };
+        }
+    }
+    // resolve to roots in raster order (a parent precedes its child, so it is resolved and
+    // already holds its root as a global index); counts accumulate per run of equal roots
+    let (mut run_root, mut run_n) = (NONE as usize, 0u32);
+    for p in 0..n {
+        let q = parent[p];
+        if q == NONE {
+            continue;
+        }
+        let q = q as usize;
+        let r = if q == p {
+            // a root precedes all its pixels, so no run of it is pending
+            count[p] = 0;
+            p
+        } else {
+            parent[q] as usize - base
+        };
+        parent[p] = (base + r) as u32;
+        if r == run_root {
+            run_n += 1;
+        } else {
+            if run_root != NONE as usize {
+                count[run_root] += run_n;
+            }
+            run_root = r;
+            run_n = 1;
+        }
+    }
+    if run_root != NONE as usize {
+        count[run_root] += run_n;
+    }
+}
+
 impl SpeckleBuffers {
-    /// Buffers for `width x height` maps.
-    pub(crate) fn new(width: usize, height: usize) -> Self {
+    /// Buffers for `width x height` maps, labelled in bands of `band_rows` rows.
+    pub(crate) fn new(width: usize, height: usize, band_rows: usize) -> Self {
         let n = width * height;
+        let band_rows = band_rows.clamp(1, height.max(1));
         Self {
             width,
             height,
+            band_rows,
             parent: vec![NONE; n],
             count: vec![0; n],
+            linked: Vec::with_capacity(width * height.div_ceil(band_rows)),
         }
     }
 
     /// Sets every pixel of a region with fewer than `window_px` pixels to +inf; a region
     /// is a 4-connected set of finite pixels whose neighbours differ by at most `range_px`.
     ///
-    /// Connected components by one raster pass of union-find (links to the left and upper
-    /// neighbour, the smaller root wins), then one pass resolving every pixel to its root
-    /// and counting, then one pass clearing the small regions. The components are those of
-    /// a flood fill with the same neighbour rule (the rule is symmetric).
+    /// Connected components by union-find, in parallel bands of rows (inside the caller's
+    /// rayon pool): each band labels its rows by one raster pass (links to the left and
+    /// upper neighbour, the smaller root wins) and resolves every pixel to its band root
+    /// with the root's pixel count. The band borders are then merged serially (one union
+    /// per border pixel, counts added to the surviving root) and the linked roots flattened;
+    /// a last parallel pass clears the pixels whose final root counts too few. The
+    /// components are those of a flood fill with the same neighbour rule (the rule is
+    /// symmetric).
     pub(crate) fn filter(&mut self, disp: &mut [f32], window_px: usize, range_px: f32) {
         let (w, h) = (self.width, self.height);
         let n = w * h;
         if window_px <= 1 || disp.len() != n || n == 0 || n >= NONE as usize {
             return;
         }
+        let chunk = self.band_rows * w;
         let parent = &mut self.parent[..n];
-        let near = |a: f32, b: f32| b.is_finite() && (b - a).abs() <= range_px;
-        for y in 0..h {
-            let row = y * w;
+        let count = &mut self.count[..n];
+        parent
+            .par_chunks_mut(chunk)
+            .zip(count.par_chunks_mut(chunk))
+            .zip(disp.par_chunks(chunk))
+            .enumerate()
+            .for_each(|(i, ((p, c), d))| label_band(d, p, c, w, i * chunk, range_px));
+        // merge across the band borders
+        let near = |a: f32, b: f32| a.is_finite() && b.is_finite() && (b - a).abs() <= range_px;
+        self.linked.clear();
+        for y in (self.band_rows..h).step_by(self.band_rows) {
             for x in 0..w {
-                let p = row + x;
-                let dp = disp[p];
-                if !dp.is_finite() {
-                    parent[p] = NONE;
+                let p = y * w + x;
+                if !near(disp[p], disp[p - w]) {
                     continue;
                 }
-                let left = x > 0 && near(dp, disp[p - 1]);
-                let up = y > 0 && near(dp, disp[p - w]);
-                parent[p] = match (left, up) {
-                    (false, false) => p as u32,
-                    (true, false) => parent[p - 1],
-                    (false, true) => parent[p - w],
-                    (true, true) => {
-                        let a = find(parent, p - 1);
-                        let b = find(parent, p - w);
-                        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                        parent[hi] = lo as u32;
-                        lo as u32
-                    }
-                };
-            }
-        }
-        // resolve to roots in raster order (a parent precedes its child, so it is resolved)
-        // counts accumulate per run of equal roots (one memory update per run, not per pixel)
-        let count = &mut self.count[..n];
-        let (mut run_root, mut run_n) = (NONE as usize, 0u32);
-        for p in 0..n {
-            let q = parent[p];
-            if q == NONE {
-                continue;
-            }
-            let q = q as usize;
-            let r = if q == p {
-                // a root precedes all its pixels, so no run of it is pending
-                count[p] = 0;
-                p
-            } else {
-                parent[q] as usize
-            };
-            parent[p] = r as u32;
-            if r == run_root {
-                run_n += 1;
-            } else {
-                if run_root != NONE as usize {
-                    count[run_root] += run_n;
+                let a = find(parent, p);
+                let b = find(parent, p - w);
+                if a != b {
+                    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                    parent[hi] = lo as u32;
+                    count[lo] += count[hi];
+                    // at most one link per border pixel: within the capacity
+                    self.linked.push(hi as u32);
                 }
-                run_root = r;
-                run_n = 1;
             }
         }
-        if run_root != NONE as usize {
-            count[run_root] += run_n;
+        // flatten: every linked root points at its final root, so for every pixel
+        // parent[parent[p]] is its final root
+        for &r in &self.linked {
+            let root = find(parent, r as usize);
+            parent[r as usize] = root as u32;
         }
         let limit = u32::try_from(window_px).unwrap_or(u32::MAX);
-        for (d, &r) in disp.iter_mut().zip(parent.iter()) {
-            if r != NONE && count[r as usize] < limit {
-                *d = f32::INFINITY;
-            }
-        }
+        let (parent, count) = (&*parent, &*count);
+        disp.par_chunks_mut(chunk)
+            .zip(parent.par_chunks(chunk))
+            .for_each(|(d, p)| {
+                for (v, &q) in d.iter_mut().zip(p) {
+                    if q != NONE && count[parent[q as usize] as usize] < limit {
+                        *v = f32::INFINITY;
+                    }
+                }
+            });
     }
 }
 
@@ -195,7 +262,7 @@ mod tests {
                 d[y * w + x] = 30.0;
             }
         }
-        let mut s = SpeckleBuffers::new(w, h);
+        let mut s = SpeckleBuffers::new(w, h, 3);
         s.filter(&mut d, 10, 1.0);
         assert!(d[2 * w + 2].is_infinite());
         assert_eq!(d[0], 5.0);
@@ -227,10 +294,11 @@ mod tests {
                     }
                 })
                 .collect();
-            for (window, range) in [(2, 1.0f32), (5, 0.5), (20, 1.0), (100, 2.0), (1000, 0.0)] {
+            let cases = [(2, 1.0f32), (5, 0.5), (20, 1.0), (100, 2.0), (1000, 0.0)];
+            for ((window, range), band_rows) in cases.into_iter().zip([1, 2, 3, 7, 64]) {
                 let mut a = d.clone();
                 let mut b = d.clone();
-                let mut s = SpeckleBuffers::new(w, h);
+                let mut s = SpeckleBuffers::new(w, h, band_rows);
                 s.filter(&mut a, window, range);
                 // twice: buffers are reused
                 let mut a2 = d.clone();
@@ -243,7 +311,7 @@ mod tests {
                 };
                 assert!(
                     same(&a, &b),
-                    "case {case} {w}x{h} window {window} range {range}"
+                    "case {case} {w}x{h} window {window} range {range} bands {band_rows}"
                 );
                 assert!(same(&a2, &b), "case {case} (second call)");
             }
@@ -254,7 +322,7 @@ mod tests {
     fn a_gentle_slope_is_one_region() {
         let (w, h) = (50, 3);
         let mut d: Vec<f32> = (0..w * h).map(|i| (i % w) as f32 * 0.5).collect();
-        let mut s = SpeckleBuffers::new(w, h);
+        let mut s = SpeckleBuffers::new(w, h, 1);
         s.filter(&mut d, 100, 1.0);
         assert!(d.iter().all(|v| v.is_finite()));
         s.filter(&mut d, 151, 1.0);
