@@ -4,10 +4,10 @@
 //! Left pixel `(x, y)` matches right pixel `(x - d, y)`. The cost is the sum of absolute
 //! differences over the `M x M` window, over R, G and B plus `luma_weight` times the
 //! luminance ([`CostMode::Color`]) or over the luminance ([`CostMode::Grey`]), after an
-//! optional prefilter, saturated at `u16::MAX` (only reachable for `M * M * max pixel cost
-//! > 65535`, i.e. M = 21 in colour; such windows are hopeless matches anyway). `d*` is the
-//! winner-take-all minimum over `d in [min_disparity, min_disparity + num_disparities)`,
-//! ties to the smaller d.
+//! optional prefilter, saturated at `u16::MAX` (reachable only when `M * M` times the largest
+//! pixel cost exceeds 65535, i.e. M = 21 in colour; such windows are hopeless matches
+//! anyway). `d*` is the winner-take-all minimum over
+//! `d in [min_disparity, min_disparity + num_disparities)`, ties to the smaller d.
 //!
 //! Definitions shared by the fast path ([`StereoMatcher`]) and the plain reference
 //! ([`reference_match`]), which the tests hold equal:
