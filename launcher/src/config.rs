@@ -123,13 +123,14 @@ pub struct RunConfig {
 
 /// Sections this launcher knows how to validate. Any other top-level key is an error (a
 /// typo must not silently fall back to defaults).
-pub const KNOWN_SECTIONS: [&str; 6] = [
+pub const KNOWN_SECTIONS: [&str; 7] = [
     "launcher",
     "service",
     "capture",
     "actuation",
     "stereo",
     "mapping",
+    "user_input",
 ];
 
 fn collect<T>(problems: &mut Vec<String>, r: Result<T, ConfigError>) -> Option<T> {

@@ -82,6 +82,10 @@ pub struct Scenario {
     /// `[world]`: the geometry
     #[serde(default)]
     pub world: World,
+    /// `[head]`: the scripted head movement, read by the user-input service; capture
+    /// accepts the table and does not look into it
+    #[serde(default, rename = "head")]
+    pub _head: Option<serde::de::IgnoredAny>,
 }
 
 /// `[scenario]`
@@ -862,6 +866,19 @@ name = "t"
         assert_eq!(s.world.wall_height_m, 2.5);
         assert_eq!(s.obstacle_count(), 0);
         assert!(s.obstacles_at(0.0).is_empty());
+    }
+
+    #[test]
+    fn a_head_table_is_accepted_and_left_to_user_input() {
+        let text = format!(
+            "{MINIMAL}\n[head]\nnoise_v = 0.01\n[[head.segment]]\nstart_s = 1.0\nduration_s = 2.0\nroll_deg = 20.0\n"
+        );
+        let s = parse_scenario(&text, "mem").unwrap();
+        assert_eq!(s.info.name, "t");
+        // other unknown tables are still errors
+        let err =
+            parse_scenario(&format!("{MINIMAL}\n[hed]\nnoise_v = 0.01\n"), "mem").unwrap_err();
+        assert!(err.to_string().contains("hed"), "{err}");
     }
 
     #[test]
