@@ -1,4 +1,12 @@
 //! [`Mapper`]: the per-frame pipeline over buffers it owns.
+//!
+//! How a frame is run (the results are those of the plain per-point formulas, bit for
+//! bit): Q4 codes go through a code-to-depth table built once per `f B`; with the floor
+//! fit on, a light first pass over the disparities collects the fit's points only; the
+//! second pass then makes, classifies and bins every point in one go, one image row at a
+//! time, the row's arithmetic on several pixels at once ([`RowScratch`]). The grid's
+//! small per-cell counts are cleared every frame, its large per-cell details only where
+//! the previous frame wrote them.
 
 use ipc_types::{
     cell, DistanceMap, Freespace, StereoGeometry, DISPARITY_FRACTION_BITS, DISPARITY_INVALID,
@@ -98,7 +106,11 @@ struct HighPoint {
     height_m: f32,
     x_m: f32,
     y_m: f32,
-    sigma_height_m: f32,
+    /// z in `base`, depth and depth sigma: the height's sigma is worked out from them
+    /// only for the few points that bound a gap
+    z_m: f32,
+    depth_m: f32,
+    sigma_z_m: f32,
 }
 
 impl Default for HighPoint {
@@ -107,19 +119,74 @@ impl Default for HighPoint {
             height_m: f32::INFINITY,
             x_m: 0.0,
             y_m: 0.0,
-            sigma_height_m: 0.0,
+            z_m: 0.0,
+            depth_m: 0.0,
+            sigma_z_m: 0.0,
         }
     }
 }
 
-#[derive(Debug, Clone, Copy, Default)]
-struct CellStats {
+impl HighPoint {
+    /// One-sigma height uncertainty for a camera at height `camera_z_m` in `base` with
+    /// vertical focal length `fy_px`: depth error along the ray's vertical share, and
+    /// one pixel across it.
+    fn sigma_height_m(&self, camera_z_m: f32, fy_px: f32) -> f32 {
+        // vertical share of the ray per metre of depth
+        let up = (self.z_m - camera_z_m) / self.depth_m;
+        let pixel_m = self.depth_m / fy_px;
+        ((self.sigma_z_m * up).powi(2) + pixel_m * pixel_m).sqrt()
+    }
+}
+
+/// `floor(x)` for `0 <= x < 2^22`, any value for other x. Adding 2^23 rounds x to an
+/// integer held in the low mantissa bits; one less where that rounded up. Unlike `as`,
+/// which saturates, this runs on several values at once.
+#[inline(always)]
+fn floor_small(x: f32) -> u32 {
+    const TWO_23: f32 = 8_388_608.0;
+    let r = x + TWO_23;
+    let i = r.to_bits().wrapping_sub(TWO_23.to_bits());
+    i.wrapping_sub(u32::from(r - TWO_23 > x))
+}
+
+/// Angle key within a cell: tan of the angle from the direction of the cell's centre
+/// `centre_m` (grows leftward); `None` where the cell holds the base origin.
+fn angle_key(centre_m: [f32; 2], x_m: f32, y_m: f32) -> Option<f32> {
+    let [cx, cy] = centre_m;
+    let dot = cx * x_m + cy * y_m;
+    (dot > 1.0e-6).then(|| (cx * y_m - cy * x_m) / dot)
+}
+
+/// The point counts of one cell: small, so the whole grid of them is cleared every frame.
+#[derive(Debug, Clone, Copy)]
+struct CellCounts {
     floor: u32,
     obstacle: u32,
     overhead: u32,
     /// drop-off points plus missing-floor rays
     drop: u32,
     obstacle_min_height_m: f32,
+    /// the cell's [`CellDetail`] was written this frame (it is on `Cells::touched`)
+    touched: bool,
+}
+
+impl Default for CellCounts {
+    fn default() -> Self {
+        Self {
+            floor: 0,
+            obstacle: 0,
+            overhead: 0,
+            drop: 0,
+            obstacle_min_height_m: f32::INFINITY,
+            touched: false,
+        }
+    }
+}
+
+/// The representative points of one cell: large, so only the cells a frame wrote are
+/// cleared for the next one.
+#[derive(Debug, Clone, Copy, Default)]
+struct CellDetail {
     /// obstacle points up to the standing height
     obstacle_ext: Extremes,
     /// obstacle points above it (used when the cell has none lower)
@@ -128,12 +195,55 @@ struct CellStats {
     high: HighPoint,
 }
 
-impl CellStats {
+/// The per-cell statistics of one frame. Invariant between frames: every `detail` not
+/// listed in `touched` is at its default.
+#[derive(Debug)]
+struct Cells {
+    counts: Vec<CellCounts>,
+    detail: Vec<CellDetail>,
+    /// cells whose `detail` this frame wrote, each once (capacity `CELLS`)
+    touched: Vec<u32>,
+    /// the centre of every cell in `base` (fixed), metres
+    centre_m: Vec<[f32; 2]>,
+}
+
+impl Cells {
+    fn new(geo: &GridGeom) -> Self {
+        Self {
+            counts: vec![CellCounts::default(); CELLS],
+            detail: vec![CellDetail::default(); CELLS],
+            touched: Vec::with_capacity(CELLS),
+            centre_m: (0..CELLS)
+                .map(|idx| {
+                    let (x, y) = geo.cell_centre(idx);
+                    [x, y]
+                })
+                .collect(),
+        }
+    }
+
+    /// Back to an empty grid: the counts all, the details only where the last frame wrote.
     fn reset(&mut self) {
-        *self = Self {
-            obstacle_min_height_m: f32::INFINITY,
-            ..Self::default()
-        };
+        for &idx in &self.touched {
+            if let Some(d) = self.detail.get_mut(idx as usize) {
+                *d = CellDetail::default();
+            }
+        }
+        self.touched.clear();
+        self.counts.fill(CellCounts::default());
+    }
+
+    /// The counts, the detail (marked as written) and the centre of cell `idx`.
+    fn detail_mut(&mut self, idx: usize) -> Option<(&mut CellCounts, &mut CellDetail, [f32; 2])> {
+        let c = self.counts.get_mut(idx)?;
+        let d = self.detail.get_mut(idx)?;
+        let centre = *self.centre_m.get(idx)?;
+        if !c.touched {
+            c.touched = true;
+            // each cell at most once: never beyond the capacity of `CELLS`
+            self.touched.push(idx as u32);
+        }
+        Some((c, d, centre))
     }
 }
 
@@ -153,7 +263,8 @@ struct GapInfo {
     right: EdgePoint,
 }
 
-/// The camera rays, per row and per column, for one geometry.
+/// The camera rays in `base` per metre of depth, per row and per column, for one
+/// geometry: the ray of pixel (u, v) is `row_m[v] + col_m[..][u]`.
 #[derive(Debug)]
 struct Rays {
     geometry: StereoGeometry,
@@ -161,6 +272,19 @@ struct Rays {
     row_m: Vec<[f32; 3]>,
     /// `a R.col0` per column, a = (u - cx) / fx
     col_m: Vec<[f32; 3]>,
+    /// the same, one vector per component
+    col_each_m: [Vec<f32>; 3],
+}
+
+impl Rays {
+    fn width_px(&self) -> usize {
+        self.col_m.len()
+    }
+}
+
+/// The ray of the pixel whose row and column parts are `row` and `col`.
+fn ray(row: &[f32; 3], col: &[f32; 3]) -> [f32; 3] {
+    [row[0] + col[0], row[1] + col[1], row[2] + col[2]]
 }
 
 /// The grid's placement and what the per-point binning needs of the mount, copied out of
@@ -177,14 +301,38 @@ struct GridGeom {
 }
 
 impl GridGeom {
+    fn new(cfg: &MappingConfig, translation_m: [f32; 3]) -> Self {
+        Self {
+            origin_x_m: cfg.grid_origin_x_m,
+            origin_y_m: cfg.grid_origin_y_m(),
+            cell_m: cfg.grid_cell_m,
+            per_cell: 1.0 / cfg.grid_cell_m,
+            translation_m,
+            drop_off_max_range_m: cfg.drop_off_max_range_m,
+        }
+    }
+
     fn cell_of(&self, x_m: f32, y_m: f32) -> Option<usize> {
+        let code = self.cell_code(x_m, y_m);
+        (code != NO_CELL).then_some(code as usize)
+    }
+
+    /// The index of the cell holding (x, y), `NO_CELL` outside the grid (branch-free,
+    /// for the per-row pass).
+    #[inline(always)]
+    fn cell_code(&self, x_m: f32, y_m: f32) -> u32 {
         let row = (x_m - self.origin_x_m) * self.per_cell;
         let col = (self.origin_y_m - y_m) * self.per_cell;
-        // on [0, n) truncation is the floor; below 0 (and NaN) fails the test
-        if row >= 0.0 && col >= 0.0 && row < GRID_ROWS as f32 && col < GRID_COLS as f32 {
-            Some(row as u32 as usize * GRID_COLS + col as u32 as usize)
+        // below 0 (and NaN) fails the test
+        let inside =
+            (row >= 0.0) & (col >= 0.0) & (row < GRID_ROWS as f32) & (col < GRID_COLS as f32);
+        let idx = floor_small(row)
+            .wrapping_mul(GRID_COLS as u32)
+            .wrapping_add(floor_small(col));
+        if inside {
+            idx
         } else {
-            None
+            NO_CELL
         }
     }
 
@@ -196,14 +344,6 @@ impl GridGeom {
             self.origin_x_m + (row + 0.5) * c,
             self.origin_y_m - (col + 0.5) * c,
         )
-    }
-
-    /// Angle key within a cell: tan of the angle from the cell centre's direction (grows
-    /// leftward); `None` where the cell holds the base origin.
-    fn angle_key(&self, idx: usize, x_m: f32, y_m: f32) -> Option<f32> {
-        let (cx, cy) = self.cell_centre(idx);
-        let dot = cx * x_m + cy * y_m;
-        (dot > 1.0e-6).then(|| (cx * y_m - cy * x_m) / dot)
     }
 
     /// Where a ray from the camera (direction `ray` per metre of depth) meets the floor
@@ -227,7 +367,7 @@ impl GridGeom {
 
     fn vote_missing_floor(
         &self,
-        cells: &mut [CellStats],
+        cells: &mut Cells,
         plane: &GroundPlane,
         ray: [f32; 3],
         sigma_k: f32,
@@ -238,13 +378,12 @@ impl GridGeom {
         let Some(idx) = self.cell_of(x, y) else {
             return;
         };
-        let key = self.angle_key(idx, x, y);
-        let Some(c) = cells.get_mut(idx) else {
+        let Some((c, d, centre)) = cells.detail_mut(idx) else {
             return;
         };
         c.drop += 1;
-        if let Some(key) = key {
-            c.drop_ext.add(
+        if let Some(key) = angle_key(centre, x, y) {
+            d.drop_ext.add(
                 EdgePoint {
                     x_m: x,
                     y_m: y,
@@ -257,6 +396,342 @@ impl GridGeom {
     }
 }
 
+/// What the per-point pass needs, copied out of the configuration once per frame.
+#[derive(Debug, Clone, Copy)]
+struct PointParams {
+    geo: GridGeom,
+    /// the floor heights are measured from
+    plane: GroundPlane,
+    max_range_m: f32,
+    /// `sigma_d / (f B)`: `sigma_Z = Z^2 sigma_k`
+    sigma_k: f32,
+    floor_band_m: f32,
+    chair_height_m: f32,
+    standing_max_base_m: f32,
+}
+
+/// Pixel and point counts of the per-point pass.
+#[derive(Debug, Clone, Copy, Default)]
+struct PointCounts {
+    /// points made (the first this many of the point buffer)
+    points: u32,
+    invalid_px: u32,
+    too_far_px: u32,
+    /// floor, obstacle, overhead and drop-off points
+    by_class: [u32; 4],
+}
+
+/// Z per Q4 disparity code for one `f B`: NaN where the code is invalid or zero. Each
+/// entry is `f B / (code / 16)` computed exactly as from the decoded disparity.
+#[derive(Debug)]
+struct DepthTable {
+    fb: f32,
+    depth_m: Box<[f32; DEPTH_TABLE_LEN]>,
+}
+
+/// One entry per u16 code.
+const DEPTH_TABLE_LEN: usize = u16::MAX as usize + 1;
+
+impl DepthTable {
+    fn new() -> Self {
+        Self {
+            fb: f32::NAN,
+            depth_m: Box::new([f32::NAN; DEPTH_TABLE_LEN]),
+        }
+    }
+
+    fn set(&mut self, fb: f32) {
+        if self.fb == fb {
+            return;
+        }
+        let scale = 1.0 / (1u32 << DISPARITY_FRACTION_BITS) as f32;
+        for (code, z) in (0..=u16::MAX).zip(self.depth_m.iter_mut()) {
+            let d = f32::from(code) * scale;
+            *z = if code == DISPARITY_INVALID || !(d > 0.0 && d < f32::INFINITY) {
+                f32::NAN
+            } else {
+                fb / d
+            };
+        }
+        self.fb = fb;
+    }
+
+    fn depth_m(&self, code: u16) -> f32 {
+        self.depth_m[usize::from(code)]
+    }
+}
+
+/// Pass 1 of a fitted frame: every `FIT_STRIDE`th point (counted over the points pass 2
+/// will make) within the fit's range, in `base`.
+fn collect_fit_points<T: Copy>(
+    data: &[T],
+    rays: &Rays,
+    translation_m: [f32; 3],
+    max_range_m: f32,
+    fit_max_range_m: f32,
+    depth_of: impl Fn(T) -> f32,
+    fit_points: &mut Vec<[f32; 3]>,
+) {
+    fit_points.clear();
+    let fit_max_r2 = fit_max_range_m * fit_max_range_m;
+    let t = translation_m;
+    let w = rays.width_px();
+    // the index the next point will have
+    let mut n = 0usize;
+    for (row_data, row) in data.chunks_exact(w).zip(&rays.row_m) {
+        for (&raw, col) in row_data.iter().zip(&rays.col_m) {
+            let z = depth_of(raw);
+            // NaN (invalid) fails this test too
+            let point = z <= max_range_m;
+            if point & n.is_multiple_of(FIT_STRIDE) {
+                let ray = ray(row, col);
+                let q = [t[0] + ray[0] * z, t[1] + ray[1] * z, t[2] + ray[2] * z];
+                if q[0] * q[0] + q[1] * q[1] <= fit_max_r2 {
+                    fit_points.push(q);
+                }
+            }
+            n += usize::from(point);
+        }
+    }
+}
+
+/// One image row of pass 2 before the per-point work, as structure of arrays (so that
+/// the arithmetic runs on several pixels at once): depth (NaN: invalid), point in
+/// `base`, height and grid cell (`NO_CELL` outside) per pixel. One slot per column.
+#[derive(Debug)]
+struct RowScratch {
+    depth_m: Vec<f32>,
+    x_m: Vec<f32>,
+    y_m: Vec<f32>,
+    z_m: Vec<f32>,
+    height_m: Vec<f32>,
+    cell: Vec<u32>,
+}
+
+impl RowScratch {
+    fn new(width_px: usize) -> Self {
+        Self {
+            depth_m: vec![0.0; width_px],
+            x_m: vec![0.0; width_px],
+            y_m: vec![0.0; width_px],
+            z_m: vec![0.0; width_px],
+            height_m: vec![0.0; width_px],
+            cell: vec![NO_CELL; width_px],
+        }
+    }
+
+    /// Points, heights and cells of the row whose ray part is `row` from the depths
+    /// already in `depth_m`; every pixel, valid or not (invalid ones give NaN).
+    fn project(&mut self, row: &[f32; 3], rays: &Rays, p: &PointParams) {
+        project_row(
+            row,
+            &rays.col_each_m,
+            p,
+            &self.depth_m,
+            &mut self.x_m,
+            &mut self.y_m,
+            &mut self.z_m,
+            &mut self.height_m,
+            &mut self.cell,
+        );
+    }
+}
+
+/// [`RowScratch::project`] over separate slices, so the compiler knows they do not
+/// overlap and can run it on several pixels at once.
+#[allow(clippy::too_many_arguments)]
+fn project_row(
+    row: &[f32; 3],
+    col_each_m: &[Vec<f32>; 3],
+    p: &PointParams,
+    depth_m: &[f32],
+    x_m: &mut [f32],
+    y_m: &mut [f32],
+    z_m: &mut [f32],
+    height_m: &mut [f32],
+    cell: &mut [u32],
+) {
+    let n = depth_m.len();
+    let t = p.geo.translation_m;
+    let nrm = p.plane.normal;
+    let off = p.plane.offset_m;
+    let geo = &p.geo;
+    let z = &depth_m[..n];
+    let (x, y, zz) = (&mut x_m[..n], &mut y_m[..n], &mut z_m[..n]);
+    let (h, cell) = (&mut height_m[..n], &mut cell[..n]);
+    let (c0, c1, c2) = (
+        &col_each_m[0][..n],
+        &col_each_m[1][..n],
+        &col_each_m[2][..n],
+    );
+    for i in 0..n {
+        // as `ray` and `GroundPlane::height_m`, operation for operation
+        let ray = [row[0] + c0[i], row[1] + c1[i], row[2] + c2[i]];
+        let q = [
+            t[0] + ray[0] * z[i],
+            t[1] + ray[1] * z[i],
+            t[2] + ray[2] * z[i],
+        ];
+        x[i] = q[0];
+        y[i] = q[1];
+        zz[i] = q[2];
+        h[i] = nrm[0] * q[0] + nrm[1] * q[1] + nrm[2] * q[2] - off;
+        cell[i] = geo.cell_code(q[0], q[1]);
+    }
+}
+
+/// Pass 2: disparity to points in `base`, their heights and classes, and the per-cell
+/// statistics. `depth_of` gives Z, NaN for an invalid or non-positive disparity.
+#[allow(clippy::too_many_arguments)]
+fn map_points<T: Copy>(
+    data: &[T],
+    rays: &Rays,
+    p: &PointParams,
+    depth_of: impl Fn(T) -> f32,
+    scratch: &mut RowScratch,
+    points: &mut [ClassifiedPoint],
+    far_rays: &mut [[f32; 3]],
+    cells: &mut Cells,
+) -> PointCounts {
+    cells.reset();
+    let mut counts = PointCounts::default();
+    let w = rays.width_px();
+    for (row_data, row) in data.chunks_exact(w).zip(&rays.row_m) {
+        for (z, &raw) in scratch.depth_m.iter_mut().zip(row_data) {
+            *z = depth_of(raw);
+        }
+        scratch.project(row, rays, p);
+        let s = &*scratch;
+        let n = s.depth_m.len();
+        let (zs, xs, ys, zzs) = (&s.depth_m[..n], &s.x_m[..n], &s.y_m[..n], &s.z_m[..n]);
+        let (hs, cs) = (&s.height_m[..n], &s.cell[..n]);
+        for u in 0..n {
+            let z = zs[u];
+            // NaN (invalid) fails this test too
+            let point = z <= p.max_range_m;
+            if !point {
+                if z.is_nan() {
+                    counts.invalid_px += 1;
+                } else {
+                    if let (Some(r), Some(col)) = (
+                        far_rays.get_mut(counts.too_far_px as usize),
+                        rays.col_m.get(u),
+                    ) {
+                        *r = ray(row, col);
+                    }
+                    counts.too_far_px += 1;
+                }
+                continue;
+            }
+            let q = [xs[u], ys[u], zzs[u]];
+            let height = hs[u];
+            let sigma_z = z * z * p.sigma_k;
+            let class = if height.abs() <= p.floor_band_m {
+                PointClass::Floor
+            } else if height > p.chair_height_m {
+                PointClass::Overhead
+            } else if height > p.floor_band_m {
+                PointClass::Obstacle
+            } else {
+                PointClass::DropOff
+            };
+            counts.by_class[class as usize] += 1;
+            if let Some(pt) = points.get_mut(counts.points as usize) {
+                *pt = ClassifiedPoint {
+                    point_in_base: Point3::new(q[0], q[1], q[2]),
+                    height_m: height,
+                    depth_m: z,
+                    sigma_z_m: sigma_z,
+                    class,
+                };
+            }
+            counts.points += 1;
+            add_point(cells, p, q, z, sigma_z, height, class, cs[u]);
+        }
+    }
+    let far = far_rays.get(..counts.too_far_px as usize).unwrap_or(&[]);
+    for &ray in far {
+        p.geo.vote_missing_floor(cells, &p.plane, ray, p.sigma_k);
+    }
+    counts
+}
+
+/// One classified point into the cell statistics.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn add_point(
+    cells: &mut Cells,
+    p: &PointParams,
+    q: [f32; 3],
+    depth_m: f32,
+    sigma_z_m: f32,
+    height_m: f32,
+    class: PointClass,
+    cell: u32,
+) {
+    let geo = &p.geo;
+    let t = geo.translation_m;
+    if class == PointClass::DropOff {
+        let ray = [
+            (q[0] - t[0]) / depth_m,
+            (q[1] - t[1]) / depth_m,
+            (q[2] - t[2]) / depth_m,
+        ];
+        geo.vote_missing_floor(cells, &p.plane, ray, p.sigma_k);
+    }
+    if cell == NO_CELL {
+        return;
+    }
+    let idx = cell as usize;
+    let high = height_m > p.standing_max_base_m;
+    if class == PointClass::Floor && !high {
+        if let Some(c) = cells.counts.get_mut(idx) {
+            c.floor += 1;
+        }
+        return;
+    }
+    let Some((c, d, centre)) = cells.detail_mut(idx) else {
+        return;
+    };
+    let ep = || EdgePoint {
+        x_m: q[0],
+        y_m: q[1],
+        depth_m,
+        sigma_z_m,
+    };
+    match class {
+        PointClass::Floor => c.floor += 1,
+        PointClass::Obstacle => {
+            c.obstacle += 1;
+            c.obstacle_min_height_m = c.obstacle_min_height_m.min(height_m);
+            if let Some(key) = angle_key(centre, q[0], q[1]) {
+                if high {
+                    d.obstacle_high_ext.add(ep(), key);
+                } else {
+                    d.obstacle_ext.add(ep(), key);
+                }
+            }
+        }
+        PointClass::Overhead => c.overhead += 1,
+        PointClass::DropOff => {
+            c.drop += 1;
+            if let Some(key) = angle_key(centre, q[0], q[1]) {
+                d.drop_ext.add(ep(), key);
+            }
+        }
+    }
+    if high && height_m < d.high.height_m {
+        d.high = HighPoint {
+            height_m,
+            x_m: q[0],
+            y_m: q[1],
+            z_m: q[2],
+            depth_m,
+            sigma_z_m,
+        };
+    }
+}
+
 /// The mapping pipeline with every buffer it needs.
 #[derive(Debug)]
 pub struct Mapper {
@@ -266,12 +741,17 @@ pub struct Mapper {
     rotation: [[f32; 3]; 3],
     translation_m: [f32; 3],
     rays: Rays,
+    scratch: RowScratch,
+    /// one slot per pixel; the first `points_len` hold the last frame's points
     points: Vec<ClassifiedPoint>,
-    /// unit-depth rays of pixels beyond the maximum range
+    points_len: usize,
+    /// one slot per pixel: unit-depth rays of pixels beyond the maximum range
     far_rays: Vec<[f32; 3]>,
     /// every `FIT_STRIDE`th point (in `base`) within the floor fit's range
     fit_points: Vec<[f32; 3]>,
-    cells: Vec<CellStats>,
+    /// Z per Q4 code for the last frame's `f B`
+    depth_table: DepthTable,
+    cells: Cells,
     standing: Vec<bool>,
     /// gap scan: nearest standing cell per bin
     gap_range_m: [f32; POLAR_BINS],
@@ -320,21 +800,26 @@ impl Mapper {
         let m = r.matrix();
         let rotation = [0, 1, 2].map(|c| [0, 1, 2].map(|row| m[(row, c)] as f32));
         let t = iso.translation.vector;
+        let translation_m = [t.x as f32, t.y as f32, t.z as f32];
         let pixels = width_px as usize * height_px as usize;
         let mut mapper = Self {
             width_px,
             height_px,
             rotation,
-            translation_m: [t.x as f32, t.y as f32, t.z as f32],
+            translation_m,
             rays: Rays {
                 geometry: StereoGeometry::default(),
                 row_m: vec![[0.0; 3]; height_px as usize],
                 col_m: vec![[0.0; 3]; width_px as usize],
+                col_each_m: [0, 1, 2].map(|_| vec![0.0; width_px as usize]),
             },
-            points: Vec::with_capacity(pixels),
-            far_rays: Vec::with_capacity(pixels),
+            scratch: RowScratch::new(width_px as usize),
+            points: vec![ClassifiedPoint::default(); pixels],
+            points_len: 0,
+            far_rays: vec![[0.0; 3]; pixels],
             fit_points: Vec::with_capacity(pixels / FIT_STRIDE + 1),
-            cells: vec![CellStats::default(); CELLS],
+            depth_table: DepthTable::new(),
+            cells: Cells::new(&GridGeom::new(&cfg, translation_m)),
             standing: vec![false; CELLS],
             gap_range_m: [f32::INFINITY; POLAR_BINS],
             gap_owner: [NO_CELL; POLAR_BINS],
@@ -368,7 +853,7 @@ impl Mapper {
 
     /// The points of the last frame (for pictures and checks).
     pub fn points(&self) -> &[ClassifiedPoint] {
-        &self.points
+        self.points.get(..self.points_len).unwrap_or(&[])
     }
 
     fn set_rays(&mut self, g: StereoGeometry) {
@@ -380,6 +865,11 @@ impl Mapper {
         for (u, col) in self.rays.col_m.iter_mut().enumerate() {
             let a = (u as f32 - g.cx_px) / g.fx_px;
             *col = [0, 1, 2].map(|i| a * c0[i]);
+        }
+        for (k, each) in self.rays.col_each_m.iter_mut().enumerate() {
+            for (e, col) in each.iter_mut().zip(&self.rays.col_m) {
+                *e = col[k];
+            }
         }
         self.rays.geometry = g;
     }
@@ -415,28 +905,88 @@ impl Mapper {
             self.set_rays(g);
         }
         let fb = g.fx_px * g.baseline_m;
-        let (invalid_px, too_far_px) = match disparity.data {
-            DisparityData::Q4(d) => {
-                let scale = 1.0 / (1u32 << DISPARITY_FRACTION_BITS) as f32;
-                self.project(d, fb, |c| {
-                    if c == DISPARITY_INVALID {
-                        f32::NAN
-                    } else {
-                        f32::from(c) * scale
-                    }
-                })
+        if let DisparityData::Q4(_) = disparity.data {
+            self.depth_table.set(fb);
+        }
+        let f32_depth = |d: f32| {
+            // NaN, +inf and d <= 0 all fail this test
+            if d > 0.0 && d < f32::INFINITY {
+                fb / d
+            } else {
+                f32::NAN
             }
-            DisparityData::F32(d) => self.project(d, fb, |x| x),
         };
         let (plane, fitted) = if self.cfg.ground_plane_fit {
+            let (t, max, fit_max) = (
+                self.translation_m,
+                self.cfg.max_range_m,
+                self.cfg.ground_fit_max_range_m,
+            );
+            match disparity.data {
+                DisparityData::Q4(d) => collect_fit_points(
+                    d,
+                    &self.rays,
+                    t,
+                    max,
+                    fit_max,
+                    |c| self.depth_table.depth_m(c),
+                    &mut self.fit_points,
+                ),
+                DisparityData::F32(d) => collect_fit_points(
+                    d,
+                    &self.rays,
+                    t,
+                    max,
+                    fit_max,
+                    f32_depth,
+                    &mut self.fit_points,
+                ),
+            }
             match self.fit_plane() {
                 Some(p) => (p, true),
                 None => (GroundPlane::NOMINAL, false),
             }
         } else {
+            self.fit_points.clear();
             (GroundPlane::NOMINAL, false)
         };
-        let counts = self.classify(plane, fb);
+        let params = PointParams {
+            geo: self.grid_geom(),
+            plane,
+            max_range_m: self.cfg.max_range_m,
+            sigma_k: self.cfg.sigma_disparity_px / fb,
+            floor_band_m: self.cfg.floor_band_m,
+            chair_height_m: self.cfg.chair_height_m,
+            standing_max_base_m: self.cfg.standing_max_base_m,
+        };
+        let PointCounts {
+            points,
+            invalid_px,
+            too_far_px,
+            by_class: counts,
+        } = match disparity.data {
+            DisparityData::Q4(d) => map_points(
+                d,
+                &self.rays,
+                &params,
+                |c| self.depth_table.depth_m(c),
+                &mut self.scratch,
+                &mut self.points,
+                &mut self.far_rays,
+                &mut self.cells,
+            ),
+            DisparityData::F32(d) => map_points(
+                d,
+                &self.rays,
+                &params,
+                f32_depth,
+                &mut self.scratch,
+                &mut self.points,
+                &mut self.far_rays,
+                &mut self.cells,
+            ),
+        };
+        self.points_len = points as usize;
         self.fill_grid(out);
         self.fill_scans(out);
         self.find_freespaces(out, g.fx_px);
@@ -448,7 +998,7 @@ impl Mapper {
             *o = *f;
         }
         tracing::trace!(
-            points = self.points.len(),
+            points,
             invalid_px,
             too_far_px,
             fitted,
@@ -456,7 +1006,7 @@ impl Mapper {
             "mapped frame"
         );
         Ok(FrameStats {
-            points: self.points.len() as u32,
+            points,
             invalid_px,
             too_far_px,
             floor_points: counts[0],
@@ -467,51 +1017,6 @@ impl Mapper {
             ground_plane_fitted: fitted,
             freespaces_found: found,
         })
-    }
-
-    /// Pass 1: disparity to points in `base`. Returns (invalid, too far) pixel counts.
-    fn project<T: Copy>(&mut self, data: &[T], fb: f32, decode: impl Fn(T) -> f32) -> (u32, u32) {
-        self.points.clear();
-        self.far_rays.clear();
-        self.fit_points.clear();
-        let fit_max_r2 = self.cfg.ground_fit_max_range_m * self.cfg.ground_fit_max_range_m;
-        let w = self.width_px as usize;
-        let t = self.translation_m;
-        let max_range = self.cfg.max_range_m;
-        let sigma_k = self.cfg.sigma_disparity_px / fb;
-        let mut invalid = 0u32;
-        let mut too_far = 0u32;
-        for (row_data, row) in data.chunks_exact(w).zip(&self.rays.row_m) {
-            for (&raw, col) in row_data.iter().zip(&self.rays.col_m) {
-                let d = decode(raw);
-                // NaN, +inf and d <= 0 all fail this test
-                if !(d > 0.0 && d < f32::INFINITY) {
-                    invalid += 1;
-                    continue;
-                }
-                let z = fb / d;
-                let ray = [row[0] + col[0], row[1] + col[1], row[2] + col[2]];
-                if z > max_range {
-                    too_far += 1;
-                    self.far_rays.push(ray);
-                    continue;
-                }
-                let q = [t[0] + ray[0] * z, t[1] + ray[1] * z, t[2] + ray[2] * z];
-                if self.points.len().is_multiple_of(FIT_STRIDE)
-                    && q[0] * q[0] + q[1] * q[1] <= fit_max_r2
-                {
-                    self.fit_points.push(q);
-                }
-                self.points.push(ClassifiedPoint {
-                    point_in_base: Point3::new(q[0], q[1], q[2]),
-                    height_m: 0.0,
-                    depth_m: z,
-                    sigma_z_m: z * z * sigma_k,
-                    class: PointClass::Floor,
-                });
-            }
-        }
-        (invalid, too_far)
     }
 
     /// Least-squares floor plane z = a x + b y + c on every `FIT_STRIDE`th point: first on
@@ -567,113 +1072,11 @@ impl Mapper {
     }
 
     fn grid_geom(&self) -> GridGeom {
-        GridGeom {
-            origin_x_m: self.cfg.grid_origin_x_m,
-            origin_y_m: self.cfg.grid_origin_y_m(),
-            cell_m: self.cfg.grid_cell_m,
-            per_cell: 1.0 / self.cfg.grid_cell_m,
-            translation_m: self.translation_m,
-            drop_off_max_range_m: self.cfg.drop_off_max_range_m,
-        }
+        GridGeom::new(&self.cfg, self.translation_m)
     }
 
     fn cell_of(&self, x_m: f32, y_m: f32) -> Option<usize> {
         self.grid_geom().cell_of(x_m, y_m)
-    }
-
-    /// Pass 2: heights, classes and the per-cell statistics. Returns the counts of floor,
-    /// obstacle, overhead and drop-off points.
-    fn classify(&mut self, plane: GroundPlane, fb: f32) -> [u32; 4] {
-        for c in &mut self.cells {
-            c.reset();
-        }
-        let geo = self.grid_geom();
-        let band = self.cfg.floor_band_m;
-        let h = self.cfg.chair_height_m;
-        let standing = self.cfg.standing_max_base_m;
-        let sigma_k = self.cfg.sigma_disparity_px / fb;
-        let fy = self.rays.geometry.fy_px;
-        let t = self.translation_m;
-        let mut counts = [0u32; 4];
-        let Self {
-            points,
-            cells,
-            far_rays,
-            ..
-        } = self;
-        for pt in points.iter_mut() {
-            let q = pt.point_in_base;
-            let height = plane.height_m([q.x, q.y, q.z]);
-            let class = if height.abs() <= band {
-                PointClass::Floor
-            } else if height > h {
-                PointClass::Overhead
-            } else if height > band {
-                PointClass::Obstacle
-            } else {
-                PointClass::DropOff
-            };
-            pt.height_m = height;
-            pt.class = class;
-            counts[class as usize] += 1;
-            let depth = pt.depth_m;
-            if class == PointClass::DropOff {
-                let ray = [
-                    (q.x - t[0]) / depth,
-                    (q.y - t[1]) / depth,
-                    (q.z - t[2]) / depth,
-                ];
-                geo.vote_missing_floor(cells, &plane, ray, sigma_k);
-            }
-            let Some(idx) = geo.cell_of(q.x, q.y) else {
-                continue;
-            };
-            let Some(c) = cells.get_mut(idx) else {
-                continue;
-            };
-            let ep = || EdgePoint {
-                x_m: q.x,
-                y_m: q.y,
-                depth_m: depth,
-                sigma_z_m: pt.sigma_z_m,
-            };
-            match class {
-                PointClass::Floor => c.floor += 1,
-                PointClass::Obstacle => {
-                    c.obstacle += 1;
-                    c.obstacle_min_height_m = c.obstacle_min_height_m.min(height);
-                    if let Some(key) = geo.angle_key(idx, q.x, q.y) {
-                        if height <= standing {
-                            c.obstacle_ext.add(ep(), key);
-                        } else {
-                            c.obstacle_high_ext.add(ep(), key);
-                        }
-                    }
-                }
-                PointClass::Overhead => c.overhead += 1,
-                PointClass::DropOff => {
-                    c.drop += 1;
-                    if let Some(key) = geo.angle_key(idx, q.x, q.y) {
-                        c.drop_ext.add(ep(), key);
-                    }
-                }
-            }
-            if height > standing && height < c.high.height_m {
-                // vertical share of the ray per metre of depth, for the height's sigma
-                let up = (q.z - t[2]) / depth;
-                let pixel_m = depth / fy;
-                c.high = HighPoint {
-                    height_m: height,
-                    x_m: q.x,
-                    y_m: q.y,
-                    sigma_height_m: ((pt.sigma_z_m * up).powi(2) + pixel_m * pixel_m).sqrt(),
-                };
-            }
-        }
-        for &ray in far_rays.iter() {
-            geo.vote_missing_floor(cells, &plane, ray, sigma_k);
-        }
-        counts
     }
 
     /// Cell codes, and which cells are standing obstacles (they shape widths).
@@ -684,7 +1087,7 @@ impl Mapper {
             .grid
             .iter_mut()
             .zip(self.standing.iter_mut())
-            .zip(&self.cells)
+            .zip(&self.cells.counts)
         {
             let (k, s) = if c.obstacle >= min {
                 let hanging = c.obstacle_min_height_m > standing_max && c.floor > 0;
@@ -714,7 +1117,7 @@ impl Mapper {
     /// The cell's representative points: obstacle points for obstacle cells, drop-off
     /// evidence otherwise.
     fn cell_extremes(&self, code: u8, idx: usize) -> &Extremes {
-        let c = &self.cells[idx];
+        let c = &self.cells.detail[idx];
         if code == cell::OBSTACLE {
             // standing points shape widths; a cell seen only higher up uses those
             if c.obstacle_ext.near_r2.is_finite() {
@@ -894,7 +1297,7 @@ impl Mapper {
         let (c0, c1) = (cols.clone().min().unwrap_or(0), cols.max().unwrap_or(0));
         for r in r0..=r1 {
             for k in c0..=c1 {
-                let hp = self.cells[r * GRID_COLS + k].high;
+                let hp = self.cells.detail[r * GRID_COLS + k].high;
                 if hp.height_m >= height {
                     continue;
                 }
@@ -903,7 +1306,8 @@ impl Mapper {
                 if along >= inset && along <= width - inset && across >= -before && across <= beyond
                 {
                     height = hp.height_m;
-                    height_sigma = hp.sigma_height_m;
+                    height_sigma =
+                        hp.sigma_height_m(self.translation_m[2], self.rays.geometry.fy_px);
                 }
             }
         }
@@ -1134,5 +1538,173 @@ mod tests {
             stats.obstacle_points + stats.drop_off_points > 0,
             "without the fit the far floor leaves the floor band: {stats:?}"
         );
+    }
+
+    /// xorshift64: reproducible noise without a dependency.
+    struct Noise(u64);
+
+    impl Noise {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            self.0
+        }
+
+        /// uniform in [lo, hi)
+        fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+            lo + (hi - lo) * ((self.next() >> 40) as f32 / (1u64 << 24) as f32)
+        }
+    }
+
+    #[test]
+    fn floor_small_is_the_floor() {
+        let mut noise = Noise(0x1234_5678_9abc_def1);
+        let mut values: Vec<f32> = (0..200_000).map(|_| noise.uniform(0.0, 130.0)).collect();
+        for k in 0..=130u16 {
+            let x = f32::from(k);
+            values.extend([x, x.next_down(), x.next_up()]);
+        }
+        values.extend([
+            0.0,
+            f32::MIN_POSITIVE,
+            4_194_303.5,
+            4_194_303.0_f32.next_down(),
+        ]);
+        for x in values
+            .into_iter()
+            .filter(|x| (0.0..4_194_304.0).contains(x))
+        {
+            assert_eq!(floor_small(x), x.floor() as u32, "x = {x}");
+        }
+    }
+
+    #[test]
+    fn cell_code_matches_a_plain_floor_and_cell_of() {
+        let cfg = MappingConfig::default();
+        let geo = GridGeom::new(&cfg, [0.3, 0.0, 1.0]);
+        let mut noise = Noise(0x0dd_ba11);
+        let mut points: Vec<(f32, f32)> = (0..200_000)
+            .map(|_| (noise.uniform(-1.0, 7.0), noise.uniform(-3.0, 3.0)))
+            .collect();
+        // cell edges and the grid's borders, and a point that is not a number
+        for k in 0..=GRID_ROWS {
+            let x = geo.origin_x_m + k as f32 * geo.cell_m;
+            points.extend([(x, 0.01), (x.next_down(), 0.01), (x.next_up(), -0.01)]);
+        }
+        for k in 0..=GRID_COLS {
+            let y = geo.origin_y_m - k as f32 * geo.cell_m;
+            points.extend([(1.0, y), (1.0, y.next_down()), (1.0, y.next_up())]);
+        }
+        points.extend([(f32::NAN, 0.0), (1.0, f32::NAN), (f32::INFINITY, 0.0)]);
+        for (x, y) in points {
+            let row = ((x - geo.origin_x_m) * geo.per_cell).floor();
+            let col = ((geo.origin_y_m - y) * geo.per_cell).floor();
+            let expected =
+                (row >= 0.0 && col >= 0.0 && row < GRID_ROWS as f32 && col < GRID_COLS as f32)
+                    .then(|| row as usize * GRID_COLS + col as usize);
+            assert_eq!(geo.cell_of(x, y), expected, "({x}, {y})");
+            assert_eq!(
+                geo.cell_code(x, y),
+                expected.map_or(NO_CELL, |i| i as u32),
+                "({x}, {y})"
+            );
+        }
+    }
+
+    #[test]
+    fn depth_table_is_f_b_over_the_decoded_disparity() {
+        let mut table = DepthTable::new();
+        let fb = 493.0f32 * 0.12;
+        table.set(fb);
+        assert!(table.depth_m(DISPARITY_INVALID).is_nan());
+        assert!(table.depth_m(0).is_nan());
+        for code in 1..DISPARITY_INVALID {
+            let d = f32::from(code) / 16.0;
+            assert_eq!(table.depth_m(code).to_bits(), (fb / d).to_bits(), "{code}");
+        }
+        // a new f B rebuilds it
+        table.set(2.0 * fb);
+        assert_eq!(table.depth_m(16).to_bits(), (2.0 * fb).to_bits());
+    }
+
+    /// Q4 codes of a floor with a wall, noisy and with holes.
+    fn noisy_q4(cfg: &MappingConfig, seed: u64) -> Vec<u16> {
+        let mut noise = Noise(seed);
+        synthetic(cfg, Some(3.0))
+            .iter()
+            .map(|&d| {
+                let r = noise.next() % 100;
+                if !d.is_finite() || r < 5 {
+                    DISPARITY_INVALID
+                } else {
+                    let jitter = noise.uniform(-3.0, 3.0);
+                    ((d + jitter).max(0.0) * 16.0).round().min(65534.0) as u16
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn q4_and_f32_frames_give_identical_results() {
+        for fit in [true, false] {
+            let cfg = MappingConfig {
+                ground_plane_fit: fit,
+                ..MappingConfig::default()
+            };
+            let q4 = noisy_q4(&cfg, 7);
+            let f: Vec<f32> = q4
+                .iter()
+                .map(|&c| {
+                    if c == DISPARITY_INVALID {
+                        f32::INFINITY
+                    } else {
+                        f32::from(c) / 16.0
+                    }
+                })
+                .collect();
+            let mut m = Mapper::new(cfg, W, H).unwrap();
+            let (mut a, mut b) = (DistanceMap::default(), DistanceMap::default());
+            let sa = m
+                .process_into(DisparityView::q4(&q4, W, H, geometry()), &mut a)
+                .unwrap();
+            let pa = m.points().to_vec();
+            let sb = m
+                .process_into(DisparityView::f32(&f, W, H, geometry()), &mut b)
+                .unwrap();
+            assert_eq!(sa, sb);
+            assert_eq!(a, b);
+            assert_eq!(pa, m.points());
+            assert!(sa.obstacle_points > 0 && sa.drop_off_points > 0, "{sa:?}");
+        }
+    }
+
+    #[test]
+    fn a_frame_after_another_maps_as_on_a_fresh_mapper() {
+        // the grid's details are only cleared where the previous frame wrote
+        let cfg = MappingConfig::default();
+        let first = noisy_q4(&cfg, 11);
+        let second = {
+            let mut d = synthetic(&cfg, Some(2.0));
+            for v in d.iter_mut().skip(W as usize * 70) {
+                *v = f32::INFINITY;
+            }
+            d
+        };
+        let mut used = Mapper::new(cfg.clone(), W, H).unwrap();
+        let mut fresh = Mapper::new(cfg, W, H).unwrap();
+        let (mut a, mut b) = (DistanceMap::default(), DistanceMap::default());
+        used.process_into(DisparityView::q4(&first, W, H, geometry()), &mut a)
+            .unwrap();
+        let sa = used
+            .process_into(DisparityView::f32(&second, W, H, geometry()), &mut a)
+            .unwrap();
+        let sb = fresh
+            .process_into(DisparityView::f32(&second, W, H, geometry()), &mut b)
+            .unwrap();
+        assert_eq!(sa, sb);
+        assert_eq!(a, b);
+        assert_eq!(used.points(), fresh.points());
+        assert_eq!(used.cells.touched.len(), fresh.cells.touched.len());
     }
 }
