@@ -119,11 +119,13 @@ pub struct RunConfig {
     pub stereo: Option<stereo::service::StereoConfig>,
     /// `[mapping]`, when present
     pub mapping: Option<mapping::service::MappingServiceConfig>,
+    /// `[estimation]`, when present
+    pub estimation: Option<estimation::service::EstimationServiceConfig>,
 }
 
 /// Sections this launcher knows how to validate. Any other top-level key is an error (a
 /// typo must not silently fall back to defaults).
-pub const KNOWN_SECTIONS: [&str; 7] = [
+pub const KNOWN_SECTIONS: [&str; 8] = [
     "launcher",
     "service",
     "capture",
@@ -131,6 +133,7 @@ pub const KNOWN_SECTIONS: [&str; 7] = [
     "stereo",
     "mapping",
     "user_input",
+    "estimation",
 ];
 
 fn collect<T>(problems: &mut Vec<String>, r: Result<T, ConfigError>) -> Option<T> {
@@ -249,6 +252,14 @@ impl RunConfig {
         } else {
             None
         };
+        let estimation = if table.contains_key("estimation") {
+            collect(
+                &mut problems,
+                section_from_table(&table, &path, "estimation"),
+            )
+        } else {
+            None
+        };
         match launcher {
             Some(launcher) if problems.is_empty() => Ok(Self {
                 path,
@@ -258,6 +269,7 @@ impl RunConfig {
                 actuation,
                 stereo,
                 mapping,
+                estimation,
             }),
             _ => Err(ConfigError::Invalid {
                 path,
@@ -325,6 +337,8 @@ source = "sim"
 fps = 0
 [actuation]
 driver = "serial"
+[estimation]
+rate_hz = 1.0
 "#;
         let err = load(text).expect_err("invalid").to_string();
         for needle in [
@@ -334,6 +348,7 @@ driver = "serial"
             "fps = 0",
             "needs an [actuation.serial] section",
             "backoff_factor",
+            "[estimation] rate_hz = 1 must be in",
         ] {
             assert!(err.contains(needle), "missing {needle:?} in:\n{err}");
         }
@@ -344,5 +359,7 @@ driver = "serial"
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/freespace.toml");
         let cfg = RunConfig::load(&path).expect("config/freespace.toml must be valid");
         assert!(cfg.services.iter().any(|s| s.name == "actuation"));
+        assert!(cfg.services.iter().any(|s| s.name == "estimation"));
+        assert!(cfg.estimation.is_some());
     }
 }

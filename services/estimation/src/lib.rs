@@ -3,10 +3,12 @@
 //! freespace on the chair's path, the user's intention from the head commands, the
 //! autonomous controls and the drive decision with its safety rules.
 //!
-//! The library knows nothing of IPC or clocks: [`Estimator::step`] takes the messages and
-//! `now_ns`, and returns an [`EstimatorOutput`] that [`EstimatorOutput::to_drive_command`]
-//! turns into the wire message. Every buffer (the fixed-capacity track table, every belief)
-//! is allocated in [`Estimator::new`]; nothing is allocated per frame.
+//! The algorithm modules know nothing of IPC or clocks: [`Estimator::step`] takes the
+//! messages and `now_ns`, and returns an [`EstimatorOutput`] that
+//! [`EstimatorOutput::to_drive_command`] turns into the wire message. Every buffer (the
+//! fixed-capacity track table, every belief) is allocated in [`Estimator::new`]; nothing is
+//! allocated per frame. [`service`] is the thin adapter that the `freespace-estimation`
+//! binary runs: subscriptions, the command rate and the staleness rule.
 //!
 //! | module | what |
 //! |---|---|
@@ -20,6 +22,7 @@
 //! | [`estimator`] | the per-frame decision and the safety rules |
 //! | [`eval`] | the evaluation harness's simulations (used by `estimation-eval` and a test) |
 //! | [`rng`] | seeded xoshiro256** with normals |
+//! | [`service`] | the `freespace-estimation` service (IPC): `[estimation]` config, goal, command rate |
 
 pub mod binary;
 pub mod config;
@@ -31,6 +34,7 @@ pub mod histogram;
 pub mod intention;
 pub mod path;
 pub mod rng;
+pub mod service;
 pub mod tracks;
 
 pub use config::{ConfigError, DecisionMode, EstimationConfig};

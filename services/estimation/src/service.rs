@@ -1,0 +1,781 @@
+//! The estimation service: `map/distance`, `chair/state` and (optionally) `input/head` in,
+//! `control/drive` out.
+//!
+//! One drive command goes out per new distance map (the [`Estimator`]'s decision), and
+//! between maps the last decision is repeated at `rate_hz`, so the actuator's 100 ms
+//! deadman never fires while the inputs are fresh. A repeat is sent only while the inputs
+//! behind it are still fresh ([`hold`]): once the map's camera frame or the chair state is
+//! older than the staleness limit, or before the first map, the command is a stop with
+//! reason `StaleInputs`; a user-mode decision whose head stream went quiet becomes a stop
+//! with reason `HeadLost`.
+//!
+//! Every sample is validated and its age checked (a dead publisher's unread samples are
+//! still delivered); a bad one is skipped with a throttled error naming the problem, and
+//! the staleness rule stops the chair if no good one follows.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use ipc_types::{
+    ChairState, DistanceMap, DriveCommand, DriveMode, DriveReason, HeadCommand, HeadQuality,
+    Header, CHAIR_STATE, CONTROL_DRIVE, DEADMAN_NS, INPUT_HEAD, MAP_DISTANCE,
+};
+use serde::Deserialize;
+use service_runtime::config::check_range;
+use service_runtime::context::create_publisher_with_retry;
+use service_runtime::{monotonic_ns, open_topic, ConfigError, ServiceContext, Throttle, Validate};
+
+use crate::{EstimationConfig, EstimationError, Estimator, EstimatorOutput, Goal};
+
+/// The config section.
+pub const SECTION: &str = "estimation";
+/// The subscriptions are polled at least this often.
+const POLL_PERIOD: Duration = Duration::from_millis(2);
+
+/// Where the autonomous mode drives to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalSource {
+    /// the `[goal]` point of the run's scenario; straight ahead when there is no scenario
+    /// or it has no goal
+    #[default]
+    Scenario,
+    /// straight ahead of the chair, always
+    StraightAhead,
+    /// the direction of the user's last head command (semi-autonomous)
+    UserDirection,
+}
+
+/// The `[estimation]` section.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimationServiceConfig {
+    /// the estimation stage (`[estimation.estimator]`, the keys of
+    /// `estimation.sample.toml`); every field has a default. Its `staleness_limit_ms` is
+    /// the one staleness limit of the service: older maps or chair states never give a
+    /// drive command.
+    #[serde(default)]
+    pub estimator: EstimationConfig,
+    /// drive commands per second between maps (each new map gives one at once), Hz
+    #[serde(default = "default_rate_hz")]
+    pub rate_hz: f64,
+    /// where the autonomous mode drives to
+    #[serde(default)]
+    pub goal: GoalSource,
+    /// `goal = "scenario"` without the launcher's scenario (`FREESPACE_SCENARIO`): a
+    /// scenario file whose `[goal]` to use, relative to the config file
+    #[serde(default)]
+    pub scenario: Option<PathBuf>,
+}
+
+fn default_rate_hz() -> f64 {
+    20.0
+}
+
+impl Default for EstimationServiceConfig {
+    fn default() -> Self {
+        Self {
+            estimator: EstimationConfig::default(),
+            rate_hz: default_rate_hz(),
+            goal: GoalSource::default(),
+            scenario: None,
+        }
+    }
+}
+
+/// The slowest command rate: two commands per deadman period, so one late command does not
+/// stop the chair.
+const MIN_RATE_HZ: f64 = 2.0e9 / DEADMAN_NS as f64;
+
+impl Validate for EstimationServiceConfig {
+    fn problems(&self) -> Vec<String> {
+        let mut p: Vec<String> = self
+            .estimator
+            .validate()
+            .into_iter()
+            .map(|m| format!("estimator.{m}"))
+            .collect();
+        check_range(&mut p, "rate_hz", self.rate_hz, MIN_RATE_HZ, 200.0);
+        if self.scenario.is_some() && self.goal != GoalSource::Scenario {
+            p.push(format!(
+                "scenario = {:?} is read only with goal = \"scenario\" (goal is {:?})",
+                self.scenario.as_deref().unwrap_or(Path::new("")),
+                self.goal
+            ));
+        }
+        p
+    }
+}
+
+impl EstimationServiceConfig {
+    /// Period of the repeated commands, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1.0e9 / self.rate_hz) as u64
+    }
+}
+
+/// A file the config names could not be used: a config error (exit code 78), since a
+/// restart would not help.
+fn file_problem(config_path: &Path, problem: impl std::fmt::Display) -> anyhow::Error {
+    ConfigError::Invalid {
+        path: config_path.to_owned(),
+        section: SECTION.into(),
+        problems: vec![problem.to_string()],
+    }
+    .into()
+}
+
+/// The scenario whose goal to use: `launcher_scenario` (the launcher's
+/// `FREESPACE_SCENARIO`), else `scenario` relative to the config file.
+pub fn scenario_path(
+    cfg: &EstimationServiceConfig,
+    config_path: &Path,
+    launcher_scenario: Option<PathBuf>,
+) -> Option<PathBuf> {
+    if cfg.goal != GoalSource::Scenario {
+        return None;
+    }
+    launcher_scenario.or_else(|| {
+        let base = config_path.parent().unwrap_or(Path::new("."));
+        cfg.scenario.as_ref().map(|s| base.join(s))
+    })
+}
+
+/// The goal a scenario gives: its `[goal]` point in the world (odometry) frame, else
+/// straight ahead.
+pub fn goal_of_scenario(scenario: &capture::scenario::Scenario) -> Goal {
+    match scenario.goal {
+        Some(g) => Goal::PointInWorld {
+            x_m: g.x_m,
+            y_m: g.y_m,
+        },
+        None => Goal::StraightAhead,
+    }
+}
+
+/// The goal of this run (see [`GoalSource`]); a scenario that does not load is a config
+/// error.
+pub fn resolve_goal(cfg: &EstimationServiceConfig, config_path: &Path) -> anyhow::Result<Goal> {
+    let launcher_scenario = std::env::var_os(ipc_types::ENV_SCENARIO).map(PathBuf::from);
+    match cfg.goal {
+        GoalSource::StraightAhead => return Ok(Goal::StraightAhead),
+        GoalSource::UserDirection => return Ok(Goal::UserDirection),
+        GoalSource::Scenario => {}
+    }
+    let Some(path) = scenario_path(cfg, config_path, launcher_scenario) else {
+        tracing::info!("no scenario: the autonomous goal is straight ahead");
+        return Ok(Goal::StraightAhead);
+    };
+    let scenario =
+        capture::scenario::load_scenario(&path).map_err(|e| file_problem(config_path, e))?;
+    let goal = goal_of_scenario(&scenario);
+    match goal {
+        Goal::PointInWorld { x_m, y_m } => tracing::info!(
+            scenario = %path.display(),
+            x_m,
+            y_m,
+            "goal: the scenario's point"
+        ),
+        _ => tracing::info!(
+            scenario = %path.display(),
+            "the scenario has no [goal]: the autonomous goal is straight ahead"
+        ),
+    }
+    Ok(goal)
+}
+
+/// What to publish when no new map has come for a command period.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hold {
+    /// the last decision again: every input behind it is still fresh
+    Repeat,
+    /// a stop, for this reason
+    Stop(DriveReason),
+}
+
+/// Whether the last decision may be repeated at `now_ns`: not before the first map
+/// (`last` none), not once its map's camera frame or the newest chair state is older than
+/// `limit_ns` (a stop with `StaleInputs`), and not in user mode once the newest head
+/// command is missing, older than `limit_ns` or lost (a stop with `HeadLost`). A pure
+/// function: the service passes the newest valid samples it holds.
+pub fn hold(
+    last: Option<&EstimatorOutput>,
+    chair: Option<&ChairState>,
+    head: Option<&HeadCommand>,
+    now_ns: u64,
+    limit_ns: u64,
+) -> Hold {
+    let Some(last) = last else {
+        return Hold::Stop(DriveReason::StaleInputs);
+    };
+    let map_stale =
+        last.source_stamp_ns == 0 || now_ns.saturating_sub(last.source_stamp_ns) > limit_ns;
+    let chair_stale = chair.is_none_or(|c| c.header.age_ns(now_ns) > limit_ns);
+    if map_stale || chair_stale {
+        return Hold::Stop(DriveReason::StaleInputs);
+    }
+    if last.mode == DriveMode::User
+        && head.is_none_or(|h| {
+            h.header.age_ns(now_ns) > limit_ns || h.quality == HeadQuality::Lost as u32
+        })
+    {
+        return Hold::Stop(DriveReason::HeadLost);
+    }
+    Hold::Repeat
+}
+
+/// Which inputs are stale or missing, for the log: the map (by its camera frame's
+/// `source_stamp_ns`, 0 when there is none yet) and the chair state.
+pub fn stale_inputs_text(
+    map_source_ns: u64,
+    chair: Option<&ChairState>,
+    now_ns: u64,
+    limit_ns: u64,
+) -> String {
+    let ms = |ns: u64| ns / 1_000_000;
+    let mut parts = Vec::new();
+    if map_source_ns == 0 {
+        parts.push("no distance map yet".to_owned());
+    } else if now_ns.saturating_sub(map_source_ns) > limit_ns {
+        parts.push(format!(
+            "the map's camera frame is {} ms old",
+            ms(now_ns.saturating_sub(map_source_ns))
+        ));
+    }
+    match chair {
+        None => parts.push("no chair state yet".to_owned()),
+        Some(c) if c.header.age_ns(now_ns) > limit_ns => parts.push(format!(
+            "the chair state is {} ms old",
+            ms(c.header.age_ns(now_ns))
+        )),
+        Some(_) => {}
+    }
+    if parts.is_empty() {
+        parts.push("the inputs could not be used".to_owned());
+    }
+    format!("{} (limit {} ms)", parts.join(", "), ms(limit_ns))
+}
+
+/// A stop built from nothing, for when a command fails validation (valid by construction
+/// for any `stamp_ns` > 0).
+fn plain_stop(seq: u64, stamp_ns: u64) -> DriveCommand {
+    DriveCommand {
+        header: Header::new(seq, stamp_ns.max(1), 0),
+        mode: DriveMode::Stop as u32,
+        speed_mps: 0.0,
+        yaw_rate_radps: 0.0,
+        p_user: 0.0,
+        p_pass: 0.0,
+        reason: DriveReason::StaleInputs as u32,
+    }
+}
+
+/// The newest valid sample of a stream, by its stamp.
+fn keep_newest<T: Copy>(slot: &mut Option<T>, sample: T, stamp_of: impl Fn(&T) -> u64) {
+    if slot
+        .as_ref()
+        .is_none_or(|s| stamp_of(s) <= stamp_of(&sample))
+    {
+        *slot = Some(sample);
+    }
+}
+
+/// Throttled logs, one per kind of problem.
+#[derive(Debug, Default)]
+struct Logs {
+    bad_map: Throttle,
+    stale_map: Throttle,
+    out_of_order: Throttle,
+    bad_chair: Throttle,
+    bad_head: Throttle,
+    failed: Throttle,
+    not_sent: Throttle,
+}
+
+/// Runs the estimation stage until SIGTERM/SIGINT.
+pub fn run(
+    ctx: &mut ServiceContext,
+    cfg: &EstimationServiceConfig,
+    config_path: &Path,
+) -> anyhow::Result<()> {
+    let goal = resolve_goal(cfg, config_path)?;
+    let mut est =
+        Estimator::new(cfg.estimator.clone()).map_err(|e| anyhow::anyhow!("estimator: {e}"))?;
+    est.set_goal(goal);
+    let limit_ns = cfg.estimator.staleness_limit_ns();
+    let period_ns = cfg.period_ns();
+
+    let node = ctx.node();
+    let map_svc = open_topic::<DistanceMap>(node, &MAP_DISTANCE)?;
+    let maps = map_svc
+        .subscriber_builder()
+        .buffer_size(MAP_DISTANCE.subscriber_buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", MAP_DISTANCE.name))?;
+    let chair_svc = open_topic::<ChairState>(node, &CHAIR_STATE)?;
+    let chairs = chair_svc
+        .subscriber_builder()
+        .buffer_size(CHAIR_STATE.subscriber_buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", CHAIR_STATE.name))?;
+    let head_svc = open_topic::<HeadCommand>(node, &INPUT_HEAD)?;
+    let heads = head_svc
+        .subscriber_builder()
+        .buffer_size(INPUT_HEAD.subscriber_buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe {}: {e:?}", INPUT_HEAD.name))?;
+    let drive_svc = open_topic::<DriveCommand>(node, &CONTROL_DRIVE)?;
+    let publisher = create_publisher_with_retry(node, || {
+        drive_svc
+            .publisher_builder()
+            .max_loaned_samples(CONTROL_DRIVE.publisher_loaned)
+            .create()
+    })
+    .map_err(|e| anyhow::anyhow!("publish {}: {e:?}", CONTROL_DRIVE.name))?;
+    tracing::info!(
+        rate_hz = cfg.rate_hz,
+        staleness_limit_ms = cfg.estimator.staleness_limit_ms,
+        decision = ?cfg.estimator.decision_mode,
+        "estimation running"
+    );
+
+    let mut chair: Option<ChairState> = None;
+    let mut head: Option<HeadCommand> = None;
+    let mut last: Option<EstimatorOutput> = None;
+    let mut last_state: Option<(DriveMode, DriveReason)> = None;
+    let mut seq = 0u64;
+    let mut next_hold_ns = monotonic_ns();
+    let mut logs = Logs::default();
+
+    // Sends one decision; the next repeat is due a period later.
+    let mut send = |out: &EstimatorOutput,
+                    chair: Option<&ChairState>,
+                    now: u64,
+                    logs: &mut Logs,
+                    next_hold_ns: &mut u64| {
+        let mut cmd = out.to_drive_command(seq, now.max(1));
+        if let Err(e) = cmd.validate() {
+            tracing::error!(error = %e, ?cmd, "drive command invalid; sending a stop instead");
+            cmd = plain_stop(seq, now);
+        }
+        match publisher.send_copy(cmd) {
+            Ok(_) => seq += 1,
+            Err(e) => {
+                if let Some(held) = logs.not_sent.ready(now) {
+                    tracing::error!(error = ?e, held, "control/drive not sent");
+                }
+            }
+        }
+        let state = (out.mode, out.reason);
+        if last_state != Some(state) {
+            match (out.mode, out.reason) {
+                (DriveMode::Stop, DriveReason::StaleInputs) => tracing::warn!(
+                    "commanding stop: {}",
+                    stale_inputs_text(out.source_stamp_ns, chair, now, limit_ns)
+                ),
+                (mode, reason) => {
+                    if last_state == Some((DriveMode::Stop, DriveReason::StaleInputs)) {
+                        tracing::info!(mode = mode.as_str(), ?reason, "inputs fresh: deciding");
+                    }
+                    tracing::debug!(
+                        mode = mode.as_str(),
+                        ?reason,
+                        speed_mps = out.speed_mps,
+                        yaw_rate_radps = out.yaw_rate_radps,
+                        "drive decision changed"
+                    );
+                }
+            }
+            last_state = Some(state);
+        }
+        tracing::trace!(
+            seq,
+            mode = out.mode.as_str(),
+            speed_mps = out.speed_mps,
+            "control/drive"
+        );
+        *next_hold_ns = now.saturating_add(period_ns);
+    };
+
+    loop {
+        let now = monotonic_ns();
+        // the chair state and the head first: a map decides with the newest of both
+        loop {
+            match chairs.receive() {
+                Ok(Some(s)) => match s.validate() {
+                    Ok(()) => keep_newest(&mut chair, *s, |c| c.header.stamp_ns),
+                    Err(e) => {
+                        if let Some(held) = logs.bad_chair.ready(now) {
+                            tracing::error!(held, "chair state rejected: {e}");
+                        }
+                    }
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "chair/state receive failed");
+                    break;
+                }
+            }
+        }
+        loop {
+            match heads.receive() {
+                Ok(Some(s)) => match s.validate() {
+                    Ok(()) => keep_newest(&mut head, *s, |h| h.header.stamp_ns),
+                    Err(e) => {
+                        if let Some(held) = logs.bad_head.ready(now) {
+                            tracing::error!(held, "head command rejected: {e}");
+                        }
+                    }
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "input/head receive failed");
+                    break;
+                }
+            }
+        }
+
+        // every new map, in order: one decision each
+        loop {
+            let sample = match maps.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "map/distance receive failed");
+                    break;
+                }
+            };
+            let now = monotonic_ns();
+            let map: &DistanceMap = &sample;
+            if let Err(e) = map.validate() {
+                if let Some(held) = logs.bad_map.ready(now) {
+                    tracing::error!(held, seq = map.header.seq, "distance map rejected: {e}");
+                }
+                continue;
+            }
+            let src = map.header.source_stamp_ns;
+            let age_ns = map.header.source_age_ns(now);
+            if age_ns > limit_ns {
+                // (a dead publisher's unread sample, or a stage falling behind): it tells
+                // nothing new; the repeat rule stops the chair if nothing fresher comes
+                if let Some(held) = logs.stale_map.ready(now) {
+                    tracing::warn!(
+                        held,
+                        age_ms = age_ns / 1_000_000,
+                        limit_ms = cfg.estimator.staleness_limit_ms,
+                        "skipped a stale distance map"
+                    );
+                }
+                continue;
+            }
+            let out = if let Some(c) = chair.as_ref() {
+                match est.step(map, c, head.as_ref(), now) {
+                    Ok(out) => out,
+                    Err(e @ EstimationError::OutOfOrder { .. }) => {
+                        if let Some(held) = logs.out_of_order.ready(now) {
+                            tracing::warn!(held, "skipped a distance map: {e}");
+                        }
+                        continue;
+                    }
+                    Err(e) => {
+                        if let Some(held) = logs.failed.ready(now) {
+                            tracing::error!(held, "estimation failed on a map; stopping: {e}");
+                        }
+                        est.stop_output(DriveReason::StaleInputs, src)
+                    }
+                }
+            } else {
+                // no chair state yet (the stop's log says so)
+                est.stop_output(DriveReason::StaleInputs, src)
+            };
+            drop(sample);
+            send(&out, chair.as_ref(), now, &mut logs, &mut next_hold_ns);
+            last = Some(out);
+        }
+
+        // between maps: repeat the last decision while its inputs are fresh, else stop
+        let now = monotonic_ns();
+        if now >= next_hold_ns {
+            let out = match hold(last.as_ref(), chair.as_ref(), head.as_ref(), now, limit_ns) {
+                Hold::Repeat => {
+                    last.unwrap_or_else(|| est.stop_output(DriveReason::StaleInputs, 0))
+                }
+                Hold::Stop(reason) => {
+                    est.stop_output(reason, last.as_ref().map_or(0, |l| l.source_stamp_ns))
+                }
+            };
+            send(&out, chair.as_ref(), now, &mut logs, &mut next_hold_ns);
+        }
+
+        let until_hold = Duration::from_nanos(next_hold_ns.saturating_sub(monotonic_ns()));
+        if !ctx.cycle(until_hold.min(POLL_PERIOD)) {
+            return Ok(());
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use crate::eval::chair_at;
+    use ipc_types::HeadWindow;
+
+    const MS: u64 = 1_000_000;
+    const LIMIT: u64 = 250 * MS;
+
+    fn parse(text: &str) -> EstimationServiceConfig {
+        toml::from_str(text).unwrap()
+    }
+
+    fn decision(mode: DriveMode, reason: DriveReason, src: u64) -> EstimatorOutput {
+        let est = Estimator::new(EstimationConfig::default()).unwrap();
+        EstimatorOutput {
+            mode,
+            speed_mps: if mode == DriveMode::Stop { 0.0 } else { 0.4 },
+            reason,
+            ..est.stop_output(reason, src)
+        }
+    }
+
+    fn head_at(stamp_ns: u64, quality: HeadQuality) -> HeadCommand {
+        HeadCommand {
+            header: Header::new(0, stamp_ns, 0),
+            raw_voltage_v: [2.5, 2.5],
+            window: HeadWindow::Command as u32,
+            quality: quality as u32,
+            forward_cmd: 0.5,
+            ..HeadCommand::default()
+        }
+    }
+
+    #[test]
+    fn an_empty_section_takes_every_default_and_is_valid() {
+        let cfg = parse("");
+        assert_eq!(cfg, EstimationServiceConfig::default());
+        assert!(cfg.problems().is_empty());
+        assert_eq!(cfg.period_ns(), 50 * MS);
+        assert_eq!(cfg.goal, GoalSource::Scenario);
+    }
+
+    #[test]
+    fn the_shipped_config_section_is_valid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/freespace.toml");
+        let cfg: EstimationServiceConfig = service_runtime::load_section(&path, SECTION).unwrap();
+        assert!(cfg.rate_hz >= MIN_RATE_HZ);
+        assert_eq!(cfg.goal, GoalSource::Scenario);
+    }
+
+    #[test]
+    fn every_problem_is_listed_with_its_field() {
+        let cfg = parse(
+            "rate_hz = 5.0\ngoal = \"straight_ahead\"\nscenario = \"s.toml\"\n\
+             [estimator]\npass_threshold = 2.0\nstaleness_limit_ms = 0\n",
+        );
+        let p = cfg.problems();
+        assert_eq!(p.len(), 4, "{p:#?}");
+        assert!(p.iter().any(|s| s.starts_with("rate_hz = 5 must be in 20")));
+        assert!(p.iter().any(|s| s.starts_with("estimator.pass_threshold")));
+        assert!(p
+            .iter()
+            .any(|s| s.starts_with("estimator.staleness_limit_ms: 0")));
+        assert!(p
+            .iter()
+            .any(|s| s.starts_with("scenario = \"s.toml\" is read only")));
+        let nan = parse("rate_hz = nan\n");
+        assert_eq!(nan.problems().len(), 1);
+    }
+
+    #[test]
+    fn unknown_keys_are_errors_at_both_levels() {
+        let top = toml::from_str::<EstimationServiceConfig>("rate = 20.0\n").unwrap_err();
+        assert!(top.to_string().contains("rate"), "{top}");
+        let inner =
+            toml::from_str::<EstimationServiceConfig>("[estimator]\nbogus_m = 1.0\n").unwrap_err();
+        assert!(inner.to_string().contains("bogus_m"), "{inner}");
+    }
+
+    #[test]
+    fn the_goal_comes_from_the_launchers_scenario_else_the_configured_one() {
+        let cfg = parse("scenario = \"worlds/a.toml\"\n");
+        let config = Path::new("/etc/freespace/freespace.toml");
+        assert_eq!(
+            scenario_path(&cfg, config, Some(PathBuf::from("/run/b.toml"))),
+            Some(PathBuf::from("/run/b.toml"))
+        );
+        assert_eq!(
+            scenario_path(&cfg, config, None),
+            Some(PathBuf::from("/etc/freespace/worlds/a.toml"))
+        );
+        assert_eq!(scenario_path(&parse(""), config, None), None);
+        let straight = parse("goal = \"straight_ahead\"\n");
+        assert_eq!(
+            scenario_path(&straight, config, Some(PathBuf::from("/run/b.toml"))),
+            None
+        );
+    }
+
+    #[test]
+    fn a_scenario_goal_is_a_point_in_the_world_and_none_is_straight_ahead() {
+        let with = capture::scenario::parse_scenario(
+            "[scenario]\nname = \"g\"\n[goal]\nx_m = 6.0\ny_m = 0.3\n",
+            "with",
+        )
+        .unwrap();
+        assert_eq!(
+            goal_of_scenario(&with),
+            Goal::PointInWorld { x_m: 6.0, y_m: 0.3 }
+        );
+        let without = capture::scenario::parse_scenario("[scenario]\nname = \"n\"\n", "n").unwrap();
+        assert_eq!(goal_of_scenario(&without), Goal::StraightAhead);
+    }
+
+    #[test]
+    fn resolve_goal_reads_the_configured_scenario_and_a_bad_one_is_a_config_error() {
+        // (the launcher's variable is not set in unit tests)
+        if std::env::var_os(ipc_types::ENV_SCENARIO).is_some() {
+            return;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let config = dir.path().join("freespace.toml");
+        std::fs::write(
+            dir.path().join("g.toml"),
+            "[scenario]\nname = \"g\"\n[goal]\nx_m = 4.0\ny_m = -1.0\n",
+        )
+        .unwrap();
+        let cfg = parse("scenario = \"g.toml\"\n");
+        assert_eq!(
+            resolve_goal(&cfg, &config).unwrap(),
+            Goal::PointInWorld {
+                x_m: 4.0,
+                y_m: -1.0
+            }
+        );
+        assert_eq!(
+            resolve_goal(&parse("goal = \"user_direction\"\n"), &config).unwrap(),
+            Goal::UserDirection
+        );
+        let missing = parse("scenario = \"nope.toml\"\n");
+        let err = resolve_goal(&missing, &config).unwrap_err();
+        assert_eq!(
+            service_runtime::exit_code(&Err(err)),
+            service_runtime::EXIT_CONFIG
+        );
+    }
+
+    #[test]
+    fn nothing_is_repeated_before_the_first_map() {
+        let chair = chair_at(0.0, 0.0, 0.0, 1000 * MS);
+        assert_eq!(
+            hold(None, Some(&chair), None, 1001 * MS, LIMIT),
+            Hold::Stop(DriveReason::StaleInputs)
+        );
+    }
+
+    #[test]
+    fn a_drive_decision_is_repeated_only_while_its_map_and_the_chair_state_are_fresh() {
+        let src = 1000 * MS;
+        let auto = decision(DriveMode::Auto, DriveReason::Freespace, src);
+        let fresh_chair = |now: u64| chair_at(0.0, 0.0, 0.0, now - 10 * MS);
+        let now = src + LIMIT;
+        assert_eq!(
+            hold(Some(&auto), Some(&fresh_chair(now)), None, now, LIMIT),
+            Hold::Repeat
+        );
+        // the map's frame is one nanosecond past the limit
+        let now = src + LIMIT + 1;
+        assert_eq!(
+            hold(Some(&auto), Some(&fresh_chair(now)), None, now, LIMIT),
+            Hold::Stop(DriveReason::StaleInputs)
+        );
+        // the chair state is stale, or missing
+        let now = src + 100 * MS;
+        let old_chair = chair_at(0.0, 0.0, 0.0, now - LIMIT - 1);
+        assert_eq!(
+            hold(Some(&auto), Some(&old_chair), None, now, LIMIT),
+            Hold::Stop(DriveReason::StaleInputs)
+        );
+        assert_eq!(
+            hold(Some(&auto), None, None, now, LIMIT),
+            Hold::Stop(DriveReason::StaleInputs)
+        );
+        // a decision without a source frame is never repeated
+        let unsourced = decision(DriveMode::Auto, DriveReason::Freespace, 0);
+        assert_eq!(
+            hold(Some(&unsourced), Some(&fresh_chair(now)), None, now, LIMIT),
+            Hold::Stop(DriveReason::StaleInputs)
+        );
+    }
+
+    #[test]
+    fn a_user_decision_is_repeated_only_while_the_head_stream_lives() {
+        let src = 1000 * MS;
+        let user = decision(DriveMode::User, DriveReason::UserCommand, src);
+        let now = src + 60 * MS;
+        let chair = chair_at(0.0, 0.0, 0.0, now - 5 * MS);
+        let good = head_at(now - 20 * MS, HeadQuality::Good);
+        assert_eq!(
+            hold(Some(&user), Some(&chair), Some(&good), now, LIMIT),
+            Hold::Repeat
+        );
+        for head in [
+            None,
+            Some(head_at(now - 20 * MS, HeadQuality::Lost)),
+            Some(head_at(now - LIMIT - 1, HeadQuality::Good)),
+        ] {
+            assert_eq!(
+                hold(Some(&user), Some(&chair), head.as_ref(), now, LIMIT),
+                Hold::Stop(DriveReason::HeadLost),
+                "{head:?}"
+            );
+        }
+        // in auto mode the head does not matter
+        let auto = decision(DriveMode::Auto, DriveReason::Freespace, src);
+        assert_eq!(
+            hold(Some(&auto), Some(&chair), None, now, LIMIT),
+            Hold::Repeat
+        );
+    }
+
+    #[test]
+    fn the_stale_inputs_text_names_each_stale_or_missing_input() {
+        let now = 2000 * MS;
+        let fresh = chair_at(0.0, 0.0, 0.0, now - 10 * MS);
+        let old = chair_at(0.0, 0.0, 0.0, now - 300 * MS);
+        assert_eq!(
+            stale_inputs_text(0, None, now, LIMIT),
+            "no distance map yet, no chair state yet (limit 250 ms)"
+        );
+        assert_eq!(
+            stale_inputs_text(now - 281 * MS, Some(&fresh), now, LIMIT),
+            "the map's camera frame is 281 ms old (limit 250 ms)"
+        );
+        assert_eq!(
+            stale_inputs_text(now - 20 * MS, Some(&old), now, LIMIT),
+            "the chair state is 300 ms old (limit 250 ms)"
+        );
+        assert_eq!(
+            stale_inputs_text(now - 20 * MS, Some(&fresh), now, LIMIT),
+            "the inputs could not be used (limit 250 ms)"
+        );
+    }
+
+    #[test]
+    fn the_plain_stop_is_a_valid_stop() {
+        for stamp in [0, 1, u64::MAX] {
+            let c = plain_stop(7, stamp);
+            assert!(c.validate().is_ok(), "{c:?}");
+            assert_eq!(c.mode, DriveMode::Stop as u32);
+        }
+    }
+
+    #[test]
+    fn only_a_newer_sample_replaces_the_kept_one() {
+        let mut slot = None;
+        keep_newest(&mut slot, (5u64, 'a'), |s| s.0);
+        keep_newest(&mut slot, (3u64, 'b'), |s| s.0);
+        assert_eq!(slot, Some((5, 'a')));
+        keep_newest(&mut slot, (9u64, 'c'), |s| s.0);
+        assert_eq!(slot, Some((9, 'c')));
+    }
+}
