@@ -27,10 +27,15 @@ pub struct MappingConfig {
     pub safe_diameter_m: f32,
     /// safe distance k_s, metres (carried for later stages)
     pub safe_distance_m: f32,
-    /// look-ahead h_obs, metres: only obstacles this near shape freespaces
+    /// freespace detection range, metres: only obstacles this near (range from the base
+    /// origin) shape freespaces
     pub look_ahead_m: f32,
     /// half-height of the floor band, metres: |z| <= it is floor
     pub floor_band_m: f32,
+    /// the floor band widens to this many sigmas of a point's height error (its depth
+    /// sigma times the vertical share of its ray) where that is more than `floor_band_m`;
+    /// 0 keeps the fixed band
+    pub floor_band_sigmas: f32,
     /// points farther than this depth Z are dropped, metres
     pub max_range_m: f32,
     /// one-sigma disparity error sigma_d, pixels
@@ -65,12 +70,22 @@ pub struct MappingConfig {
     pub cluster_break_m: f32,
     /// points this near the gap's edges (along the mouth) are not over the gap, metres
     pub corridor_inset_m: f32,
-    /// the corridor starts this far before the mouth, metres
+    /// the corridor starts this far before the mouth, metres (covers the depth of a
+    /// passage: the mouth may be found at either end of its sides)
     pub corridor_before_m: f32,
     /// and reaches this far beyond it, metres
     pub corridor_beyond_m: f32,
     /// at most this many bins of each cluster, nearest the gap, are searched for its edge
     pub edge_search_bins: u32,
+    /// a gap's height is this quantile of its corridor cells' heights (each cell's third
+    /// lowest point above the standing height), in [0, 0.5]; 0 is the lowest cell
+    pub height_quantile: f32,
+    /// occlusion fringe: a pixel whose disparity is more than `fringe_step_px` below the
+    /// largest within this many pixels of it in its row is dropped (0: off); about half the
+    /// matcher's mask size
+    pub fringe_px: u32,
+    /// disparity step that makes a depth edge for the fringe filter, pixels
+    pub fringe_step_px: f32,
 }
 
 impl Default for MappingConfig {
@@ -84,8 +99,9 @@ impl Default for MappingConfig {
             chair_height_m: 1.35,
             safe_diameter_m: 0.80,
             safe_distance_m: 0.50,
-            look_ahead_m: 3.0,
+            look_ahead_m: 4.0,
             floor_band_m: 0.05,
+            floor_band_sigmas: 3.0,
             max_range_m: 8.0,
             sigma_disparity_px: 0.5,
             grid_cell_m: 0.05,
@@ -94,17 +110,20 @@ impl Default for MappingConfig {
             polar_bin_deg: 0.5,
             ground_plane_fit: true,
             ground_fit_seed_band_m: 0.15,
-            ground_fit_max_range_m: 4.0,
+            ground_fit_max_range_m: 2.5,
             ground_fit_min_points: 2000,
             ground_fit_max_tilt_deg: 8.0,
-            ground_fit_max_offset_m: 0.15,
+            ground_fit_max_offset_m: 0.04,
             drop_off_max_range_m: 4.0,
             standing_max_base_m: 0.30,
             cluster_break_m: 0.30,
             corridor_inset_m: 0.03,
-            corridor_before_m: 0.05,
+            corridor_before_m: 0.40,
             corridor_beyond_m: 0.50,
             edge_search_bins: 64,
+            height_quantile: 0.1,
+            fringe_px: 4,
+            fringe_step_px: 2.0,
         }
     }
 }
@@ -176,6 +195,7 @@ impl MappingConfig {
             ("standing_max_base_m", self.standing_max_base_m, 5.0),
             ("cluster_break_m", self.cluster_break_m, 10.0),
             ("corridor_beyond_m", self.corridor_beyond_m, 10.0),
+            ("fringe_step_px", self.fringe_step_px, 64.0),
         ] {
             positive(&mut p, name, f64::from(v), max);
         }
@@ -186,6 +206,24 @@ impl MappingConfig {
             if !(v.is_finite() && (0.0..=1.0).contains(&v)) {
                 p.push(format!("{name}: {v} must be a number in [0, 1]"));
             }
+        }
+        if !(self.floor_band_sigmas.is_finite() && (0.0..=10.0).contains(&self.floor_band_sigmas)) {
+            p.push(format!(
+                "floor_band_sigmas: {} must be a number in [0, 10] (0: a fixed band)",
+                self.floor_band_sigmas
+            ));
+        }
+        if !(self.height_quantile.is_finite() && (0.0..=0.5).contains(&self.height_quantile)) {
+            p.push(format!(
+                "height_quantile: {} must be a number in [0, 0.5]",
+                self.height_quantile
+            ));
+        }
+        if self.fringe_px > 32 {
+            p.push(format!(
+                "fringe_px: {} must be in 0..=32 (0: off)",
+                self.fringe_px
+            ));
         }
         if !self.grid_origin_x_m.is_finite() || self.grid_origin_x_m.abs() > 10.0 {
             p.push(format!(
@@ -302,7 +340,7 @@ mod tests {
         assert!(cfg.validate().is_empty(), "{:?}", cfg.validate());
         assert_eq!(cfg.chair_height_m, 1.35);
         assert_eq!(cfg.safe_diameter_m, 0.80);
-        assert_eq!(cfg.look_ahead_m, 3.0);
+        assert_eq!(cfg.look_ahead_m, 4.0);
         assert_eq!(cfg.min_points_per_cell, 3);
         assert!((cfg.polar_start_rad() + 64f32.to_radians()).abs() < 1e-6);
         assert_eq!(cfg.grid_origin_y_m(), 2.0);

@@ -10,7 +10,8 @@
 //! 2. optionally fits the floor plane (least squares, seeded round the nominal floor) and
 //!    measures heights from it;
 //! 3. classifies each point by its height: floor, obstacle (up to the chair height h),
-//!    overhead, drop-off (below the floor band); a ray that passes below the floor where it
+//!    overhead, drop-off (below the floor band, which widens with the point's height
+//!    error far away); a ray that passes below the floor where it
 //!    should have met it, near enough to be resolved, marks the floor cell where it should
 //!    have landed as missing floor (a step down);
 //! 4. fills the top-down grid (`ipc_types::cell` codes) and the polar range scan;
@@ -221,6 +222,8 @@ pub struct FrameStats {
     pub invalid_px: u32,
     /// pixels whose depth is beyond `max_range_m`
     pub too_far_px: u32,
+    /// pixels dropped as the background fringe of a depth edge (`fringe_px`)
+    pub fringe_px: u32,
     /// points by class
     pub floor_points: u32,
     /// points by class

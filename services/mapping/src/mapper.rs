@@ -99,10 +99,16 @@ impl Extremes {
     }
 }
 
+/// A cell's height over a gap is its `HEIGHT_RANK`-th lowest point above the standing
+/// height: one or two stray points (mismatches) do not set it.
+const HEIGHT_RANK: usize = 3;
+
 /// The lowest point of a cell above the standing height (anything that can limit a gap's
 /// height).
 #[derive(Debug, Clone, Copy)]
 struct HighPoint {
+    /// the cell's `HEIGHT_RANK` lowest heights above the standing height, ascending
+    lowest_m: [f32; HEIGHT_RANK],
     height_m: f32,
     x_m: f32,
     y_m: f32,
@@ -116,6 +122,7 @@ struct HighPoint {
 impl Default for HighPoint {
     fn default() -> Self {
         Self {
+            lowest_m: [f32::INFINITY; HEIGHT_RANK],
             height_m: f32::INFINITY,
             x_m: 0.0,
             y_m: 0.0,
@@ -166,6 +173,8 @@ struct CellCounts {
     /// drop-off points plus missing-floor rays
     drop: u32,
     obstacle_min_height_m: f32,
+    /// obstacle points up to the standing height
+    standing: u32,
     /// the cell's [`CellDetail`] was written this frame (it is on `Cells::touched`)
     touched: bool,
 }
@@ -178,6 +187,7 @@ impl Default for CellCounts {
             overhead: 0,
             drop: 0,
             obstacle_min_height_m: f32::INFINITY,
+            standing: 0,
             touched: false,
         }
     }
@@ -406,8 +416,16 @@ struct PointParams {
     /// `sigma_d / (f B)`: `sigma_Z = Z^2 sigma_k`
     sigma_k: f32,
     floor_band_m: f32,
+    /// the floor band widens to this many height sigmas
+    floor_band_sigmas: f32,
     chair_height_m: f32,
     standing_max_base_m: f32,
+    /// `f B`, pixel metres
+    fb: f32,
+    /// fringe filter reach (0: off), pixels
+    fringe_px: usize,
+    /// fringe filter disparity step, pixels
+    fringe_step_px: f32,
 }
 
 /// Pixel and point counts of the per-point pass.
@@ -419,6 +437,8 @@ struct PointCounts {
     too_far_px: u32,
     /// floor, obstacle, overhead and drop-off points
     by_class: [u32; 4],
+    /// pixels dropped as the background fringe of a depth edge
+    fringe_px: u32,
 }
 
 /// Z per Q4 disparity code for one `f B`: NaN where the code is invalid or zero. Each
@@ -501,6 +521,14 @@ fn collect_fit_points<T: Copy>(
 #[derive(Debug)]
 struct RowScratch {
     depth_m: Vec<f32>,
+    /// the row's disparities `f B / Z` (NaN invalid), for the fringe filter, pixels
+    disp_px: Vec<f32>,
+    /// the largest disparity within `fringe_px` of each pixel, pixels
+    max_disp_px: Vec<f32>,
+    /// indices of the sliding-maximum deque
+    deque: Vec<usize>,
+    /// the pixel was dropped as occlusion fringe
+    fringe: Vec<bool>,
     x_m: Vec<f32>,
     y_m: Vec<f32>,
     z_m: Vec<f32>,
@@ -512,6 +540,10 @@ impl RowScratch {
     fn new(width_px: usize) -> Self {
         Self {
             depth_m: vec![0.0; width_px],
+            disp_px: vec![f32::NAN; width_px],
+            max_disp_px: vec![f32::NAN; width_px],
+            deque: Vec::with_capacity(width_px),
+            fringe: vec![false; width_px],
             x_m: vec![0.0; width_px],
             y_m: vec![0.0; width_px],
             z_m: vec![0.0; width_px],
@@ -580,6 +612,62 @@ fn project_row(
     }
 }
 
+/// The occlusion fringe of one row: a pixel whose disparity is more than
+/// `fringe_step_px` below the largest within `fringe_px` pixels of it in the row is
+/// dropped (its depth set to NaN and its `fringe` flag set). That is the background side
+/// of a depth edge, where a block matcher's window straddles both surfaces (foreground
+/// fattening, the ramp of the half-occluded band) and puts points along the ray behind the
+/// edge. The foreground side is kept, so gap edges never move outward.
+fn drop_fringe(s: &mut RowScratch, p: &PointParams) {
+    for (d, &z) in s.disp_px.iter_mut().zip(&s.depth_m) {
+        // NaN stays NaN
+        *d = p.fb / z;
+    }
+    sliding_max(&s.disp_px, p.fringe_px, &mut s.deque, &mut s.max_disp_px);
+    for (((z, f), &d), &m) in s
+        .depth_m
+        .iter_mut()
+        .zip(s.fringe.iter_mut())
+        .zip(&s.disp_px)
+        .zip(&s.max_disp_px)
+    {
+        *f = d < m - p.fringe_step_px;
+        if *f {
+            *z = f32::NAN;
+        }
+    }
+}
+
+/// `out[u]` = the largest non-NaN value of `row[u - k ..= u + k]` (NaN where there is
+/// none), by a monotonic deque of indices: O(len), no allocation (`deque` has the row's
+/// capacity).
+fn sliding_max(row: &[f32], k: usize, deque: &mut Vec<usize>, out: &mut [f32]) {
+    deque.clear();
+    let n = row.len();
+    // the deque's front; entries before it are retired
+    let mut head = 0usize;
+    let mut next = 0usize;
+    for (u, o) in out.iter_mut().enumerate().take(n) {
+        // admit every index up to u + k
+        let last = (u + k).min(n - 1);
+        while next <= last {
+            let v = row[next];
+            if !v.is_nan() {
+                while deque.len() > head && deque.last().is_some_and(|&j| row[j] <= v) {
+                    deque.pop();
+                }
+                deque.push(next);
+            }
+            next += 1;
+        }
+        // retire indices left of u - k
+        while head < deque.len() && deque[head] + k < u {
+            head += 1;
+        }
+        *o = deque.get(head).map_or(f32::NAN, |&j| row[j]);
+    }
+}
+
 /// Pass 2: disparity to points in `base`, their heights and classes, and the per-cell
 /// statistics. `depth_of` gives Z, NaN for an invalid or non-positive disparity.
 #[allow(clippy::too_many_arguments)]
@@ -600,6 +688,9 @@ fn map_points<T: Copy>(
         for (z, &raw) in scratch.depth_m.iter_mut().zip(row_data) {
             *z = depth_of(raw);
         }
+        if p.fringe_px > 0 {
+            drop_fringe(scratch, p);
+        }
         scratch.project(row, rays, p);
         let s = &*scratch;
         let n = s.depth_m.len();
@@ -611,7 +702,11 @@ fn map_points<T: Copy>(
             let point = z <= p.max_range_m;
             if !point {
                 if z.is_nan() {
-                    counts.invalid_px += 1;
+                    if s.fringe[u] {
+                        counts.fringe_px += 1;
+                    } else {
+                        counts.invalid_px += 1;
+                    }
                 } else {
                     if let (Some(r), Some(col)) = (
                         far_rays.get_mut(counts.too_far_px as usize),
@@ -626,11 +721,15 @@ fn map_points<T: Copy>(
             let q = [xs[u], ys[u], zzs[u]];
             let height = hs[u];
             let sigma_z = z * z * p.sigma_k;
-            let class = if height.abs() <= p.floor_band_m {
+            // the floor band widens with the height error a disparity error makes here
+            let band = p
+                .floor_band_m
+                .max(p.floor_band_sigmas * sigma_z * ((q[2] - p.geo.translation_m[2]) / z).abs());
+            let class = if height.abs() <= band {
                 PointClass::Floor
             } else if height > p.chair_height_m {
                 PointClass::Overhead
-            } else if height > p.floor_band_m {
+            } else if height > band {
                 PointClass::Obstacle
             } else {
                 PointClass::DropOff
@@ -711,6 +810,9 @@ fn add_point(
                     d.obstacle_ext.add(ep(), key);
                 }
             }
+            if !high {
+                c.standing += 1;
+            }
         }
         PointClass::Overhead => c.overhead += 1,
         PointClass::DropOff => {
@@ -720,15 +822,22 @@ fn add_point(
             }
         }
     }
-    if high && height_m < d.high.height_m {
-        d.high = HighPoint {
-            height_m,
-            x_m: q[0],
-            y_m: q[1],
-            z_m: q[2],
-            depth_m,
-            sigma_z_m,
-        };
+    if high && height_m < d.high.lowest_m[HEIGHT_RANK - 1] {
+        let low = &mut d.high.lowest_m;
+        let mut k = HEIGHT_RANK - 1;
+        while k > 0 && low[k - 1] > height_m {
+            low[k] = low[k - 1];
+            k -= 1;
+        }
+        low[k] = height_m;
+        if height_m < d.high.height_m {
+            d.high.height_m = height_m;
+            d.high.x_m = q[0];
+            d.high.y_m = q[1];
+            d.high.z_m = q[2];
+            d.high.depth_m = depth_m;
+            d.high.sigma_z_m = sigma_z_m;
+        }
     }
 }
 
@@ -760,6 +869,8 @@ pub struct Mapper {
     found: Vec<Freespace>,
     /// where each found freespace lies in the scan, parallel to `found`
     found_gaps: Vec<GapInfo>,
+    /// (height, sigma) of the cells over one gap's corridor
+    gap_heights: Vec<(f32, f32)>,
 }
 
 fn geometry_ok(g: &StereoGeometry) -> Result<(), MappingError> {
@@ -826,6 +937,7 @@ impl Mapper {
             clusters: Vec::with_capacity(POLAR_BINS),
             found: Vec::with_capacity(POLAR_BINS),
             found_gaps: Vec::with_capacity(POLAR_BINS),
+            gap_heights: Vec::with_capacity(CELLS),
             cfg,
         };
         mapper.set_rays(StereoGeometry {
@@ -956,14 +1068,19 @@ impl Mapper {
             max_range_m: self.cfg.max_range_m,
             sigma_k: self.cfg.sigma_disparity_px / fb,
             floor_band_m: self.cfg.floor_band_m,
+            floor_band_sigmas: self.cfg.floor_band_sigmas,
             chair_height_m: self.cfg.chair_height_m,
             standing_max_base_m: self.cfg.standing_max_base_m,
+            fb,
+            fringe_px: self.cfg.fringe_px as usize,
+            fringe_step_px: self.cfg.fringe_step_px,
         };
         let PointCounts {
             points,
             invalid_px,
             too_far_px,
             by_class: counts,
+            fringe_px,
         } = match disparity.data {
             DisparityData::Q4(d) => map_points(
                 d,
@@ -1009,6 +1126,7 @@ impl Mapper {
             points,
             invalid_px,
             too_far_px,
+            fringe_px,
             floor_points: counts[0],
             obstacle_points: counts[1],
             overhead_points: counts[2],
@@ -1089,7 +1207,13 @@ impl Mapper {
             .zip(self.standing.iter_mut())
             .zip(&self.cells.counts)
         {
-            let (k, s) = if c.obstacle >= min {
+            // floor points a disparity error lifts out of the floor band (at depth
+            // discontinuities) are low and a minority among the cell's floor points: a
+            // cell whose obstacle points are all low must have more of them than of floor
+            // (a real low obstacle's face does); one with points higher up (a table top
+            // over visible floor) need not
+            let low_only = c.obstacle == c.standing;
+            let (k, s) = if c.obstacle >= min && (!low_only || c.obstacle >= c.floor) {
                 let hanging = c.obstacle_min_height_m > standing_max && c.floor > 0;
                 (cell::OBSTACLE, !hanging)
             } else if c.drop >= min && c.drop > c.floor {
@@ -1204,6 +1328,7 @@ impl Mapper {
             }
             prev = Some(b);
         }
+        self.drop_clusters_seen_through_gaps();
         let search = self.cfg.edge_search_bins as usize;
         for k in 1..self.clusters.len() {
             let right = self.clusters[k - 1];
@@ -1234,7 +1359,9 @@ impl Mapper {
                 }
             }
             if let Some((_, edge_right, edge_left)) = best {
-                let f = self.measure_gap(edge_left, edge_right, fx_px);
+                let mut heights = std::mem::take(&mut self.gap_heights);
+                let f = self.measure_gap(edge_left, edge_right, fx_px, &mut heights);
+                self.gap_heights = heights;
                 self.found.push(f);
                 self.found_gaps.push(GapInfo {
                     right_bin: right.last_bin,
@@ -1256,8 +1383,53 @@ impl Mapper {
         }
     }
 
+    /// Removes every run of clusters seen through a gap between the two clusters either
+    /// side of it: a run wholly farther than both neighbours' facing ends by more than
+    /// `cluster_break_m` (the walls of the room behind a doorway). Left in, it would split
+    /// the doorway into false gaps with each side and hide the real one. A cluster between
+    /// the neighbours' ranges stays: it may narrow the passage.
+    fn drop_clusters_seen_through_gaps(&mut self) {
+        let brk = self.cfg.cluster_break_m;
+        let ranges = &self.gap_range_m;
+        let nearest = |cl: &Cluster| {
+            ranges[cl.first_bin..=cl.last_bin]
+                .iter()
+                .copied()
+                .fold(f32::INFINITY, f32::min)
+        };
+        let mut k = 1;
+        while k + 1 < self.clusters.len() {
+            let right_end = ranges[self.clusters[k - 1].last_bin];
+            let mut run_nearest = f32::INFINITY;
+            let mut dropped = false;
+            // runs k..=m with a neighbour m + 1 on the left
+            for m in k..self.clusters.len() - 1 {
+                run_nearest = run_nearest.min(nearest(&self.clusters[m]));
+                let left_start = ranges[self.clusters[m + 1].first_bin];
+                if run_nearest > right_end.max(left_start) + brk {
+                    self.clusters.drain(k..=m);
+                    dropped = true;
+                    break;
+                }
+                // a run nearer than its right neighbour's end cannot become a behind-run
+                if run_nearest <= right_end + brk {
+                    break;
+                }
+            }
+            if !dropped {
+                k += 1;
+            }
+        }
+    }
+
     /// Width, height and the rest of one gap between its left and right edge points.
-    fn measure_gap(&self, left: EdgePoint, right: EdgePoint, fx_px: f32) -> Freespace {
+    fn measure_gap(
+        &self,
+        left: EdgePoint,
+        right: EdgePoint,
+        fx_px: f32,
+        heights: &mut Vec<(f32, f32)>,
+    ) -> Freespace {
         let width = left.dist_m(&right);
         let (cx, cy) = (0.5 * (left.x_m + right.x_m), 0.5 * (left.y_m + right.y_m));
         // along the mouth (left to right) and across it, away from the base
@@ -1277,8 +1449,8 @@ impl Mapper {
         let inset = self.cfg.corridor_inset_m;
         let before = self.cfg.corridor_before_m;
         let beyond = self.cfg.corridor_beyond_m;
-        let mut height = f32::INFINITY;
-        let mut height_sigma = 0.0;
+        let min_standing = self.cfg.min_points_per_cell;
+        heights.clear();
         // the corridor's bounding box on the grid
         let corners = [
             (left.x_m - before * nx, left.y_m - before * ny),
@@ -1297,20 +1469,41 @@ impl Mapper {
         let (c0, c1) = (cols.clone().min().unwrap_or(0), cols.max().unwrap_or(0));
         for r in r0..=r1 {
             for k in c0..=c1 {
+                // a standing obstacle inside the corridor narrows the gap (its width
+                // says so); its upper part is not an overhead point, nor are the stray
+                // points of its face that noise puts in the next cell
+                let near_standing = (r.saturating_sub(1)..=(r + 1).min(GRID_ROWS - 1)).any(|rr| {
+                    (k.saturating_sub(1)..=(k + 1).min(GRID_COLS - 1))
+                        .any(|kk| self.cells.counts[rr * GRID_COLS + kk].standing >= min_standing)
+                });
+                if near_standing {
+                    continue;
+                }
                 let hp = self.cells.detail[r * GRID_COLS + k].high;
-                if hp.height_m >= height {
+                let value = hp.lowest_m[HEIGHT_RANK - 1];
+                if !value.is_finite() {
                     continue;
                 }
                 let along = (hp.x_m - left.x_m) * mx + (hp.y_m - left.y_m) * my;
                 let across = (hp.x_m - cx) * nx + (hp.y_m - cy) * ny;
                 if along >= inset && along <= width - inset && across >= -before && across <= beyond
                 {
-                    height = hp.height_m;
-                    height_sigma =
-                        hp.sigma_height_m(self.translation_m[2], self.rays.geometry.fy_px);
+                    heights.push((
+                        value,
+                        hp.sigma_height_m(self.translation_m[2], self.rays.geometry.fy_px),
+                    ));
                 }
             }
         }
+        // a low quantile over the corridor's cells, not the minimum: the minimum of
+        // thousands of noisy points lies several sigmas below the surface
+        let (height, height_sigma) = if heights.is_empty() {
+            (f32::INFINITY, 0.0)
+        } else {
+            let k = ((heights.len() - 1) as f32 * self.cfg.height_quantile).floor() as usize;
+            let (_, &mut nth, _) = heights.select_nth_unstable_by(k, |a, b| a.0.total_cmp(&b.0));
+            nth
+        };
         let edge_sigma = |p: &EdgePoint| {
             let r = p.range_m().max(1.0e-6);
             let along_ray = ((p.x_m * mx + p.y_m * my) / r).abs();
@@ -1370,6 +1563,84 @@ impl Mapper {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sliding_max_matches_the_plain_window_maximum() {
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        for n in [1usize, 2, 5, 17, 64] {
+            for k in [0usize, 1, 4, 9] {
+                let row: Vec<f32> = (0..n)
+                    .map(|_| {
+                        let r = next();
+                        if r % 5 == 0 {
+                            f32::NAN
+                        } else {
+                            (r % 1000) as f32 * 0.1
+                        }
+                    })
+                    .collect();
+                let mut deque = Vec::with_capacity(n);
+                let mut out = vec![0.0; n];
+                sliding_max(&row, k, &mut deque, &mut out);
+                for (u, &got) in out.iter().enumerate() {
+                    let lo = u.saturating_sub(k);
+                    let hi = (u + k).min(n - 1);
+                    let plain = row[lo..=hi]
+                        .iter()
+                        .copied()
+                        .filter(|v| !v.is_nan())
+                        .fold(f32::NAN, f32::max);
+                    assert!(
+                        got == plain || (got.is_nan() && plain.is_nan()),
+                        "n {n} k {k} u {u}: {got} vs {plain} in {row:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_background_fringe_of_a_depth_edge_is_dropped_the_foreground_kept() {
+        // a wall 2 m ahead, with a near box (disparity +10 px) over columns 60..100, and a
+        // ramp of in-between disparities on the 6 columns left of the box
+        let cfg = MappingConfig::default();
+        let mut m = Mapper::new(cfg.clone(), W, H).unwrap();
+        let fb = 493.0 * 0.12;
+        let wall = fb / 2.0;
+        let mut d = vec![wall; (W * H) as usize];
+        for row in d.chunks_exact_mut(W as usize) {
+            for (u, v) in row.iter_mut().enumerate() {
+                if (60..100).contains(&u) {
+                    *v = wall + 10.0;
+                } else if (54..60).contains(&u) {
+                    *v = wall + (u - 53) as f32 * 1.5;
+                }
+            }
+        }
+        let mut out = DistanceMap::default();
+        let stats = m
+            .process_into(DisparityView::f32(&d, W, H, geometry()), &mut out)
+            .unwrap();
+        // per row, the pixels more than 2 px below the largest within 4 px: the wall's
+        // columns 51..=53 (the ramp's upper part within reach), the ramp's 54..=58 (its
+        // top, 59, is within 2 px of the box) and the wall's 100..=103 right of the box
+        assert_eq!(stats.fringe_px, 12 * H, "{stats:?}");
+        // the box's own columns are all kept: fringe never drops a local maximum
+        let mut off = cfg;
+        off.fringe_px = 0;
+        let mut m0 = Mapper::new(off, W, H).unwrap();
+        let s0 = m0
+            .process_into(DisparityView::f32(&d, W, H, geometry()), &mut out)
+            .unwrap();
+        assert_eq!(s0.fringe_px, 0);
+        assert_eq!(s0.points, stats.points + stats.fringe_px);
+    }
 
     const W: u32 = 160;
     const H: u32 = 120;
@@ -1462,9 +1733,10 @@ mod tests {
         let mut m = Mapper::new(cfg, W, H).unwrap();
         let mut out = DistanceMap::default();
         let mut q4 = vec![DISPARITY_INVALID; (W * H) as usize];
+        // far enough apart for the fringe filter to leave them alone
         q4[0] = 0; // d = 0
-        q4[1] = 1; // d = 1/16 px: Z = 237 m, beyond the range
-        q4[2] = 16 * 20; // d = 20 px: Z = 0.74 m
+        q4[10] = 1; // d = 1/16 px: Z = 237 m, beyond the range
+        q4[20] = 16 * 20; // d = 20 px: Z = 0.74 m
         let stats = m
             .process_into(DisparityView::q4(&q4, W, H, geometry()), &mut out)
             .unwrap();
@@ -1525,6 +1797,8 @@ mod tests {
         let mut nominal = Mapper::new(
             MappingConfig {
                 ground_plane_fit: false,
+                // a fixed band: the widening one would hide the tilt far away
+                floor_band_sigmas: 0.0,
                 ..MappingConfig::default()
             },
             W,

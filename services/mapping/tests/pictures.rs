@@ -338,8 +338,8 @@ fn a_step_down_is_drawn_as_drop_off() {
     let view = TopView::default();
     let img = pictures::distance_map_view(&f.map, &chair(&f), &view, &style).unwrap();
     let axes = pictures::distance_map_axes(&view, &style).unwrap();
-    assert_eq!(cell_at(&f.map, 4.02, 0.02), cell::DROP_OFF);
-    let (hits, all) = count_near(&img, &axes, 0.025, 4.025, 0.025, palette::DROP_OFF);
+    assert_eq!(cell_at(&f.map, 3.22, 0.02), cell::DROP_OFF);
+    let (hits, all) = count_near(&img, &axes, 0.025, 3.225, 0.025, palette::DROP_OFF);
     assert_eq!(hits, all);
     let front = pictures::front_view(
         f.mapper.points(),

@@ -321,13 +321,19 @@ fn the_points_carry_base_coordinates_and_sigma() {
         stats.floor_points + stats.obstacle_points + stats.overhead_points + stats.drop_off_points,
         stats.points
     );
-    // floor points lie on z = 0, and sigma_Z = Z^2 sigma_d / (f B)
+    // floor points lie within the floor band (which widens far away with the height
+    // error), and sigma_Z = Z^2 sigma_d / (f B)
+    let cfg = m.config().clone();
     for p in pts
         .iter()
         .filter(|p| p.class == PointClass::Floor)
         .take(1000)
     {
-        assert!(p.point_in_base.z.abs() < 0.05, "{p:?}");
+        let up = ((p.point_in_base.z - 1.0) / p.depth_m).abs();
+        let band = cfg
+            .floor_band_m
+            .max(cfg.floor_band_sigmas * p.sigma_z_m * up);
+        assert!(p.height_m.abs() <= band + 1e-4, "{p:?}");
         let expected = p.depth_m * p.depth_m * 0.5 / (493.0 * 0.12);
         assert!((p.sigma_z_m - expected).abs() < 1e-5, "{p:?}");
     }
