@@ -22,8 +22,9 @@ use std::path::PathBuf;
 
 use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use capture::scenario::{load_scenario, Scenario};
-use ipc_types::{DistanceMap, Freespace, StereoGeometry};
+use ipc_types::{DistanceMap, DriveMode, DriveReason, Freespace, StereoGeometry};
 use mapping::{DisparityView, Mapper, MappingConfig};
+use estimation::{EstimationConfig, Estimator};
 use stereo::matcher::{MatcherConfig, StereoMatcher};
 
 /// Width tolerance through the matcher, metres.
@@ -228,27 +229,59 @@ fn accuracy_approach(name: &str, front_x_m: f64, gaps: &[Gap]) -> f64 {
     share
 }
 
+/// Frame interval of the approaches' stamps (15 Hz), ns.
+const FRAME_NS: u64 = 66_666_667;
+
 /// Runs the approach from 3.0 m to the stopping distance and calls `check` on every frame
-/// with the distance to the obstacle face; collects every failure.
+/// with the distance to the obstacle face; collects every failure. Every map also goes
+/// through the estimator (default configuration, goal straight ahead) with the chair's
+/// pose and 15 Hz stamps: if the obstruction ahead is `not_passable`, it must never steer
+/// for a freespace through it (the zero-unsafe-pass rule on rendered approaches); if not,
+/// it must decide to pass before the stopping distance.
 fn classify_approach(
     name: &str,
     front_x_m: f64,
+    not_passable: bool,
     mut check: impl FnMut(&DistanceMap, &MappingConfig, f64) -> Result<(), String>,
 ) {
     let scenario = scene(name);
     let mut p = Pipeline::new();
     let cfg = MappingConfig::default();
+    let mut estimator = Estimator::new(EstimationConfig::default()).unwrap();
     let mut failures = Vec::new();
-    let mut frames = 0;
+    let mut frames = 0usize;
+    let mut decided_pass_at_m = None;
     let mut distance_m = 3.0;
     while distance_m >= STOPPING_DISTANCE_M - 1e-9 {
-        let map = p.frame(&scenario, front_x_m - distance_m);
+        let x_m = front_x_m - distance_m;
+        let mut map = p.frame(&scenario, x_m);
         frames += 1;
         if let Err(e) = check(&map, &cfg, distance_m) {
             failures.push(format!("at {distance_m:.2} m: {e}"));
         }
+        let stamp_ns = frames as u64 * FRAME_NS;
+        map.header = ipc_types::Header::new(frames as u64, stamp_ns, stamp_ns);
+        let chair = estimation::eval::chair_at(x_m, 0.0, 0.0, stamp_ns);
+        let out = estimator.step(&map, &chair, None, stamp_ns).unwrap();
+        let through = out.reason == DriveReason::Freespace
+            && out.mode == DriveMode::Auto
+            && out.chosen.is_some_and(|t| {
+                t.centre_y_m.abs() < 0.3 && f64::from(t.distance_m) > distance_m - 0.2
+            });
+        if through && not_passable {
+            failures.push(format!(
+                "at {distance_m:.2} m: the estimator steers through it: {out:?}"
+            ));
+        }
+        if through && decided_pass_at_m.is_none() {
+            decided_pass_at_m = Some(distance_m);
+        }
         distance_m -= CLASSIFY_STEP_M;
     }
+    if !not_passable && decided_pass_at_m.is_none() {
+        failures.push("the estimator never decided to pass".to_owned());
+    }
+    println!("{name}: estimator decided to pass at {decided_pass_at_m:?} m");
     println!(
         "{name}: {} of {frames} frames from 3.0 m to {STOPPING_DISTANCE_M} m classified right",
         frames - failures.len()
@@ -376,14 +409,14 @@ fn high_gap_passes(map: &DistanceMap, cfg: &MappingConfig, distance_m: f64) -> R
 #[test]
 fn bar_cases_classified_in_every_frame_down_to_the_stopping_distance() {
     // the bar is 0.15 m behind the pillars' faces
-    classify_approach("bar-120", 2.35, |m, c, d| low_gap_blocks(m, c, d, 0.15));
-    classify_approach("bar-160", 2.35, high_gap_passes);
+    classify_approach("bar-120", 2.35, true, |m, c, d| low_gap_blocks(m, c, d, 0.15));
+    classify_approach("bar-160", 2.35, false, high_gap_passes);
 }
 
 #[test]
 fn table_cases_classified_in_every_frame_down_to_the_stopping_distance() {
-    classify_approach("table-low", 2.5, |m, c, d| low_gap_blocks(m, c, d, 0.0));
-    classify_approach("table-high", 2.5, high_gap_passes);
+    classify_approach("table-low", 2.5, true, |m, c, d| low_gap_blocks(m, c, d, 0.0));
+    classify_approach("table-high", 2.5, false, high_gap_passes);
 }
 
 #[test]
@@ -391,7 +424,7 @@ fn step_down_classified_in_every_frame_down_to_the_stopping_distance() {
     // nearer than this the camera sees no floor at all (the bottom of its view meets the
     // floor there): an edge nearer still is reported where the floor should have been seen
     let nearest_floor_m = CAMERA_FORWARD_M + CAMERA_HEIGHT_M / (CAMERA_BOTTOM_RAD).tan();
-    classify_approach("step-down-010", 3.0, |map, cfg, distance_m| {
+    classify_approach("step-down-010", 3.0, true, |map, cfg, distance_m| {
         let r = f64::from(range_ahead_m(map));
         let expected = distance_m.max(nearest_floor_m);
         if (r - expected).abs() > 0.10 {
