@@ -61,17 +61,21 @@ pub enum ControlError {
     Ipc(String),
 }
 
-/// The prefix of the most recent run in `run_dir`.
-pub fn discover_prefix(run_dir: &Path) -> Result<String, ControlError> {
+/// The run file of the most recent run in `run_dir` (its prefix, pid and config).
+pub fn read_run_file(run_dir: &Path) -> Result<RunFile, ControlError> {
     let path = current_run_file(run_dir);
     let text = std::fs::read_to_string(&path).map_err(|_| ControlError::NoRun {
         path: path.display().to_string(),
     })?;
-    let run: RunFile = serde_json::from_str(&text).map_err(|e| ControlError::BadRunFile {
+    serde_json::from_str(&text).map_err(|e| ControlError::BadRunFile {
         path: path.display().to_string(),
         message: e.to_string(),
-    })?;
-    Ok(run.prefix)
+    })
+}
+
+/// The prefix of the most recent run in `run_dir`.
+pub fn discover_prefix(run_dir: &Path) -> Result<String, ControlError> {
+    read_run_file(run_dir).map(|run| run.prefix)
 }
 
 /// Builds a request.

@@ -4,11 +4,13 @@
 //! - [`run`]: the executor that spawns, signals and reaps, and publishes `system/health`;
 //! - [`control`]: the client of the launcher's request-response control service;
 //! - [`config`]: the run's config file, validated whole before anything starts;
-//! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI.
+//! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI;
+//! - [`snapshot`]: one frame through the matcher and mapper, written as pictures.
 
 pub mod config;
 pub mod control;
 pub mod disparity;
 pub mod events;
 pub mod run;
+pub mod snapshot;
 pub mod supervisor;

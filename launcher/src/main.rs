@@ -137,6 +137,59 @@ enum Cmd {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// Take one frame through the real stereo matcher and mapper and write its pictures:
+    /// left.png, disparity.png (Turbo colour map: near is red, black is no estimate),
+    /// front.png and side.png (the 3D point map), map.png (the 2D distance map with the
+    /// freespaces labelled w1/h1 ...), sheet.png (all of them), freespaces.json (each
+    /// freespace's width, height, centre and distance) and scan.csv (the polar scan in the
+    /// Hokuyo URG layout, `angle_rad,range_m`); prints a short summary.
+    ///
+    /// The frame comes from exactly one of --scenario, --left/--right or --live.
+    #[command(group(clap::ArgGroup::new("source").required(true).args(["scenario", "left", "live"])))]
+    Snapshot {
+        /// Render this scenario with the capture sim (camera from [capture.camera]): a name
+        /// from the config's scenarios folder (config/scenarios/NAME.toml) or a path.
+        #[arg(long)]
+        scenario: Option<String>,
+        /// A rectified left image (PNG) of the [capture.camera] size; needs --right.
+        #[arg(long, requires = "right")]
+        left: Option<PathBuf>,
+        /// The rectified right image of the pair; needs --left.
+        #[arg(long, requires = "left")]
+        right: Option<PathBuf>,
+        /// Snapshot of the running system: the newest stereo/disparity map of the run with
+        /// the stereo/frame it came from (read as a subscriber; the run is not disturbed).
+        #[arg(long)]
+        live: bool,
+        /// With --live: the run's iceoryx2 prefix (default: the most recent run's, from
+        /// the run file in the config's run_dir).
+        #[arg(long, requires = "live")]
+        prefix: Option<String>,
+        /// With --live: how long to wait for a disparity map and its frame, seconds.
+        #[arg(long, requires = "live", default_value_t = 10.0)]
+        timeout_s: f64,
+        /// Output folder (created if missing; files in it are overwritten).
+        #[arg(long)]
+        out: PathBuf,
+        /// With --scenario: base x in the world, metres (default: the scenario's start).
+        #[arg(long, requires = "scenario", allow_negative_numbers = true)]
+        x_m: Option<f64>,
+        /// With --scenario: base y in the world, metres (default: the scenario's start).
+        #[arg(long, requires = "scenario", allow_negative_numbers = true)]
+        y_m: Option<f64>,
+        /// With --scenario: heading in the world, radians (default: the scenario's start).
+        #[arg(long, requires = "scenario", allow_negative_numbers = true)]
+        yaw_rad: Option<f64>,
+        /// With --scenario: scenario time, seconds (where moving obstacles are).
+        #[arg(long, requires = "scenario", default_value_t = 0.0)]
+        t_s: f64,
+        /// The run config: [capture.camera], [capture.sim] scenarios_dir,
+        /// [stereo.matcher], [mapping.map] and [launcher] run_dir are read (missing
+        /// sections take their defaults). Default: config/freespace.toml; with --live, the
+        /// config the run was started with.
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
     /// List the scenarios in a folder.
     Scenarios {
         /// The folder.
@@ -297,6 +350,46 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
             println!("{summary}");
             Ok(EXIT_OK)
         }
+        Cmd::Snapshot {
+            scenario,
+            left,
+            right,
+            live,
+            prefix,
+            timeout_s,
+            out,
+            x_m,
+            y_m,
+            yaw_rad,
+            t_s,
+            config,
+        } => {
+            use launcher::snapshot::{run_snapshot, SnapshotArgs, SnapshotSource};
+            let source = match (scenario, left, right) {
+                (Some(name), _, _) => SnapshotSource::Scenario {
+                    name,
+                    x_m,
+                    y_m,
+                    yaw_rad,
+                    t_s,
+                },
+                (None, Some(left), Some(right)) => SnapshotSource::Files { left, right },
+                _ if live => SnapshotSource::Live {
+                    prefix,
+                    timeout: Duration::try_from_secs_f64(timeout_s).map_err(|_| {
+                        anyhow::anyhow!("--timeout-s {timeout_s}: must be a number of seconds >= 0")
+                    })?,
+                },
+                _ => anyhow::bail!("give one of --scenario, --left/--right or --live"),
+            };
+            let summary = run_snapshot(&SnapshotArgs {
+                source,
+                out,
+                config,
+            })?;
+            println!("{summary}");
+            Ok(EXIT_OK)
+        }
         Cmd::Scenarios { dir } => {
             let list = capture::scenario::list_scenarios(&dir)?;
             for (name, description, _) in list {
@@ -318,6 +411,8 @@ fn main() {
                 c.downcast_ref::<ConfigError>().is_some()
                     || c.downcast_ref::<capture::scenario::ScenarioError>()
                         .is_some()
+                    || c.downcast_ref::<launcher::snapshot::SnapshotError>()
+                        .is_some_and(launcher::snapshot::SnapshotError::is_config)
             };
             if e.chain().any(is_config) {
                 EXIT_CONFIG

@@ -1,0 +1,236 @@
+//! `freespace snapshot --live` against a real run of the default config: it finds the run
+//! through the run file, takes the newest disparity map with its frame as a plain
+//! subscriber, writes the pictures (the same as the offline snapshot of the same scene),
+//! and leaves the run undisturbed and, once the run stops, no shared memory behind.
+
+#![allow(clippy::expect_used)] // a panic is how a test fails
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Duration;
+
+use freespace_tests::{bin, kind, leftover_files, serial, workspace_root, TestRun};
+
+const WAIT: Duration = Duration::from_secs(60);
+
+/// `config/freespace.toml` as it ships, with only what a test must change: a run dir of
+/// its own (the run file must not meet another run's) and the scenarios folder by its
+/// absolute path (the copy lives elsewhere).
+fn default_config(run_dir: &Path) -> String {
+    let root = workspace_root();
+    let text = std::fs::read_to_string(root.join("config/freespace.toml")).expect("read");
+    let scenarios = "scenarios_dir = \"scenarios\"";
+    assert!(text.contains(scenarios), "the default config changed");
+    assert!(
+        text.contains("\n[launcher]\n"),
+        "the default config changed"
+    );
+    text.replace(
+        scenarios,
+        &format!(
+            "scenarios_dir = \"{}\"",
+            root.join("config/scenarios").display()
+        ),
+    )
+    .replace(
+        "\n[launcher]\n",
+        &format!("\n[launcher]\nrun_dir = \"{}\"\n", run_dir.display()),
+    )
+}
+
+#[test]
+fn live_snapshot_of_a_running_default_run() {
+    let _g = serial();
+    let run_dir = tempfile::tempdir().expect("tempdir");
+    // one-gap has nothing moving and the chair stays stopped (no drive commands in the
+    // default run): every frame of the run is the scene from its start pose
+    let mut run = TestRun::start(
+        "snap",
+        &default_config(run_dir.path()),
+        &["--scenario", "one-gap"],
+    );
+    for service in ["capture", "stereo", "mapping"] {
+        run.wait_event(0, WAIT, |e| {
+            kind(e) == "service_started" && e["service"] == service
+        });
+    }
+    let out_dir = tempfile::tempdir().expect("tempdir");
+    // no time to wait: a clear timeout, and the run goes on
+    let out = Command::new(bin("freespace"))
+        .args([
+            "snapshot",
+            "--live",
+            "--timeout-s",
+            "0",
+            "--prefix",
+            &run.prefix,
+        ])
+        .arg("--config")
+        .arg(&run.config_path)
+        .arg("--out")
+        .arg(out_dir.path())
+        .output()
+        .expect("run freespace snapshot");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("no disparity map with its stereo frame") && err.contains(&run.prefix),
+        "{err}"
+    );
+    // no --prefix: the run file in the config's run dir names the run
+    let out = Command::new(bin("freespace"))
+        .args(["snapshot", "--live", "--timeout-s", "45", "--config"])
+        .arg(&run.config_path)
+        .arg("--out")
+        .arg(out_dir.path())
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("run freespace snapshot");
+    let said =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(0), "{said}");
+    assert!(
+        said.contains(&run.prefix),
+        "the summary names the run: {said}"
+    );
+    for file in [
+        "left.png",
+        "disparity.png",
+        "front.png",
+        "side.png",
+        "map.png",
+        "sheet.png",
+        "freespaces.json",
+        "scan.csv",
+    ] {
+        let p = out_dir.path().join(file);
+        assert!(
+            std::fs::metadata(&p)
+                .map(|m| m.len() > 100)
+                .unwrap_or(false),
+            "{} missing or empty",
+            p.display()
+        );
+    }
+    let left = image::open(out_dir.path().join("left.png")).expect("left.png decodes");
+    assert_eq!((left.width(), left.height()), (640, 480));
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out_dir.path().join("freespaces.json")).expect("read"),
+    )
+    .expect("valid JSON");
+    assert!(json["points"].as_u64().unwrap_or(0) > 1000, "{json:#}");
+    assert_eq!(
+        json["pose"]["x_m"], 0.0,
+        "the sim's frame has its pose: {json:#}"
+    );
+
+    // the run went on undisturbed: no service ended except where the watchdog found it
+    // hung (on a loaded 2-core machine a stage can miss its 150 ms heartbeat deadline;
+    // that is the machine, not a subscriber more)
+    run.poll_events();
+    let hung: Vec<u64> = run
+        .events
+        .iter()
+        .filter(|e| kind(e) == "service_hung")
+        .filter_map(|e| e["pid"].as_u64())
+        .collect();
+    let ended: Vec<&serde_json::Value> = run
+        .events
+        .iter()
+        .filter(|e| kind(e) == "service_exited")
+        .filter(|e| !e["pid"].as_u64().is_some_and(|p| hung.contains(&p)))
+        .collect();
+    assert!(ended.is_empty(), "services ended: {ended:?}");
+    let code = run.stop(Duration::from_secs(20));
+    assert!(code.is_some(), "the run did not stop: {:#?}", run.events);
+    let left = leftover_files(&run.prefix);
+    assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
+
+    // the offline snapshot of the same scene with the same config sees the same
+    let offline_dir = tempfile::tempdir().expect("tempdir");
+    let out = Command::new(bin("freespace"))
+        .args(["snapshot", "--scenario", "one-gap", "--config"])
+        .arg(&run.config_path)
+        .arg("--out")
+        .arg(offline_dir.path())
+        .output()
+        .expect("run freespace snapshot");
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let offline: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(offline_dir.path().join("freespaces.json")).expect("read"),
+    )
+    .expect("valid JSON");
+    let widths = |v: &serde_json::Value| -> Vec<f64> {
+        v["freespaces"]
+            .as_array()
+            .map(|a| a.iter().filter_map(|f| f["width_m"].as_f64()).collect())
+            .unwrap_or_default()
+    };
+    let (live_w, offline_w) = (widths(&json), widths(&offline));
+    assert!(
+        !live_w.is_empty()
+            && live_w.len() == offline_w.len()
+            && live_w
+                .iter()
+                .zip(&offline_w)
+                .all(|(a, b)| (a - b).abs() < 0.01),
+        "live {live_w:?} vs offline {offline_w:?}"
+    );
+    assert!(
+        live_w.iter().any(|w| (w - 0.90).abs() <= 0.05),
+        "the 0.90 m gap of one-gap: {live_w:?}"
+    );
+}
+
+#[test]
+fn live_snapshot_without_a_run_says_so() {
+    let _g = serial();
+    let run_dir = tempfile::tempdir().expect("tempdir");
+    let cfg_dir = tempfile::tempdir().expect("tempdir");
+    let cfg = cfg_dir.path().join("freespace.toml");
+    std::fs::write(&cfg, default_config(run_dir.path())).expect("write");
+    let out = Command::new(bin("freespace"))
+        .args(["snapshot", "--live", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(cfg_dir.path().join("out"))
+        .output()
+        .expect("run freespace snapshot");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("no running launcher") && err.contains("current.json"),
+        "{err}"
+    );
+
+    // a prefix with no run behind it: said at once, and nothing created in shared memory
+    let prefix = freespace_tests::unique_prefix("snapnone");
+    let out = Command::new(bin("freespace"))
+        .args([
+            "snapshot",
+            "--live",
+            "--timeout-s",
+            "0.5",
+            "--prefix",
+            &prefix,
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(cfg_dir.path().join("out"))
+        .output()
+        .expect("run freespace snapshot");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&prefix) && err.contains("no run on prefix"),
+        "{err}"
+    );
+    let left = leftover_files(&prefix);
+    assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
+}
