@@ -751,23 +751,40 @@ pub enum SectionError {
     },
 }
 
+/// Opening marker of the section `stereo-sweep --write-benchmarks` owns.
+pub const SWEEP_SECTION_BEGIN: &str = "<!-- stereo-sweep:begin -->";
+/// Closing marker of that section.
+pub const SWEEP_SECTION_END: &str = "<!-- stereo-sweep:end -->";
+
 /// Replaces what lies between [`SECTION_BEGIN`] and [`SECTION_END`] in `doc` by `body`; appends
 /// the markers with `body` at the end when neither is present.
 pub fn replace_marked_section(doc: &str, body: &str) -> Result<String, SectionError> {
-    let begin = doc.matches(SECTION_BEGIN).count();
-    let end = doc.matches(SECTION_END).count();
+    replace_section_between(doc, SECTION_BEGIN, SECTION_END, body)
+}
+
+/// Replaces what lies between the markers `begin_marker` and `end_marker` in `doc` by `body`;
+/// appends the markers with `body` at the end when neither is present. Each marker must
+/// occur at most once, the begin marker first.
+pub fn replace_section_between(
+    doc: &str,
+    begin_marker: &str,
+    end_marker: &str,
+    body: &str,
+) -> Result<String, SectionError> {
+    let begin = doc.matches(begin_marker).count();
+    let end = doc.matches(end_marker).count();
     let body = body.trim_matches('\n');
-    match (begin, end, doc.find(SECTION_BEGIN), doc.find(SECTION_END)) {
+    match (begin, end, doc.find(begin_marker), doc.find(end_marker)) {
         (0, 0, _, _) => {
             let mut out = doc.trim_end_matches('\n').to_string();
             if !out.is_empty() {
                 out.push_str("\n\n");
             }
-            out.push_str(&format!("{SECTION_BEGIN}\n{body}\n{SECTION_END}\n"));
+            out.push_str(&format!("{begin_marker}\n{body}\n{end_marker}\n"));
             Ok(out)
         }
         (1, 1, Some(b), Some(e)) if b < e => {
-            let head = &doc[..b + SECTION_BEGIN.len()];
+            let head = &doc[..b + begin_marker.len()];
             let tail = &doc[e..];
             Ok(format!("{head}\n{body}\n{tail}"))
         }
@@ -1046,6 +1063,27 @@ mod tests {
         assert_eq!(
             replace_marked_section("", "x").unwrap(),
             format!("{SECTION_BEGIN}\nx\n{SECTION_END}\n")
+        );
+    }
+
+    #[test]
+    fn two_marked_sections_are_replaced_independently() {
+        let doc = replace_marked_section("# B\n", "eval 1").unwrap();
+        let doc = replace_section_between(&doc, SWEEP_SECTION_BEGIN, SWEEP_SECTION_END, "sweep 1")
+            .unwrap();
+        let doc = replace_marked_section(&doc, "eval 2").unwrap();
+        let doc = replace_section_between(&doc, SWEEP_SECTION_BEGIN, SWEEP_SECTION_END, "sweep 2")
+            .unwrap();
+        assert_eq!(
+            doc,
+            format!(
+                "# B\n\n{SECTION_BEGIN}\neval 2\n{SECTION_END}\n\n{SWEEP_SECTION_BEGIN}\nsweep 2\n{SWEEP_SECTION_END}\n"
+            )
+        );
+        let twice = format!("{doc}{SWEEP_SECTION_BEGIN}");
+        assert_eq!(
+            replace_section_between(&twice, SWEEP_SECTION_BEGIN, SWEEP_SECTION_END, "x"),
+            Err(SectionError::Markers { begin: 2, end: 1 })
         );
     }
 

@@ -189,12 +189,16 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
             }
             drop(sample);
             if !ctx.cycle(Duration::ZERO) {
-                return Ok(());
+                break;
             }
             continue;
         }
         if !ctx.cycle(Duration::from_millis(2)) {
-            return Ok(());
+            break;
         }
     }
+    // frames taken in, frames passed over for a newer one, maps published: what a rate
+    // benchmark needs to tell a skipped frame from a lost one
+    tracing::debug!(frames_in, skipped_newer, published = seq, "stereo stopping");
+    Ok(())
 }
