@@ -22,9 +22,9 @@ use std::path::PathBuf;
 
 use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use capture::scenario::{load_scenario, Scenario};
+use estimation::{EstimationConfig, Estimator};
 use ipc_types::{DistanceMap, DriveMode, DriveReason, Freespace, StereoGeometry};
 use mapping::{DisparityView, Mapper, MappingConfig};
-use estimation::{EstimationConfig, Estimator};
 use stereo::matcher::{MatcherConfig, StereoMatcher};
 
 /// Width tolerance through the matcher, metres.
@@ -409,13 +409,17 @@ fn high_gap_passes(map: &DistanceMap, cfg: &MappingConfig, distance_m: f64) -> R
 #[test]
 fn bar_cases_classified_in_every_frame_down_to_the_stopping_distance() {
     // the bar is 0.15 m behind the pillars' faces
-    classify_approach("bar-120", 2.35, true, |m, c, d| low_gap_blocks(m, c, d, 0.15));
+    classify_approach("bar-120", 2.35, true, |m, c, d| {
+        low_gap_blocks(m, c, d, 0.15)
+    });
     classify_approach("bar-160", 2.35, false, high_gap_passes);
 }
 
 #[test]
 fn table_cases_classified_in_every_frame_down_to_the_stopping_distance() {
-    classify_approach("table-low", 2.5, true, |m, c, d| low_gap_blocks(m, c, d, 0.0));
+    classify_approach("table-low", 2.5, true, |m, c, d| {
+        low_gap_blocks(m, c, d, 0.0)
+    });
     classify_approach("table-high", 2.5, false, high_gap_passes);
 }
 
