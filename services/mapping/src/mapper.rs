@@ -525,8 +525,9 @@ struct RowScratch {
     disp_px: Vec<f32>,
     /// the largest disparity within `fringe_px` of each pixel, pixels
     max_disp_px: Vec<f32>,
-    /// indices of the sliding-maximum deque
-    deque: Vec<usize>,
+    /// block-wise running maxima of the sliding maximum, from the left and the right
+    run_pre: Vec<f32>,
+    run_suf: Vec<f32>,
     /// the pixel was dropped as occlusion fringe
     fringe: Vec<bool>,
     x_m: Vec<f32>,
@@ -542,7 +543,8 @@ impl RowScratch {
             depth_m: vec![0.0; width_px],
             disp_px: vec![f32::NAN; width_px],
             max_disp_px: vec![f32::NAN; width_px],
-            deque: Vec::with_capacity(width_px),
+            run_pre: vec![f32::NAN; width_px],
+            run_suf: vec![f32::NAN; width_px],
             fringe: vec![false; width_px],
             x_m: vec![0.0; width_px],
             y_m: vec![0.0; width_px],
@@ -620,10 +622,16 @@ fn project_row(
 /// edge. The foreground side is kept, so gap edges never move outward.
 fn drop_fringe(s: &mut RowScratch, p: &PointParams) {
     for (d, &z) in s.disp_px.iter_mut().zip(&s.depth_m) {
-        // NaN stays NaN
-        *d = p.fb / z;
+        // invalid (NaN) depth: disparity 0, below every valid one
+        *d = if z > 0.0 { p.fb / z } else { 0.0 };
     }
-    sliding_max(&s.disp_px, p.fringe_px, &mut s.deque, &mut s.max_disp_px);
+    sliding_max(
+        &s.disp_px,
+        p.fringe_px,
+        &mut s.run_pre,
+        &mut s.run_suf,
+        &mut s.max_disp_px,
+    );
     for (((z, f), &d), &m) in s
         .depth_m
         .iter_mut()
@@ -631,40 +639,65 @@ fn drop_fringe(s: &mut RowScratch, p: &PointParams) {
         .zip(&s.disp_px)
         .zip(&s.max_disp_px)
     {
-        *f = d < m - p.fringe_step_px;
+        *f = d > 0.0 && d < m - p.fringe_step_px;
         if *f {
             *z = f32::NAN;
         }
     }
 }
 
-/// `out[u]` = the largest non-NaN value of `row[u - k ..= u + k]` (NaN where there is
-/// none), by a monotonic deque of indices: O(len), no allocation (`deque` has the row's
-/// capacity).
-fn sliding_max(row: &[f32], k: usize, deque: &mut Vec<usize>, out: &mut [f32]) {
-    deque.clear();
-    let n = row.len();
-    // the deque's front; entries before it are retired
-    let mut head = 0usize;
-    let mut next = 0usize;
-    for (u, o) in out.iter_mut().enumerate().take(n) {
-        // admit every index up to u + k
-        let last = (u + k).min(n - 1);
-        while next <= last {
-            let v = row[next];
-            if !v.is_nan() {
-                while deque.len() > head && deque.last().is_some_and(|&j| row[j] <= v) {
-                    deque.pop();
-                }
-                deque.push(next);
-            }
-            next += 1;
+/// The larger of two non-NaN values, as one `maxps` (`f32::max` must handle NaN and does
+/// not vectorise as well).
+#[inline(always)]
+fn max_plain(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
+/// `out[u]` = the largest value of `row[u - k ..= u + k]` for rows of non-negative,
+/// non-NaN values (invalid pixels carry 0). Van Herk / Gil-Werman: block-wise running
+/// maxima from the left (`pre`) and from the right (`suf`) over blocks of `2k + 1`, then
+/// one `max` per pixel; the first and last `k` pixels, whose windows are cut by the row's
+/// ends, are done directly. No allocation (`pre` and `suf` have the row's length).
+fn sliding_max(row: &[f32], k: usize, pre: &mut [f32], suf: &mut [f32], out: &mut [f32]) {
+    let n = row.len().min(out.len()).min(pre.len()).min(suf.len());
+    let w = 2 * k + 1;
+    let direct = |u: usize| {
+        let lo = u.saturating_sub(k);
+        let hi = (u + k).min(n - 1);
+        row[lo..=hi].iter().copied().fold(0.0, max_plain)
+    };
+    if n <= 2 * k + 1 {
+        for (u, o) in out.iter_mut().enumerate().take(n) {
+            *o = direct(u);
         }
-        // retire indices left of u - k
-        while head < deque.len() && deque[head] + k < u {
-            head += 1;
+        return;
+    }
+    for (start, chunk) in (0..n).step_by(w).zip(row[..n].chunks(w)) {
+        let mut m = 0.0f32;
+        for (i, &v) in chunk.iter().enumerate() {
+            m = max_plain(m, v);
+            pre[start + i] = m;
         }
-        *o = deque.get(head).map_or(f32::NAN, |&j| row[j]);
+        let mut m = 0.0f32;
+        for (i, &v) in chunk.iter().enumerate().rev() {
+            m = max_plain(m, v);
+            suf[start + i] = m;
+        }
+    }
+    for u in 0..k {
+        out[u] = direct(u);
+        out[n - 1 - u] = direct(n - 1 - u);
+    }
+    for ((o, &s), &p) in out[k..n - k]
+        .iter_mut()
+        .zip(&suf[..n - 2 * k])
+        .zip(&pre[2 * k..n])
+    {
+        *o = max_plain(s, p);
     }
 }
 
@@ -1573,31 +1606,27 @@ mod tests {
             seed ^= seed << 17;
             seed
         };
-        for n in [1usize, 2, 5, 17, 64] {
+        for n in [1usize, 2, 5, 9, 10, 17, 19, 64, 640] {
             for k in [0usize, 1, 4, 9] {
                 let row: Vec<f32> = (0..n)
                     .map(|_| {
                         let r = next();
                         if r % 5 == 0 {
-                            f32::NAN
+                            0.0
                         } else {
                             (r % 1000) as f32 * 0.1
                         }
                     })
                     .collect();
-                let mut deque = Vec::with_capacity(n);
+                let (mut pre, mut suf) = (vec![0.0; n], vec![0.0; n]);
                 let mut out = vec![0.0; n];
-                sliding_max(&row, k, &mut deque, &mut out);
+                sliding_max(&row, k, &mut pre, &mut suf, &mut out);
                 for (u, &got) in out.iter().enumerate() {
                     let lo = u.saturating_sub(k);
                     let hi = (u + k).min(n - 1);
-                    let plain = row[lo..=hi]
-                        .iter()
-                        .copied()
-                        .filter(|v| !v.is_nan())
-                        .fold(f32::NAN, f32::max);
+                    let plain = row[lo..=hi].iter().copied().fold(0.0, f32::max);
                     assert!(
-                        got == plain || (got.is_nan() && plain.is_nan()),
+                        got == plain,
                         "n {n} k {k} u {u}: {got} vs {plain} in {row:?}"
                     );
                 }
