@@ -4,8 +4,10 @@
 //! - [`run`]: the executor that spawns, signals and reaps, and publishes `system/health`;
 //! - [`control`]: the client of the launcher's request-response control service;
 //! - [`config`]: the run's config file, validated whole before anything starts;
-//! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI.
+//! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI;
+//! - [`calibrate`]: the guided head-sensor calibration (`freespace calibrate`).
 
+pub mod calibrate;
 pub mod config;
 pub mod control;
 pub mod disparity;

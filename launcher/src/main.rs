@@ -137,12 +137,41 @@ enum Cmd {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// Measure the user's head-sensor calibration with the running system's live sensor:
+    /// a guided procedure (rest, left, right, forward, backward) that writes the TOML file.
+    Calibrate(CalibrateCmd),
     /// List the scenarios in a folder.
     Scenarios {
         /// The folder.
         #[arg(long, default_value = "config/scenarios")]
         dir: PathBuf,
     },
+}
+
+/// `freespace calibrate`.
+#[derive(Debug, Clone, clap::Args)]
+struct CalibrateCmd {
+    /// The calibration file to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Replace the file if it exists.
+    #[arg(long)]
+    force: bool,
+    /// The tilt asked for in each tilt phase, degrees (20..=90).
+    #[arg(long, default_value_t = 90.0)]
+    tilt_deg: f64,
+    /// Seconds at the start of each phase to read the instruction and move (not measured).
+    #[arg(long, default_value_t = 3.0)]
+    settle_s: f64,
+    /// No head-sensor message, or a lost sensor stream, for this long ends the calibration, s.
+    #[arg(long, default_value_t = 60.0)]
+    timeout_s: f64,
+    /// The user's name, written into the file.
+    #[arg(long, default_value = "")]
+    user: String,
+    /// iceoryx2 prefix of the run (default: the most recent run on this machine).
+    #[arg(long)]
+    prefix: Option<String>,
 }
 
 /// Which running launcher to talk to.
@@ -294,6 +323,20 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
                     repeat,
                     config,
                 })?;
+            println!("{summary}");
+            Ok(EXIT_OK)
+        }
+        Cmd::Calibrate(c) => {
+            let summary = launcher::calibrate::calibrate(&launcher::calibrate::CalibrateArgs {
+                out: c.out,
+                force: c.force,
+                tilt_deg: c.tilt_deg,
+                settle_s: c.settle_s,
+                timeout_s: c.timeout_s,
+                user: c.user,
+                prefix: c.prefix,
+                run_dir: LauncherSection::default().run_dir,
+            })?;
             println!("{summary}");
             Ok(EXIT_OK)
         }
