@@ -136,6 +136,20 @@ pub enum CalibrateError {
     /// Ctrl-C or SIGTERM.
     #[error("calibration interrupted; nothing was written")]
     Interrupted,
+    /// The timeout is not a positive number of seconds.
+    #[error("--timeout-s = {timeout_s} must be a positive number of seconds (at most 3600)")]
+    BadTimeout {
+        /// the value given
+        timeout_s: f64,
+    },
+}
+
+/// The timeout of `--timeout-s`, checked.
+pub fn timeout_from_secs(timeout_s: f64) -> Result<Duration, CalibrateError> {
+    if !(timeout_s > 0.0 && timeout_s <= 3600.0) {
+        return Err(CalibrateError::BadTimeout { timeout_s });
+    }
+    Duration::try_from_secs_f64(timeout_s).map_err(|_| CalibrateError::BadTimeout { timeout_s })
 }
 
 /// One reading of the head sensor as the calibration sees it.
@@ -782,6 +796,7 @@ pub struct CalibrateArgs {
 /// `freespace calibrate`: finds the running system, walks the person through the phases on
 /// the terminal, writes the calibration and returns the summary.
 pub fn calibrate(args: &CalibrateArgs) -> Result<String, CalibrateError> {
+    let timeout = timeout_from_secs(args.timeout_s)?;
     check_output(&args.out, args.force)?;
     let opts = CalibrationOptions {
         calibrator: CalibratorConfig {
@@ -809,7 +824,6 @@ pub fn calibrate(args: &CalibrateArgs) -> Result<String, CalibrateError> {
             }
         })?;
     }
-    let timeout = Duration::try_from_secs_f64(args.timeout_s).unwrap_or(Duration::from_secs(60));
     let source = HeadSubscription::open(&prefix, timeout, stop)?;
     let mut ui = TerminalUi::stdout();
     ui.line(&format!(
@@ -1287,6 +1301,16 @@ mod tests {
         assert!(line.contains("pitch 4.123 V"), "{line}");
         assert!(line.contains("angle pitch +45 deg"), "{line}");
         assert!(line.contains("holding, 12 samples"), "{line}");
+    }
+
+    #[test]
+    fn the_timeout_must_be_positive() {
+        assert_eq!(timeout_from_secs(1.5).unwrap(), Duration::from_millis(1500));
+        for bad in [0.0, -1.0, f64::NAN, 1e9] {
+            let err = timeout_from_secs(bad).unwrap_err();
+            assert!(matches!(err, CalibrateError::BadTimeout { .. }), "{err:?}");
+            assert!(err.to_string().contains(&format!("{bad}")), "{err}");
+        }
     }
 
     #[test]
