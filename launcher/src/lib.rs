@@ -6,7 +6,9 @@
 //! - [`config`]: the run's config file, validated whole before anything starts;
 //! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI;
 //! - [`snapshot`]: one frame through the matcher and mapper, written as pictures.
+//! - [`calibrate`]: the guided head-sensor calibration (`freespace calibrate`).
 
+pub mod calibrate;
 pub mod config;
 pub mod control;
 pub mod disparity;
