@@ -51,7 +51,6 @@ struct Pipeline {
     left: Vec<u8>,
     right: Vec<u8>,
     q4: Vec<u16>,
-    last_stats: Option<mapping::FrameStats>,
 }
 
 impl Pipeline {
@@ -66,20 +65,12 @@ impl Pipeline {
             left: vec![0; n * 3],
             right: vec![0; n * 3],
             q4: vec![0; n],
-            last_stats: None,
         }
     }
 
     fn geometry(&self) -> StereoGeometry {
         let c = self.renderer.camera();
-        StereoGeometry {
-            fx_px: c.fx_px as f32,
-            fy_px: c.fy_px as f32,
-            cx_px: c.cx_px as f32,
-            cy_px: c.cy_px as f32,
-            baseline_m: c.baseline_m as f32,
-            reserved: 0,
-        }
+        c.stereo_geometry()
     }
 
     /// Renders, matches and maps one frame with the chair at `x_m` on the corridor's axis.
@@ -97,14 +88,12 @@ impl Pipeline {
             .unwrap();
         let c = *self.renderer.camera();
         let mut map = DistanceMap::default();
-        let stats = self
-            .mapper
+        self.mapper
             .process_into(
                 DisparityView::q4(&self.q4, c.width_px, c.height_px, self.geometry()),
                 &mut map,
             )
             .unwrap();
-        self.last_stats = Some(stats);
         map
     }
 }

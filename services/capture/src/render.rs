@@ -89,6 +89,18 @@ impl Default for CameraModel {
 }
 
 impl CameraModel {
+    /// The geometry a disparity frame carries (`ipc_types::StereoGeometry`, f32).
+    pub fn stereo_geometry(&self) -> ipc_types::StereoGeometry {
+        ipc_types::StereoGeometry {
+            fx_px: self.fx_px as f32,
+            fy_px: self.fy_px as f32,
+            cx_px: self.cx_px as f32,
+            cy_px: self.cy_px as f32,
+            baseline_m: self.baseline_m as f32,
+            reserved: 0,
+        }
+    }
+
     /// Pixels per image.
     pub fn pixel_count(&self) -> usize {
         self.width_px as usize * self.height_px as usize

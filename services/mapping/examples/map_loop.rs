@@ -15,7 +15,7 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use capture::scenario::load_scenario;
-use ipc_types::{DistanceMap, StereoGeometry};
+use ipc_types::DistanceMap;
 use mapping::{DisparityView, Mapper, MappingConfig};
 
 fn main() -> anyhow::Result<()> {
@@ -49,14 +49,7 @@ fn main() -> anyhow::Result<()> {
             }
         })
         .collect();
-    let geometry = StereoGeometry {
-        fx_px: camera.fx_px as f32,
-        fy_px: camera.fy_px as f32,
-        cx_px: camera.cx_px as f32,
-        cy_px: camera.cy_px as f32,
-        baseline_m: camera.baseline_m as f32,
-        reserved: 0,
-    };
+    let geometry = camera.stereo_geometry();
     let cfg = MappingConfig {
         ground_plane_fit: fit,
         ..MappingConfig::default()

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use capture::scenario::load_scenario;
-use ipc_types::{DistanceMap, StereoGeometry};
+use ipc_types::DistanceMap;
 use mapping::pictures::{self, ChairFootprint, Panel, PictureStyle, RgbImage};
 use mapping::{DisparityView, Mapper, MappingConfig};
 
@@ -68,14 +68,7 @@ fn main() -> anyhow::Result<()> {
             }
         })
         .collect();
-    let geometry = StereoGeometry {
-        fx_px: c.fx_px as f32,
-        fy_px: c.fy_px as f32,
-        cx_px: c.cx_px as f32,
-        cy_px: c.cy_px as f32,
-        baseline_m: c.baseline_m as f32,
-        reserved: 0,
-    };
+    let geometry = c.stereo_geometry();
     let cfg = MappingConfig::default();
     let chair = ChairFootprint::from_config(&cfg);
     let mut mapper = Mapper::new(cfg, c.width_px, c.height_px)?;

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use capture::scenario::load_scenario;
-use ipc_types::{cell, DistanceMap, StereoGeometry, GRID_COLS, GRID_ROWS};
+use ipc_types::{cell, DistanceMap, GRID_COLS, GRID_ROWS};
 use mapping::pictures::{
     self, font, palette, ChairFootprint, FrontView, Panel, PictureStyle, Rgb, RgbImage, SheetStyle,
     SideView, TopView,
@@ -55,14 +55,7 @@ fn frame(name: &str) -> Frame {
             }
         })
         .collect();
-    let geometry = StereoGeometry {
-        fx_px: c.fx_px as f32,
-        fy_px: c.fy_px as f32,
-        cx_px: c.cx_px as f32,
-        cy_px: c.cy_px as f32,
-        baseline_m: c.baseline_m as f32,
-        reserved: 0,
-    };
+    let geometry = c.stereo_geometry();
     let mut mapper = Mapper::new(MappingConfig::default(), c.width_px, c.height_px).unwrap();
     let mut map = Box::new(DistanceMap::default());
     mapper

@@ -35,14 +35,7 @@ impl Scene {
 
     fn geometry(&self) -> StereoGeometry {
         let c = self.renderer.camera();
-        StereoGeometry {
-            fx_px: c.fx_px as f32,
-            fy_px: c.fy_px as f32,
-            cx_px: c.cx_px as f32,
-            cy_px: c.cy_px as f32,
-            baseline_m: c.baseline_m as f32,
-            reserved: 0,
-        }
+        c.stereo_geometry()
     }
 
     /// Renders `name` at time `t_s` from the scenario's start pose, encodes the ground

@@ -31,8 +31,8 @@ use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use clap::Parser;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    DisparityFrameHeader, Header, StereoFrameHeader, StereoGeometry, PIXEL_FORMAT_RGB8,
-    STEREO_DISPARITY, STEREO_FRAME,
+    DisparityFrameHeader, Header, StereoFrameHeader, PIXEL_FORMAT_RGB8, STEREO_DISPARITY,
+    STEREO_FRAME,
 };
 use service_runtime::{iox2_config, monotonic_ns, open_slice_topic};
 use stereo::matcher::{MatcherConfig, StereoMatcher};
@@ -345,14 +345,7 @@ fn measure(
         .spawn()
         .with_context(|| format!("starting {}", stereo_bin.display()))?;
     let mut service = Service(child);
-    let geometry = StereoGeometry {
-        fx_px: camera.fx_px as f32,
-        fy_px: camera.fy_px as f32,
-        cx_px: camera.cx_px as f32,
-        cy_px: camera.cy_px as f32,
-        baseline_m: camera.baseline_m as f32,
-        reserved: 0,
-    };
+    let geometry = camera.stereo_geometry();
     let mut seq = 0u64;
     let mut send = |frame: &[u8]| -> Result<u64> {
         let sample = publisher
