@@ -44,6 +44,7 @@ mod accuracy;
 #[cfg(test)]
 mod tests;
 
+use rayon::prelude::*;
 use serde::Deserialize;
 
 pub use reference::reference_match;
@@ -475,17 +476,36 @@ impl StereoMatcher {
         let cfg = &self.cfg;
         let work = &mut self.work;
         let speckle = &mut self.speckle;
-        self.pool.install(|| {
-            work.run(cfg, left_rgb, right_rgb, out_disparity_px);
-            if cfg.speckle {
-                speckle.filter(
-                    out_disparity_px,
-                    cfg.speckle_window_px as usize,
-                    cfg.speckle_range_px,
-                );
-            }
+        let window = cfg.speckle_window_px as usize;
+        let labelled = cfg.speckle
+            && speckle.active(out_disparity_px.len(), window)
+            && speckle.band_rows() == work.band_rows();
+        let valid_px = self.pool.install(|| {
+            let labels = if labelled {
+                let (parent, count) = speckle.label_buffers();
+                Some(kernel::SpeckleLabels {
+                    parent,
+                    count,
+                    range_px: cfg.speckle_range_px,
+                })
+            } else {
+                None
+            };
+            work.run(cfg, left_rgb, right_rgb, out_disparity_px, labels);
+            let kept = if labelled {
+                Some(speckle.merge_and_clear(out_disparity_px, window, cfg.speckle_range_px))
+            } else if cfg.speckle {
+                speckle.filter(out_disparity_px, window, cfg.speckle_range_px)
+            } else {
+                None
+            };
+            kept.unwrap_or_else(|| {
+                out_disparity_px
+                    .par_chunks(1 << 14)
+                    .map(|c| c.iter().filter(|d| d.is_finite()).count())
+                    .sum()
+            })
         });
-        let valid_px = out_disparity_px.iter().filter(|d| d.is_finite()).count();
         Ok(MatchStats {
             valid_px,
             total_px: n,
@@ -505,7 +525,12 @@ impl StereoMatcher {
         let mut disp = std::mem::take(&mut self.disp_scratch);
         let result = self.compute_into(left_rgb, right_rgb, &mut disp);
         if result.is_ok() {
-            encode_q4(&disp, out_q4);
+            self.pool.install(|| {
+                out_q4
+                    .par_chunks_mut(1 << 14)
+                    .zip(disp.par_chunks(1 << 14))
+                    .for_each(|(o, d)| encode_q4(d, o));
+            });
         }
         self.disp_scratch = disp;
         result

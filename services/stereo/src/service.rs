@@ -75,6 +75,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
     let mut old_log = Throttle::default();
     let mut frames_in = 0u64;
     let mut skipped_newer = 0u64;
+    let mut last_loop_ns = monotonic_ns();
     loop {
         let sample = loop {
             match frames.receive() {
@@ -96,6 +97,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
         if let Some(sample) = sample {
             frames_in += 1;
             let now = monotonic_ns();
+            let t_loop = last_loop_ns;
             let h = *sample.user_header();
             let payload = sample.payload();
             if let Err(e) = h.validate(payload.len()) {
@@ -150,7 +152,10 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
                                 unsafe { std::ptr::write_bytes(out.as_mut_ptr(), 0xff, out.len()) };
                                 // SAFETY: initialised just above.
                                 let mut out = unsafe { uninit.assume_init() };
-                                match matcher.compute_u16_into(left, right, out.payload_mut()) {
+                                let t_m0 = monotonic_ns();
+                                let res = matcher.compute_u16_into(left, right, out.payload_mut());
+                                let t_m1 = monotonic_ns();
+                                match res {
                                     Ok(_) => {
                                         let mc = matcher.config();
                                         *out.user_header_mut() = DisparityFrameHeader {
@@ -167,7 +172,20 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
                                             reserved: 0,
                                             geometry: h.geometry,
                                         };
-                                        match out.send() {
+                                        let sent = out.send();
+                                        let t_s = monotonic_ns();
+                                        tracing::trace!(
+                                            seq,
+                                            age_ms = now.saturating_sub(h.header.source_stamp_ns)
+                                                as f64
+                                                / 1e6,
+                                            idle_gap_ms = now.saturating_sub(t_loop) as f64 / 1e6,
+                                            pre_ms = t_m0.saturating_sub(now) as f64 / 1e6,
+                                            match_ms = t_m1.saturating_sub(t_m0) as f64 / 1e6,
+                                            send_ms = t_s.saturating_sub(t_m1) as f64 / 1e6,
+                                            "frame"
+                                        );
+                                        match sent {
                                             Ok(_) => seq += 1,
                                             Err(e) => {
                                                 tracing::error!(error = ?e, "disparity not sent")
@@ -191,11 +209,13 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
             if !ctx.cycle(Duration::ZERO) {
                 break;
             }
+            last_loop_ns = monotonic_ns();
             continue;
         }
         if !ctx.cycle(Duration::from_millis(2)) {
             break;
         }
+        last_loop_ns = monotonic_ns();
     }
     // frames taken in, frames passed over for a newer one, maps published: what a rate
     // benchmark needs to tell a skipped frame from a lost one

@@ -15,6 +15,7 @@ use rayon::prelude::*;
 mod avx512;
 
 use super::preprocess::{base_rows, filter_row};
+use super::speckle::label_band;
 use super::{BorderMode, MatcherConfig};
 
 /// A cost value type: `u16` or `u32`, with wrapping arithmetic (the exact sums always fit,
@@ -332,7 +333,16 @@ impl Workspace {
     }
 
     /// One frame (inside the matcher's pool). Buffer lengths are checked by the caller.
-    pub(crate) fn run(&mut self, cfg: &MatcherConfig, left: &[u8], right: &[u8], out: &mut [f32]) {
+    /// With `speckle`, every band's output is also labelled for the speckle filter (the
+    /// labelling bands must be the matcher's bands).
+    pub(crate) fn run(
+        &mut self,
+        cfg: &MatcherConfig,
+        left: &[u8],
+        right: &[u8],
+        out: &mut [f32],
+        speckle: Option<SpeckleLabels<'_>>,
+    ) {
         let g = self.g;
         let br = self.band_rows;
         let (w, h, c) = (g.w, g.h, g.c);
@@ -405,20 +415,54 @@ impl Workspace {
         let _ = h;
         let fused = self.fused;
         match &mut self.bands {
-            Bands::U16(b) => {
-                b.par_iter_mut()
-                    .zip(out.par_chunks_mut(w * br))
-                    .for_each(|(band, o)| match fused {
-                        #[cfg(target_arch = "x86_64")]
-                        Some(wide) => run_fused(&ctx, wide, band, o),
-                        _ => run_band(isa, &ctx, band, o),
-                    })
-            }
-            Bands::U32(b) => b
-                .par_iter_mut()
-                .zip(out.par_chunks_mut(w * br))
-                .for_each(|(band, o)| run_band(isa, &ctx, band, o)),
+            Bands::U16(b) => band_phase(b, out, w, br, speckle, |band, o| match fused {
+                #[cfg(target_arch = "x86_64")]
+                Some(wide) => run_fused(&ctx, wide, band, o),
+                _ => run_band(isa, &ctx, band, o),
+            }),
+            Bands::U32(b) => band_phase(b, out, w, br, speckle, |band, o| {
+                run_band(isa, &ctx, band, o)
+            }),
         }
+    }
+}
+
+/// What the band phase labels for the speckle filter, band by band while the band's output
+/// is still in cache ([`super::speckle::label_band`]).
+pub(crate) struct SpeckleLabels<'a> {
+    /// union-find parents per pixel
+    pub(crate) parent: &'a mut [u32],
+    /// region counts per pixel
+    pub(crate) count: &'a mut [u32],
+    /// largest disparity step inside one region, px
+    pub(crate) range_px: f32,
+}
+
+/// Phase 3: `kernel` on every band in parallel, each followed by its speckle labelling.
+fn band_phase<T: Cost>(
+    bands: &mut [Band<T>],
+    out: &mut [f32],
+    w: usize,
+    band_rows: usize,
+    speckle: Option<SpeckleLabels<'_>>,
+    kernel: impl Fn(&mut Band<T>, &mut [f32]) + Sync,
+) {
+    let chunk = w * band_rows;
+    match speckle {
+        Some(sp) => bands
+            .par_iter_mut()
+            .zip(out.par_chunks_mut(chunk))
+            .zip(sp.parent.par_chunks_mut(chunk))
+            .zip(sp.count.par_chunks_mut(chunk))
+            .enumerate()
+            .for_each(|(i, (((band, o), p), c))| {
+                kernel(band, o);
+                label_band(o, p, c, w, i * chunk, sp.range_px);
+            }),
+        None => bands
+            .par_iter_mut()
+            .zip(out.par_chunks_mut(chunk))
+            .for_each(|(band, o)| kernel(band, o)),
     }
 }
 

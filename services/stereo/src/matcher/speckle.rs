@@ -38,7 +38,7 @@ fn find(parent: &mut [u32], mut p: usize) -> usize {
 /// Labels one band of rows (`disp`, `parent`, `count`: the band's pixels, the band's first
 /// pixel at global index `base`): union-find inside the band, then every pixel's parent set
 /// to its band root (as a global index) and `count[root - base]` to the root's pixel count.
-fn label_band(
+pub(crate) fn label_band(
     disp: &[f32],
     parent: &mut [u32],
     count: &mut [u32],
@@ -49,7 +49,10 @@ fn label_band(
     let n = disp.len();
     let h = n / w;
     let near = |a: f32, b: f32| b.is_finite() && (b - a).abs() <= range_px;
-    // pass 1 with band-local indices
+    // pass 1 with band-local indices; `cur` is an ancestor of the left neighbour's root
+    // (the run's label), so a pixel joining its run costs no find, and a pixel whose upper
+    // neighbour already carries the run's label costs no union either
+    let mut cur = 0usize;
     for y in 0..h {
         let row = y * w;
         for x in 0..w {
@@ -61,18 +64,23 @@ fn label_band(
             }
             let left = x > 0 && near(dp, disp[p - 1]);
             let up = y > 0 && near(dp, disp[p - w]);
-            parent[p] = match (left, up) {
-                (false, false) => p as u32,
-                (true, false) => parent[p - 1],
-                (false, true) => parent[p - w],
+            cur = match (left, up) {
+                (false, false) => p,
+                (true, false) => cur,
+                (false, true) => parent[p - w] as usize,
                 (true, true) => {
-                    let a = find(parent, p - 1);
-                    let b = find(parent, p - w);
-                    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                    parent[hi] = lo as u32;
-                    lo as u32
+                    if parent[p - w] as usize == cur {
+                        cur
+                    } else {
+                        let a = find(parent, cur);
+                        let b = find(parent, p - w);
+                        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                        parent[hi] = lo as u32;
+                        lo
+                    }
                 }
             };
+            parent[p] = cur as u32;
         }
     }
     // resolve to roots in raster order (a parent precedes its child, so it is resolved and
@@ -122,6 +130,25 @@ impl SpeckleBuffers {
         }
     }
 
+    /// Whether [`Self::filter`] does anything for a map of `len` pixels and `window_px`.
+    pub(crate) fn active(&self, len: usize, window_px: usize) -> bool {
+        let n = self.width * self.height;
+        window_px > 1 && len == n && n > 0 && n < NONE as usize
+    }
+
+    /// Rows per labelling band.
+    pub(crate) fn band_rows(&self) -> usize {
+        self.band_rows
+    }
+
+    /// The union-find parents and the region counts, to be labelled band by band with
+    /// [`label_band`] (chunks of `band_rows * width` pixels, band `i` at global index
+    /// `i * band_rows * width`) before [`Self::merge_and_clear`].
+    pub(crate) fn label_buffers(&mut self) -> (&mut [u32], &mut [u32]) {
+        let n = self.width * self.height;
+        (&mut self.parent[..n], &mut self.count[..n])
+    }
+
     /// Sets every pixel of a region with fewer than `window_px` pixels to +inf; a region
     /// is a 4-connected set of finite pixels whose neighbours differ by at most `range_px`.
     ///
@@ -132,22 +159,42 @@ impl SpeckleBuffers {
     /// per border pixel, counts added to the surviving root) and the linked roots flattened;
     /// a last parallel pass clears the pixels whose final root counts too few. The
     /// components are those of a flood fill with the same neighbour rule (the rule is
-    /// symmetric).
-    pub(crate) fn filter(&mut self, disp: &mut [f32], window_px: usize, range_px: f32) {
-        let (w, h) = (self.width, self.height);
-        let n = w * h;
-        if window_px <= 1 || disp.len() != n || n == 0 || n >= NONE as usize {
-            return;
+    /// symmetric). Returns the pixels left with an estimate (`None` when inactive).
+    pub(crate) fn filter(
+        &mut self,
+        disp: &mut [f32],
+        window_px: usize,
+        range_px: f32,
+    ) -> Option<usize> {
+        if !self.active(disp.len(), window_px) {
+            return None;
         }
-        let chunk = self.band_rows * w;
-        let parent = &mut self.parent[..n];
-        let count = &mut self.count[..n];
+        let (w, chunk) = (self.width, self.band_rows * self.width);
+        let (parent, count) = self.label_buffers();
         parent
             .par_chunks_mut(chunk)
             .zip(count.par_chunks_mut(chunk))
             .zip(disp.par_chunks(chunk))
             .enumerate()
             .for_each(|(i, ((p, c), d))| label_band(d, p, c, w, i * chunk, range_px));
+        Some(self.merge_and_clear(disp, window_px, range_px))
+    }
+
+    /// The second half of [`Self::filter`], after every band of `disp` was labelled with
+    /// [`label_band`] into [`Self::label_buffers`] (and `disp` not changed since): merges
+    /// the bands, clears the small regions and returns the pixels left with an estimate.
+    /// Only call when [`Self::active`].
+    pub(crate) fn merge_and_clear(
+        &mut self,
+        disp: &mut [f32],
+        window_px: usize,
+        range_px: f32,
+    ) -> usize {
+        let (w, h) = (self.width, self.height);
+        let n = w * h;
+        let chunk = self.band_rows * w;
+        let parent = &mut self.parent[..n];
+        let count = &mut self.count[..n];
         // merge across the band borders
         let near = |a: f32, b: f32| a.is_finite() && b.is_finite() && (b - a).abs() <= range_px;
         self.linked.clear();
@@ -178,13 +225,20 @@ impl SpeckleBuffers {
         let (parent, count) = (&*parent, &*count);
         disp.par_chunks_mut(chunk)
             .zip(parent.par_chunks(chunk))
-            .for_each(|(d, p)| {
+            .map(|(d, p)| {
+                let mut kept = 0usize;
                 for (v, &q) in d.iter_mut().zip(p) {
-                    if q != NONE && count[parent[q as usize] as usize] < limit {
-                        *v = f32::INFINITY;
+                    if q != NONE {
+                        if count[parent[q as usize] as usize] < limit {
+                            *v = f32::INFINITY;
+                        } else {
+                            kept += 1;
+                        }
                     }
                 }
-            });
+                kept
+            })
+            .sum()
     }
 }
 

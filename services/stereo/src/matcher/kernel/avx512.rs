@@ -445,6 +445,9 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
         }
     }
     let row_border_any = ctx.baseline;
+    // `tsum < ceil(limit)` <=> `tsum as f32 < limit` for integer tsum < 2^24 (the window
+    // sum of the gradient is at most 21^2 * 765) and limit >= 0
+    let tlimit = ctx.texture.map_or(0, |limit| limit.ceil() as u32);
     for y in y0..y1 {
         let ra = clamp_row(y as isize + mi);
         let rsub = clamp_row(y as isize - mi - 1);
@@ -549,10 +552,14 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
                 continue;
             }
             let nvalid = (x - m - dmin + 1).min(nd);
-            let mut vm = [0u32; NV];
+            let mut vm = nd_mask;
+            if nvalid < nd {
+                for (j, mk) in vm.iter_mut().enumerate() {
+                    *mk = first_lanes(nvalid as isize - (j * L) as isize);
+                }
+            }
             let mut v = [all; NV];
             for j in 0..NV {
-                vm[j] = first_lanes(nvalid as isize - (j * L) as isize);
                 v[j] = _mm512_mask_mov_epi16(all, vm[j], bx[j]);
             }
             if ctx.lr.is_some() {
@@ -575,10 +582,8 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
             if row_border || (ctx.baseline && x + m >= w) {
                 continue;
             }
-            if let Some(limit) = ctx.texture {
-                if (tsum as f32) < limit {
-                    continue;
-                }
+            if tsum < tlimit {
+                continue;
             }
             let mut mn = v[0];
             for vj in v.iter().skip(1) {
