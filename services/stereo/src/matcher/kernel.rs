@@ -429,6 +429,7 @@ impl Workspace {
 
 /// What the band phase labels for the speckle filter, band by band while the band's output
 /// is still in cache ([`super::speckle::label_band`]).
+#[derive(Debug)]
 pub(crate) struct SpeckleLabels<'a> {
     /// union-find parents per pixel
     pub(crate) parent: &'a mut [u32],
