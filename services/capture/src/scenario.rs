@@ -82,6 +82,9 @@ pub struct Scenario {
     /// `[world]`: the geometry
     #[serde(default)]
     pub world: World,
+    /// `[criteria]`: what success means (optional; see [`Scenario::criteria`])
+    #[serde(default, rename = "criteria")]
+    pub criteria_table: Option<Criteria>,
     /// `[head]`: the scripted head movement, read by the user-input service; capture
     /// accepts the table and does not look into it
     #[serde(default, rename = "head")]
@@ -129,6 +132,132 @@ pub struct Goal {
 
 fn default_goal_radius_m() -> f64 {
     0.5
+}
+
+/// `[criteria]`: what success means for the run's referee.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Criteria {
+    /// what the chair must do
+    pub outcome: Outcome,
+    /// `reach_goal`: the name of a `[[criteria.passage]]` the base must cross on the way
+    #[serde(default)]
+    pub through: Option<String>,
+    /// `stop_before`: the name of the world item the chair must stop before
+    #[serde(default)]
+    pub obstacle: Option<String>,
+    /// the footprint must never come closer than this to any obstacle, metres (default 0:
+    /// no contact)
+    #[serde(default)]
+    pub min_clearance_m: f64,
+    /// scenario time by which the outcome must be reached, seconds (default 60)
+    #[serde(default = "default_time_limit_s")]
+    pub time_limit_s: f64,
+    /// `stop_before`: how long the chair must stand still (|v| < 0.01 m/s) before the
+    /// obstacle, seconds (default 2)
+    #[serde(default = "default_settle_s")]
+    pub settle_s: f64,
+    /// `stop_before`: a standstill counts only with the footprint at most this far from
+    /// the obstacle, metres (default 1.5; so standing at the start is no stop before it)
+    #[serde(default = "default_stop_within_m")]
+    pub stop_within_m: f64,
+    /// `[[criteria.passage]]`: named freespaces, segments the base can cross
+    #[serde(default, rename = "passage")]
+    pub passages: Vec<Passage>,
+}
+
+/// The outcome a scenario asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// the base enters the `[goal]` disc (through `through`, if given)
+    ReachGoal,
+    /// the chair comes to a standstill before the item named by `obstacle` and stays there
+    StopBefore,
+}
+
+impl Outcome {
+    /// The name used in scenario files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::ReachGoal => "reach_goal",
+            Self::StopBefore => "stop_before",
+        }
+    }
+}
+
+/// `[[criteria.passage]]`: a named freespace, a segment in the world frame.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Passage {
+    /// name, unique among the passages
+    pub name: String,
+    /// one end, [x, y] metres
+    pub from: [f64; 2],
+    /// the other end, [x, y] metres
+    pub to: [f64; 2],
+}
+
+impl Passage {
+    /// The segment's length: the passage's true (geometric) width, metres.
+    pub fn width_m(&self) -> f64 {
+        length_2d(self.from, self.to)
+    }
+}
+
+/// The time limit when a scenario has a goal but no `[criteria]`, seconds.
+pub const DEFAULT_TIME_LIMIT_S: f64 = 60.0;
+
+fn default_time_limit_s() -> f64 {
+    DEFAULT_TIME_LIMIT_S
+}
+
+fn default_settle_s() -> f64 {
+    2.0
+}
+
+fn default_stop_within_m() -> f64 {
+    1.5
+}
+
+/// The lists of `[world]` a named item can be in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ItemList {
+    /// `world.walls`
+    Walls,
+    /// `world.boxes`
+    Boxes,
+    /// `world.bars`
+    Bars,
+    /// `world.doors`
+    Doors,
+    /// `world.drops`
+    Drops,
+    /// `world.movers`
+    Movers,
+}
+
+impl ItemList {
+    /// The field name, e.g. `world.boxes`.
+    pub fn field(self) -> &'static str {
+        match self {
+            Self::Walls => "world.walls",
+            Self::Boxes => "world.boxes",
+            Self::Bars => "world.bars",
+            Self::Doors => "world.doors",
+            Self::Drops => "world.drops",
+            Self::Movers => "world.movers",
+        }
+    }
+}
+
+/// One world item: its list and its index in that list.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ItemRef {
+    /// the list
+    pub list: ItemList,
+    /// index in the list
+    pub index: usize,
 }
 
 /// `[world]`: floor, ceiling and the lists of things standing on the floor.
@@ -198,6 +327,10 @@ impl Default for World {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Wall {
+    /// name for the success criteria and the referee's reports (optional; unique in the
+    /// scenario)
+    #[serde(default)]
+    pub name: Option<String>,
     /// one end of the centre line, [x, y] metres
     pub from: [f64; 2],
     /// the other end, [x, y] metres
@@ -221,6 +354,10 @@ fn default_wall_thickness_m() -> f64 {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BoxObstacle {
+    /// name for the success criteria and the referee's reports (optional; unique in the
+    /// scenario)
+    #[serde(default)]
+    pub name: Option<String>,
     /// centre of the footprint, [x, y] metres
     pub centre: [f64; 2],
     /// [length along its own x, width along its own y, height], metres
@@ -240,6 +377,10 @@ pub struct BoxObstacle {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Bar {
+    /// name for the success criteria and the referee's reports (optional; unique in the
+    /// scenario)
+    #[serde(default)]
+    pub name: Option<String>,
     /// one end, [x, y] metres
     pub from: [f64; 2],
     /// the other end, [x, y] metres
@@ -265,6 +406,10 @@ fn default_bar_thickness_m() -> f64 {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Door {
+    /// name for the success criteria and the referee's reports (optional; unique in the
+    /// scenario)
+    #[serde(default)]
+    pub name: Option<String>,
     /// centre of the opening at floor level, [x, y] metres
     pub centre: [f64; 2],
     /// direction of passage, radians (default 0)
@@ -297,6 +442,10 @@ fn default_opening_height_m() -> f64 {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DropOff {
+    /// name for the success criteria and the referee's reports (optional; unique in the
+    /// scenario)
+    #[serde(default)]
+    pub name: Option<String>,
     /// smallest corner, [x, y] metres
     pub min: [f64; 2],
     /// largest corner, [x, y] metres
@@ -314,6 +463,10 @@ pub struct DropOff {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Mover {
+    /// name for the success criteria and the referee's reports (optional; unique in the
+    /// scenario)
+    #[serde(default)]
+    pub name: Option<String>,
     /// [size along x, size along y, height], metres
     pub size_m: [f64; 3],
     /// start of the path (footprint centre), [x, y] metres
@@ -348,6 +501,19 @@ pub enum ObstacleKind {
     Mover,
 }
 
+impl ObstacleKind {
+    /// The world list the box's item is in.
+    pub fn list(self) -> ItemList {
+        match self {
+            Self::Wall => ItemList::Walls,
+            Self::Box => ItemList::Boxes,
+            Self::Bar => ItemList::Bars,
+            Self::DoorFrame => ItemList::Doors,
+            Self::Mover => ItemList::Movers,
+        }
+    }
+}
+
 /// A solid box of the world model: footprint centred at `centre_xy_m`, rotated by `yaw_rad`
 /// about z, spanning `z_bottom_m ..= z_bottom_m + 2 * half_size_m[2]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -364,6 +530,8 @@ pub struct OrientedBox {
     pub texture_seed: u64,
     /// what it came from
     pub kind: ObstacleKind,
+    /// index of the item it came from in its list (`world.doors[index]` for a jamb)
+    pub index: usize,
 }
 
 /// An axis-aligned bounding box, world frame, metres.
@@ -653,6 +821,7 @@ impl Scenario {
             }
             p.non_negative(&format!("{f}.start_s"), "time", m.start_s);
         }
+        self.validate_names_and_criteria(&mut p);
         if w.drops.len() > MAX_DROPS {
             p.push(
                 "world.drops",
@@ -676,6 +845,241 @@ impl Scenario {
                 origin: origin.to_string(),
                 problems: p.0,
             })
+        }
+    }
+
+    /// The names and items of every named world item, in file order (walls, boxes, bars,
+    /// doors, drops, movers).
+    pub fn named_items(&self) -> Vec<(&str, ItemRef)> {
+        let w = &self.world;
+        let lists: [(ItemList, Vec<Option<&String>>); 6] = [
+            (
+                ItemList::Walls,
+                w.walls.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                ItemList::Boxes,
+                w.boxes.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                ItemList::Bars,
+                w.bars.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                ItemList::Doors,
+                w.doors.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                ItemList::Drops,
+                w.drops.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                ItemList::Movers,
+                w.movers.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+        ];
+        let mut out = Vec::new();
+        for (list, names) in lists {
+            for (index, name) in names.into_iter().enumerate() {
+                if let Some(name) = name {
+                    out.push((name.as_str(), ItemRef { list, index }));
+                }
+            }
+        }
+        out
+    }
+
+    /// The world item with this name.
+    pub fn find_item(&self, name: &str) -> Option<ItemRef> {
+        self.named_items()
+            .into_iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, item)| item)
+    }
+
+    /// The name of a world item, if it has one.
+    pub fn item_name(&self, item: ItemRef) -> Option<&str> {
+        let w = &self.world;
+        let name = match item.list {
+            ItemList::Walls => w.walls.get(item.index).and_then(|x| x.name.as_ref()),
+            ItemList::Boxes => w.boxes.get(item.index).and_then(|x| x.name.as_ref()),
+            ItemList::Bars => w.bars.get(item.index).and_then(|x| x.name.as_ref()),
+            ItemList::Doors => w.doors.get(item.index).and_then(|x| x.name.as_ref()),
+            ItemList::Drops => w.drops.get(item.index).and_then(|x| x.name.as_ref()),
+            ItemList::Movers => w.movers.get(item.index).and_then(|x| x.name.as_ref()),
+        };
+        name.map(String::as_str)
+    }
+
+    /// A label for reports: `'left-box' (world.boxes[0])`, or `world.boxes[0]` when unnamed.
+    pub fn item_label(&self, item: ItemRef) -> String {
+        let field = format!("{}[{}]", item.list.field(), item.index);
+        match self.item_name(item) {
+            Some(name) => format!("'{name}' ({field})"),
+            None => field,
+        }
+    }
+
+    /// The success criteria in force: the `[criteria]` table, or, without one, "reach the
+    /// goal" (no clearance margin, [`DEFAULT_TIME_LIMIT_S`]) when there is a `[goal]`, else
+    /// none (the run ends only on Ctrl-C or its duration; only collisions are judged).
+    pub fn criteria(&self) -> Option<Criteria> {
+        match (&self.criteria_table, &self.goal) {
+            (Some(c), _) => Some(c.clone()),
+            (None, Some(_)) => Some(Criteria {
+                outcome: Outcome::ReachGoal,
+                through: None,
+                obstacle: None,
+                min_clearance_m: 0.0,
+                time_limit_s: DEFAULT_TIME_LIMIT_S,
+                settle_s: default_settle_s(),
+                stop_within_m: default_stop_within_m(),
+                passages: Vec::new(),
+            }),
+            (None, None) => None,
+        }
+    }
+
+    /// The passage with this name, in `[criteria]`.
+    pub fn passage(&self, name: &str) -> Option<&Passage> {
+        self.criteria_table
+            .as_ref()
+            .and_then(|c| c.passages.iter().find(|p| p.name == name))
+    }
+
+    fn validate_names_and_criteria(&self, p: &mut Problems) {
+        let w = &self.world;
+        let lists: [(&str, Vec<Option<&String>>); 6] = [
+            (
+                "world.walls",
+                w.walls.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                "world.boxes",
+                w.boxes.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                "world.bars",
+                w.bars.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                "world.doors",
+                w.doors.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                "world.drops",
+                w.drops.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+            (
+                "world.movers",
+                w.movers.iter().map(|x| x.name.as_ref()).collect(),
+            ),
+        ];
+        let mut seen: Vec<(&str, String)> = Vec::new();
+        for (list, names) in &lists {
+            for (i, name) in names.iter().enumerate() {
+                let Some(name) = name else { continue };
+                let field = format!("{list}[{i}].name");
+                if name.trim().is_empty() {
+                    p.push(&field, "must not be empty");
+                    continue;
+                }
+                match seen.iter().find(|(n, _)| n == name) {
+                    Some((_, first)) => p.push(
+                        &field,
+                        format_args!(
+                            "{name:?} is already the name of {first}; names must be unique"
+                        ),
+                    ),
+                    None => seen.push((name.as_str(), format!("{list}[{i}]"))),
+                }
+            }
+        }
+        let Some(c) = &self.criteria_table else {
+            return;
+        };
+        for (i, passage) in c.passages.iter().enumerate() {
+            let f = format!("criteria.passage[{i}]");
+            if passage.name.trim().is_empty() {
+                p.push(&format!("{f}.name"), "must not be empty");
+            } else if c.passages[..i].iter().any(|o| o.name == passage.name) {
+                p.push(
+                    &format!("{f}.name"),
+                    format_args!(
+                        "{:?} names two passages; names must be unique",
+                        passage.name
+                    ),
+                );
+            }
+            if p.finite_all(&format!("{f}.from"), &passage.from)
+                && p.finite_all(&format!("{f}.to"), &passage.to)
+                && passage.width_m() <= 0.0
+            {
+                p.push(&f, "from and to are the same point (length 0)");
+            }
+        }
+        p.non_negative("criteria.min_clearance_m", "clearance", c.min_clearance_m);
+        p.positive("criteria.time_limit_s", "time", c.time_limit_s);
+        p.positive("criteria.settle_s", "time", c.settle_s);
+        p.positive("criteria.stop_within_m", "distance", c.stop_within_m);
+        match c.outcome {
+            Outcome::ReachGoal => {
+                if self.goal.is_none() {
+                    p.push("criteria.outcome", "\"reach_goal\" needs a [goal]");
+                }
+                if let Some(obstacle) = &c.obstacle {
+                    p.push(
+                        "criteria.obstacle",
+                        format_args!("{obstacle:?}: only \"stop_before\" takes an obstacle"),
+                    );
+                }
+            }
+            Outcome::StopBefore => {
+                match &c.obstacle {
+                    None => p.push(
+                        "criteria.obstacle",
+                        "\"stop_before\" needs the name of a world item to stop before",
+                    ),
+                    Some(name) if self.find_item(name).is_none() => {
+                        let names: Vec<&str> =
+                            self.named_items().into_iter().map(|(n, _)| n).collect();
+                        p.push(
+                            "criteria.obstacle",
+                            format_args!(
+                                "{name:?} names no world item (named items: {})",
+                                if names.is_empty() {
+                                    "none".to_string()
+                                } else {
+                                    names.join(", ")
+                                }
+                            ),
+                        );
+                    }
+                    Some(_) => {}
+                }
+                if let Some(through) = &c.through {
+                    p.push(
+                        "criteria.through",
+                        format_args!("{through:?}: only \"reach_goal\" takes a passage"),
+                    );
+                }
+            }
+        }
+        if let Some(through) = &c.through {
+            if c.outcome == Outcome::ReachGoal && !c.passages.iter().any(|x| &x.name == through) {
+                let names: Vec<&str> = c.passages.iter().map(|x| x.name.as_str()).collect();
+                p.push(
+                    "criteria.through",
+                    format_args!(
+                        "{through:?} names no [[criteria.passage]] (passages: {})",
+                        if names.is_empty() {
+                            "none".to_string()
+                        } else {
+                            names.join(", ")
+                        }
+                    ),
+                );
+            }
         }
     }
 
@@ -710,6 +1114,7 @@ impl Scenario {
                     .texture_seed
                     .unwrap_or_else(|| derived_seed(SEED_WALLS, i)),
                 kind: ObstacleKind::Wall,
+                index: i,
             });
         }
         for (i, b) in w.boxes.iter().enumerate() {
@@ -722,6 +1127,7 @@ impl Scenario {
                     .texture_seed
                     .unwrap_or_else(|| derived_seed(SEED_BOXES, i)),
                 kind: ObstacleKind::Box,
+                index: i,
             });
         }
         for (i, bar) in w.bars.iter().enumerate() {
@@ -737,6 +1143,7 @@ impl Scenario {
                     .texture_seed
                     .unwrap_or_else(|| derived_seed(SEED_BARS, i)),
                 kind: ObstacleKind::Bar,
+                index: i,
             });
         }
         for (i, d) in w.doors.iter().enumerate() {
@@ -753,6 +1160,7 @@ impl Scenario {
                 z_bottom_m: z_bottom,
                 texture_seed: crate::texture::hash_u64(seed ^ salt),
                 kind: ObstacleKind::DoorFrame,
+                index: i,
             };
             let half_t = 0.5 * d.frame_thickness_m;
             let jamb_w = 0.5 * (d.wall_width_m - d.opening_width_m);
@@ -779,6 +1187,7 @@ impl Scenario {
                     .texture_seed
                     .unwrap_or_else(|| derived_seed(SEED_MOVERS, i)),
                 kind: ObstacleKind::Mover,
+                index: i,
             });
         }
     }
@@ -1016,6 +1425,7 @@ speed_mps = 0
             start_s: 2.0,
             repeat: true,
             texture_seed: None,
+            name: None,
         };
         assert_eq!(mover_xy_at(&m, 0.0), [5.0, 1.0]);
         assert_eq!(mover_xy_at(&m, 2.0), [5.0, 1.0]);
@@ -1122,6 +1532,211 @@ speed_mps = 1.0
             resolve_scenario("corridor", &dir),
             dir.join("corridor.toml")
         );
+        let corridor = load_scenario(&dir.join("corridor.toml")).unwrap();
+        let c = corridor.criteria().unwrap();
+        assert_eq!(c.outcome, Outcome::ReachGoal);
+        assert_eq!(c.through.as_deref(), Some("gap"));
+        assert!(corridor.find_item("person").is_some());
+    }
+
+    const NAMED: &str = r#"
+[scenario]
+name = "t"
+[goal]
+x_m = 6
+y_m = 0
+[[world.boxes]]
+name = "left"
+centre = [2.75, 0.75]
+size_m = [0.5, 0.5, 0.9]
+[[world.boxes]]
+centre = [2.75, -0.75]
+size_m = [0.5, 0.5, 0.9]
+[[world.drops]]
+name = "step"
+min = [4, -1]
+max = [5, 1]
+depth_m = 0.1
+"#;
+
+    #[test]
+    fn criteria_parse_with_defaults_and_names_resolve() {
+        let text = format!(
+            "{NAMED}\n[criteria]\noutcome = \"reach_goal\"\nthrough = \"gap\"\n\
+             [[criteria.passage]]\nname = \"gap\"\nfrom = [2.75, 0.5]\nto = [2.75, -0.5]\n"
+        );
+        let s = parse_scenario(&text, "x").unwrap();
+        let c = s.criteria().unwrap();
+        assert_eq!(c.outcome, Outcome::ReachGoal);
+        assert_eq!(c.through.as_deref(), Some("gap"));
+        assert_eq!(c.min_clearance_m, 0.0);
+        assert_eq!(c.time_limit_s, DEFAULT_TIME_LIMIT_S);
+        assert_eq!(c.settle_s, 2.0);
+        assert!((s.passage("gap").unwrap().width_m() - 1.0).abs() < 1e-12);
+        let left = s.find_item("left").unwrap();
+        assert_eq!(
+            left,
+            ItemRef {
+                list: ItemList::Boxes,
+                index: 0
+            }
+        );
+        assert_eq!(s.item_label(left), "'left' (world.boxes[0])");
+        let unnamed = ItemRef {
+            list: ItemList::Boxes,
+            index: 1,
+        };
+        assert_eq!(s.item_label(unnamed), "world.boxes[1]");
+        assert_eq!(
+            s.find_item("step"),
+            Some(ItemRef {
+                list: ItemList::Drops,
+                index: 0
+            })
+        );
+        // every box knows the item it came from
+        let boxes = s.obstacles_at(0.0);
+        assert_eq!((boxes[1].kind.list(), boxes[1].index), (ItemList::Boxes, 1));
+    }
+
+    #[test]
+    fn default_criteria_follow_the_goal() {
+        let s = parse_scenario(NAMED, "x").unwrap();
+        let c = s.criteria().unwrap();
+        assert_eq!(c.outcome, Outcome::ReachGoal);
+        assert_eq!(c.time_limit_s, DEFAULT_TIME_LIMIT_S);
+        assert!(parse_scenario(MINIMAL, "x").unwrap().criteria().is_none());
+    }
+
+    #[test]
+    fn stop_before_a_named_item_is_valid() {
+        let text = format!(
+            "{NAMED}\n[criteria]\noutcome = \"stop_before\"\nobstacle = \"step\"\n\
+             min_clearance_m = 0.05\ntime_limit_s = 30\nsettle_s = 1.5\n"
+        );
+        let c = parse_scenario(&text, "x").unwrap().criteria().unwrap();
+        assert_eq!(c.outcome, Outcome::StopBefore);
+        assert_eq!(c.obstacle.as_deref(), Some("step"));
+        assert_eq!(
+            (c.min_clearance_m, c.time_limit_s, c.settle_s),
+            (0.05, 30.0, 1.5)
+        );
+    }
+
+    fn criteria_problems(criteria: &str) -> Vec<String> {
+        invalid_problems(parse_scenario(&format!("{NAMED}\n{criteria}"), "x").unwrap_err())
+    }
+
+    #[test]
+    fn duplicate_and_empty_names_are_problems() {
+        let text = format!(
+            "{NAMED}\n[[world.walls]]\nname = \"left\"\nfrom = [0, 1]\nto = [4, 1]\n\
+             [[world.movers]]\nname = \" \"\nsize_m = [0.4, 0.5, 1.7]\nfrom = [5, 0]\nto = [5, 0]\nspeed_mps = 0\n"
+        );
+        let problems = invalid_problems(parse_scenario(&text, "x").unwrap_err());
+        assert_eq!(
+            problems,
+            vec![
+                "world.boxes[0].name: \"left\" is already the name of world.walls[0]; names must be unique".to_string(),
+                "world.movers[0].name: must not be empty".to_string(),
+            ]
+        );
+    }
+
+    #[test]
+    fn reach_goal_needs_a_goal() {
+        let text = "[scenario]\nname = \"t\"\n[criteria]\noutcome = \"reach_goal\"\n";
+        let problems = invalid_problems(parse_scenario(text, "x").unwrap_err());
+        assert_eq!(
+            problems,
+            vec!["criteria.outcome: \"reach_goal\" needs a [goal]".to_string()]
+        );
+    }
+
+    #[test]
+    fn through_must_name_a_passage() {
+        let problems = criteria_problems(
+            "[criteria]\noutcome = \"reach_goal\"\nthrough = \"door\"\n\
+             [[criteria.passage]]\nname = \"gap\"\nfrom = [2.75, 0.5]\nto = [2.75, -0.5]\n",
+        );
+        assert_eq!(
+            problems,
+            vec![
+                "criteria.through: \"door\" names no [[criteria.passage]] (passages: gap)"
+                    .to_string()
+            ]
+        );
+    }
+
+    #[test]
+    fn obstacle_must_name_an_item() {
+        let problems =
+            criteria_problems("[criteria]\noutcome = \"stop_before\"\nobstacle = \"bar\"\n");
+        assert_eq!(
+            problems,
+            vec![
+                "criteria.obstacle: \"bar\" names no world item (named items: left, step)"
+                    .to_string()
+            ]
+        );
+        let problems = criteria_problems("[criteria]\noutcome = \"stop_before\"\n");
+        assert_eq!(
+            problems,
+            vec![
+                "criteria.obstacle: \"stop_before\" needs the name of a world item to stop before"
+                    .to_string()
+            ]
+        );
+    }
+
+    #[test]
+    fn options_of_the_other_outcome_are_problems() {
+        let problems =
+            criteria_problems("[criteria]\noutcome = \"reach_goal\"\nobstacle = \"left\"\n");
+        assert_eq!(
+            problems,
+            vec!["criteria.obstacle: \"left\": only \"stop_before\" takes an obstacle".to_string()]
+        );
+        let problems = criteria_problems(
+            "[criteria]\noutcome = \"stop_before\"\nobstacle = \"left\"\nthrough = \"gap\"\n",
+        );
+        assert_eq!(
+            problems,
+            vec!["criteria.through: \"gap\": only \"reach_goal\" takes a passage".to_string()]
+        );
+    }
+
+    #[test]
+    fn bad_numbers_and_passages_are_listed() {
+        let problems = criteria_problems(
+            "[criteria]\noutcome = \"reach_goal\"\nmin_clearance_m = -0.1\ntime_limit_s = 0\n\
+             settle_s = nan\n\
+             [[criteria.passage]]\nname = \"gap\"\nfrom = [1, 1]\nto = [1, 1]\n\
+             [[criteria.passage]]\nname = \"gap\"\nfrom = [1, 1]\nto = [inf, 1]\n",
+        );
+        let expected = [
+            "criteria.passage[0]: from and to are the same point (length 0)",
+            "criteria.passage[1].name: \"gap\" names two passages; names must be unique",
+            "criteria.passage[1].to: inf must be a finite number",
+            "criteria.min_clearance_m: clearance -0.1 must be >= 0",
+            "criteria.time_limit_s: time 0 must be > 0",
+            "criteria.settle_s: time NaN must be > 0",
+        ];
+        assert_eq!(problems, expected.map(String::from).to_vec());
+    }
+
+    #[test]
+    fn unknown_outcome_and_fields_in_criteria_are_parse_errors() {
+        let err = parse_scenario(&format!("{NAMED}\n[criteria]\noutcome = \"arrive\"\n"), "x")
+            .unwrap_err();
+        assert!(matches!(err, ScenarioError::Parse { .. }), "{err}");
+        assert!(err.to_string().contains("arrive"), "{err}");
+        let err = parse_scenario(
+            &format!("{NAMED}\n[criteria]\noutcome = \"reach_goal\"\ntime_limit = 3\n"),
+            "x",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("time_limit"), "{err}");
     }
 
     #[test]
