@@ -63,6 +63,71 @@ impl Validate for LauncherSection {
     }
 }
 
+/// The `[referee]` section: the chair's body as the run's referee checks it against the
+/// scenario's obstacles (see `crate::referee`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefereeSection {
+    /// how far the footprint rectangle reaches ahead of the base origin (the floor point
+    /// between the drive wheels), base frame, metres
+    pub footprint_front_m: f64,
+    /// how far it reaches behind the base origin, metres
+    pub footprint_rear_m: f64,
+    /// its width, centred on the base's x axis, metres; not below the estimator's
+    /// `chair_width_m`
+    pub footprint_width_m: f64,
+    /// height of the chair with its user, metres: a box whose underside is at or above it
+    /// (a high bar, a lintel) cannot be touched
+    pub chair_height_m: f64,
+}
+
+impl Default for RefereeSection {
+    fn default() -> Self {
+        Self {
+            footprint_front_m: 0.85,
+            footprint_rear_m: 0.25,
+            footprint_width_m: 0.64,
+            chair_height_m: 1.35,
+        }
+    }
+}
+
+impl RefereeSection {
+    /// The footprint's length, front to rear, metres.
+    pub fn footprint_length_m(&self) -> f64 {
+        self.footprint_front_m + self.footprint_rear_m
+    }
+}
+
+impl Validate for RefereeSection {
+    fn problems(&self) -> Vec<String> {
+        let mut p = Vec::new();
+        check_range(
+            &mut p,
+            "footprint_front_m",
+            self.footprint_front_m,
+            0.0,
+            5.0,
+        );
+        check_range(&mut p, "footprint_rear_m", self.footprint_rear_m, 0.0, 5.0);
+        check_range(
+            &mut p,
+            "footprint_width_m",
+            self.footprint_width_m,
+            0.1,
+            5.0,
+        );
+        check_range(&mut p, "chair_height_m", self.chair_height_m, 0.3, 3.0);
+        if self.footprint_length_m() < 0.1 {
+            p.push(format!(
+                "footprint_front_m + footprint_rear_m = {} must be at least 0.1 m",
+                self.footprint_length_m()
+            ));
+        }
+        p
+    }
+}
+
 /// One `[[service]]` entry: a process the launcher starts and supervises.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -121,12 +186,15 @@ pub struct RunConfig {
     pub mapping: Option<mapping::service::MappingServiceConfig>,
     /// `[estimation]`, when present
     pub estimation: Option<estimation::service::EstimationServiceConfig>,
+    /// `[referee]` (defaults when absent)
+    pub referee: RefereeSection,
 }
 
 /// Sections this launcher knows how to validate. Any other top-level key is an error (a
 /// typo must not silently fall back to defaults).
-pub const KNOWN_SECTIONS: [&str; 8] = [
+pub const KNOWN_SECTIONS: [&str; 9] = [
     "launcher",
+    "referee",
     "service",
     "capture",
     "actuation",
@@ -252,16 +320,33 @@ impl RunConfig {
         } else {
             None
         };
-        let estimation = if table.contains_key("estimation") {
-            collect(
-                &mut problems,
-                section_from_table(&table, &path, "estimation"),
-            )
+        let estimation: Option<estimation::service::EstimationServiceConfig> =
+            if table.contains_key("estimation") {
+                collect(
+                    &mut problems,
+                    section_from_table(&table, &path, "estimation"),
+                )
+            } else {
+                None
+            };
+        let referee = if table.contains_key("referee") {
+            collect(&mut problems, section_from_table(&table, &path, "referee"))
         } else {
-            None
+            Some(RefereeSection::default())
         };
-        match launcher {
-            Some(launcher) if problems.is_empty() => Ok(Self {
+        if let (Some(r), Some(e)) = (&referee, &estimation) {
+            let chair_width_m = f64::from(e.estimator.chair_width_m);
+            if r.footprint_width_m < chair_width_m - 1e-6 {
+                problems.push(format!(
+                    "[referee] footprint_width_m = {} must not be below [estimation.estimator] \
+                     chair_width_m = {}: the referee would judge a narrower chair \
+                     than the one estimation plans for",
+                    r.footprint_width_m, e.estimator.chair_width_m
+                ));
+            }
+        }
+        match (launcher, referee) {
+            (Some(launcher), Some(referee)) if problems.is_empty() => Ok(Self {
                 path,
                 launcher,
                 services,
@@ -270,6 +355,7 @@ impl RunConfig {
                 stereo,
                 mapping,
                 estimation,
+                referee,
             }),
             _ => Err(ConfigError::Invalid {
                 path,
@@ -355,11 +441,48 @@ rate_hz = 1.0
     }
 
     #[test]
+    fn referee_section_is_validated() {
+        let text = r#"
+[[service]]
+name = "estimation"
+bin = "x"
+[estimation]
+[estimation.estimator]
+chair_width_m = 0.7
+[referee]
+footprint_front_m = -1.0
+chair_height_m = 9
+"#;
+        let err = load(text).expect_err("invalid").to_string();
+        for needle in [
+            "[referee] footprint_front_m = -1 must be in",
+            "[referee] chair_height_m = 9 must be in",
+        ] {
+            assert!(err.contains(needle), "missing {needle:?} in:\n{err}");
+        }
+        let narrow = text
+            .replace("footprint_front_m = -1.0", "footprint_width_m = 0.66")
+            .replace("chair_height_m = 9", "");
+        let err = load(&narrow)
+            .expect_err("narrower than estimation's chair")
+            .to_string();
+        let needle = "[referee] footprint_width_m = 0.66 must not be below [estimation.estimator] chair_width_m = 0.7";
+        assert!(err.contains(needle), "missing {needle:?} in:\n{err}");
+        let err = load(
+            "[[service]]\nname = \"a\"\nbin = \"x\"\nsection = \"\"\n[referee]\nwidth_m = 1\n",
+        )
+        .expect_err("unknown key")
+        .to_string();
+        assert!(err.contains("width_m"), "{err}");
+    }
+
+    #[test]
     fn shipped_default_config_is_valid() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/freespace.toml");
         let cfg = RunConfig::load(&path).expect("config/freespace.toml must be valid");
         assert!(cfg.services.iter().any(|s| s.name == "actuation"));
         assert!(cfg.services.iter().any(|s| s.name == "estimation"));
         assert!(cfg.estimation.is_some());
+        assert_eq!(cfg.referee, RefereeSection::default());
     }
 }

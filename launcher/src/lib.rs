@@ -5,7 +5,8 @@
 //! - [`control`]: the client of the launcher's request-response control service;
 //! - [`config`]: the run's config file, validated whole before anything starts;
 //! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI;
-//! - [`snapshot`]: one frame through the matcher and mapper, written as pictures.
+//! - [`snapshot`]: one frame through the matcher and mapper, written as pictures;
+//! - [`referee`]: judges a simulated run against its scenario's success criteria.
 //! - [`calibrate`]: the guided head-sensor calibration (`freespace calibrate`).
 
 pub mod calibrate;
@@ -13,6 +14,7 @@ pub mod config;
 pub mod control;
 pub mod disparity;
 pub mod events;
+pub mod referee;
 pub mod run;
 pub mod snapshot;
 pub mod supervisor;
