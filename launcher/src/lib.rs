@@ -6,10 +6,13 @@
 //! - [`config`]: the run's config file, validated whole before anything starts;
 //! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI;
 //! - [`snapshot`]: one frame through the matcher and mapper, written as pictures;
-//! - [`referee`]: judges a simulated run against its scenario's success criteria.
+//! - [`referee`]: judges a simulated run against its scenario's success criteria;
+//! - [`closed_loop`]: latency, stage split, frame rate and drops from the message stamps;
+//! - [`verdict`]: the verdict table and JSON, the time series and its plot;
 //! - [`calibrate`]: the guided head-sensor calibration (`freespace calibrate`).
 
 pub mod calibrate;
+pub mod closed_loop;
 pub mod config;
 pub mod control;
 pub mod disparity;
@@ -18,3 +21,4 @@ pub mod referee;
 pub mod run;
 pub mod snapshot;
 pub mod supervisor;
+pub mod verdict;

@@ -45,7 +45,18 @@ enum Mode {
 
 #[derive(Debug, Subcommand)]
 enum Cmd {
-    /// Start every service of the config and supervise them until Ctrl-C.
+    /// Start every service of the config and supervise them until Ctrl-C; in the
+    /// simulation, until the referee decides the scenario's outcome.
+    ///
+    /// Prints a status line about once a second (scenario time, mode, applied speed and
+    /// yaw rate, P(pass) of the chosen freespace, P(user), disparity maps per second, end
+    /// to end latency, restarts) and at the end a verdict table.
+    ///
+    /// Exit codes: 0 success (or no criteria and no collision); 1 a runtime error or a
+    /// service that ended failed; 2 the referee's verdict is a failure (a collision, a
+    /// clearance below the minimum, the time limit, the wrong way); 3 the run ended (Ctrl-C,
+    /// --duration, `freespace stop`) before the outcome was decided; 78 a bad config or
+    /// scenario.
     Run {
         /// The run's config file.
         #[arg(long, default_value = "config/freespace.toml")]
@@ -65,6 +76,13 @@ enum Cmd {
         /// No status line.
         #[arg(long)]
         quiet: bool,
+        /// Write the verdict (referee report, latency, frame rate) as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// Write snapshot pictures at key moments (start, first stop, each passage crossed,
+        /// end) and the time series (series.csv, series.png) into this folder.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Show the state of every service of the running launcher.
     Status {
@@ -303,6 +321,8 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
             events,
             prefix,
             quiet,
+            json,
+            out,
         } => {
             let outcome = run(&RunOptions {
                 config,
@@ -311,19 +331,27 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
                 events,
                 prefix,
                 quiet,
+                json,
+                out,
             })?;
+            if let Some(v) = &outcome.verdict {
+                eprint!("{}", v.table());
+            }
             if !outcome.leftover_files.is_empty() {
                 eprintln!(
                     "warning: {} shared-memory file(s) of the run were left behind and removed",
                     outcome.leftover_files.len()
                 );
             }
-            if outcome.failed_services.is_empty() {
-                Ok(EXIT_OK)
-            } else {
+            if !outcome.failed_services.is_empty() {
                 eprintln!("failed services: {}", outcome.failed_services.join(", "));
-                Ok(EXIT_RUNTIME)
+                // a failed verdict says more than a failed service
+                return Ok(match &outcome.verdict {
+                    Some(v) if v.exit_code() != EXIT_OK => v.exit_code(),
+                    _ => EXIT_RUNTIME,
+                });
             }
+            Ok(outcome.verdict.as_ref().map_or(EXIT_OK, |v| v.exit_code()))
         }
         Cmd::Status { target } => control_cmd(&target, ControlKind::Status, "", None, None),
         Cmd::Restart { service, target } => {
@@ -435,8 +463,20 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
         }
         Cmd::Scenarios { dir } => {
             let list = capture::scenario::list_scenarios(&dir)?;
-            for (name, description, _) in list {
-                println!("{name:<16} {description}");
+            for (name, description, path) in list {
+                let scenario = capture::scenario::load_scenario(&path)?;
+                let criterion = match scenario.criteria() {
+                    None => "no criteria".to_string(),
+                    Some(c) => match (c.outcome, &c.through, &c.obstacle) {
+                        (capture::scenario::Outcome::ReachGoal, Some(t), _) => {
+                            format!("reach goal through '{t}'")
+                        }
+                        (capture::scenario::Outcome::ReachGoal, None, _) => "reach goal".into(),
+                        (_, _, Some(o)) => format!("stop before '{o}'"),
+                        (_, _, None) => "stop before ?".into(),
+                    },
+                };
+                println!("{name:<12} {criterion:<26} {description}");
             }
             Ok(EXIT_OK)
         }

@@ -16,20 +16,25 @@ use anyhow::Context;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use ipc_types::{
-    decode_name, ChairState, ControlKind, ControlRequest, ControlResponse, FaultKind, GateState,
-    Header, Heartbeat, StopReason, SystemHealth, CHAIR_STATE, LAUNCHER_CONTROL, MAX_SERVICES,
-    NS_PER_MS, SYSTEM_HEALTH, SYSTEM_HEARTBEAT,
+    decode_name, ChairState, ControlKind, ControlRequest, ControlResponse, DisparityFrameHeader,
+    DistanceMap, DriveCommand, DriveMode, DriveReason, FaultKind, GateState, Header, Heartbeat,
+    StereoFrameHeader, StopReason, SystemHealth, CHAIR_STATE, CONTROL_DRIVE, LAUNCHER_CONTROL,
+    MAP_DISTANCE, MAX_SERVICES, NS_PER_MS, STEREO_DISPARITY, STEREO_FRAME, SYSTEM_HEALTH,
+    SYSTEM_HEARTBEAT,
 };
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use serde_json::{json, Value};
 use service_runtime::{iox2_config, monotonic_ns, open_topic};
 
+use crate::closed_loop::LoopStats;
 use crate::config::RunConfig;
 use crate::events::EventLog;
+use crate::referee::{ChairSample, Footprint, Pose, Referee};
 use crate::supervisor::{
     Action, ExitStatusInfo, Input, ServiceSpec, Sig, Supervisor, SupervisorEvent,
 };
+use crate::verdict::{RunVerdict, Series};
 use service_runtime::cleanup::{fresh_prefix, remove_run_files, unexpected_leftovers};
 
 /// Environment variable with the run's start (CLOCK_MONOTONIC ns), for scenario time.
@@ -52,6 +57,10 @@ pub struct RunOptions {
     pub prefix: Option<String>,
     /// no status line
     pub quiet: bool,
+    /// write the verdict as JSON here
+    pub json: Option<PathBuf>,
+    /// write pictures, the time series and its plot into this folder
+    pub out: Option<PathBuf>,
 }
 
 /// How a run ended.
@@ -63,6 +72,8 @@ pub struct RunOutcome {
     pub leftover_files: Vec<PathBuf>,
     /// the prefix the run used
     pub prefix: String,
+    /// the verdict of a simulated run (none without a scenario)
+    pub verdict: Option<RunVerdict>,
 }
 
 /// The address a running launcher leaves for `freespace status` and friends.
@@ -84,6 +95,7 @@ pub fn current_run_file(run_dir: &Path) -> PathBuf {
 struct ScenarioEnv {
     path: PathBuf,
     start_pose: String,
+    scenario: capture::scenario::Scenario,
 }
 
 fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<ScenarioEnv>> {
@@ -107,6 +119,7 @@ fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<Sce
     Ok(Some(ScenarioEnv {
         path,
         start_pose: format!("{},{},{}", p.x_m, p.y_m, p.yaw_rad),
+        scenario,
     }))
 }
 
@@ -505,6 +518,23 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         .buffer_size(CHAIR_STATE.subscriber_buffer)
         .create()
         .map_err(|e| anyhow::anyhow!("subscribe chair/state: {e:?}"))?;
+    // Read-only views of the pipeline for the referee, the status line and the latency
+    // figures. control/drive and map/distance are opened with the services' own sizing;
+    // the slice topics are only opened once their publishers made them.
+    let drive_svc = open_topic::<DriveCommand>(&node, &CONTROL_DRIVE)?;
+    let drive_sub = drive_svc
+        .subscriber_builder()
+        .buffer_size(CONTROL_DRIVE.subscriber_buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe control/drive: {e:?}"))?;
+    let map_svc = open_topic::<DistanceMap>(&node, &MAP_DISTANCE)?;
+    let map_sub = map_svc
+        .subscriber_builder()
+        .buffer_size(MAP_DISTANCE.subscriber_buffer)
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscribe map/distance: {e:?}"))?;
+    let mut frame_view: Option<SliceView<u8, StereoFrameHeader>> = None;
+    let mut disparity_view: Option<SliceView<u16, DisparityFrameHeader>> = None;
     let control_svc = node
         .service_builder(&LAUNCHER_CONTROL.try_into()?)
         .request_response::<ControlRequest, ControlResponse>()
@@ -536,6 +566,28 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
     let events = EventLog::open(opts.events.as_deref())
         .with_context(|| format!("open events log {:?}", opts.events))?;
     let names: Vec<String> = specs.iter().map(|s| s.name.clone()).collect();
+    let mut referee = scenario
+        .as_ref()
+        .map(|s| Referee::new(s.scenario.clone(), Footprint::from_config(&cfg.referee)));
+    let scenario_label = scenario
+        .as_ref()
+        .map(|s| format!("{} ({})", s.scenario.info.name, s.path.display()));
+    let through = scenario.as_ref().and_then(|s| {
+        let c = s.scenario.criteria()?;
+        let name = c.through?;
+        s.scenario.passage(&name).cloned()
+    });
+    let mut stats = LoopStats::default();
+    let mut series = Series::new(through);
+    let mut last_drive: Option<DriveCommand> = None;
+    let mut snapshots = opts.out.as_ref().map(|dir| {
+        let mapping = cfg
+            .mapping
+            .as_ref()
+            .map(|m| m.map.clone())
+            .unwrap_or_default();
+        crate::verdict::Snapshots::new(dir, mapping)
+    });
     let run_start_ns = monotonic_ns();
     let mut ex = Executor {
         supervisor: Supervisor::new(specs),
@@ -570,6 +622,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
     let mut shutdown_started: Option<u64> = None;
     let mut last_gate: Option<(GateState, StopReason)> = None;
     let mut last_chair: Option<ChairState> = None;
+    let mut last_open_try_ns = 0u64;
+    let mut verdict_logged = false;
 
     let actions = ex.supervisor.handle(Input::Start, monotonic_ns());
     ex.publish_now |= ex.execute(actions, monotonic_ns());
@@ -624,6 +678,19 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
                 stop_flag.store(true, Ordering::SeqCst);
             }
         }
+        let decided = referee.as_ref().is_some_and(|r| r.verdict().is_decided());
+        if decided && !verdict_logged {
+            verdict_logged = true;
+            if let Some(r) = &referee {
+                let (kind, v) = (
+                    "verdict",
+                    serde_json::to_value(r.verdict()).unwrap_or(Value::Null),
+                );
+                ex.events.emit(now, kind, v);
+                tracing::info!(verdict = ?r.verdict(), "the referee decided; stopping the run");
+            }
+        }
+        let stop_requested = stop_requested || decided;
         if stop_requested && shutdown_started.is_none() {
             tracing::info!("stopping the run");
             shutdown_started = Some(now);
@@ -648,10 +715,98 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
             }
         }
 
+        if now.saturating_sub(last_open_try_ns) >= 200 * NS_PER_MS
+            && (frame_view.is_none() || disparity_view.is_none())
+        {
+            last_open_try_ns = now;
+            if frame_view.is_none() {
+                frame_view = SliceView::open(&node, &STEREO_FRAME, &prefix);
+            }
+            if disparity_view.is_none() {
+                disparity_view = SliceView::open(&node, &STEREO_DISPARITY, &prefix);
+            }
+        }
+        if let Some(v) = &frame_view {
+            while let Ok(Some(sample)) = v.sub.receive() {
+                let h = sample.user_header().header;
+                stats.frame(h.seq, h.stamp_ns, now);
+            }
+        }
+        if let Some(v) = &disparity_view {
+            while let Ok(Some(sample)) = v.sub.receive() {
+                let h = sample.user_header().header;
+                stats.disparity(h.stamp_ns, h.source_stamp_ns);
+            }
+        }
+        while let Ok(Some(sample)) = map_sub.receive() {
+            if sample.validate().is_err() {
+                continue;
+            }
+            stats.map(sample.header.stamp_ns, sample.header.source_stamp_ns);
+            if let Some(c) = &last_chair {
+                series.map(
+                    sample.header.stamp_ns.saturating_sub(run_start_ns) as f64 * 1e-9,
+                    &sample,
+                    Pose {
+                        x_m: c.x_m,
+                        y_m: c.y_m,
+                        yaw_rad: c.yaw_rad,
+                    },
+                );
+            }
+        }
+        while let Ok(Some(sample)) = drive_sub.receive() {
+            let d = *sample;
+            if d.validate().is_err() {
+                continue;
+            }
+            stats.drive(d.header.seq, d.header.stamp_ns, d.header.source_stamp_ns);
+            series.drive(
+                d.header.stamp_ns.saturating_sub(run_start_ns) as f64 * 1e-9,
+                &d,
+            );
+            last_drive = Some(d);
+        }
+        stats.expire(now);
+
         while let Ok(Some(sample)) = state_sub.receive() {
             let s = *sample;
             if s.validate().is_err() {
                 continue;
+            }
+            stats.chair_state(
+                s.header.stamp_ns,
+                s.header.source_stamp_ns,
+                s.applied_command_seq,
+            );
+            let t_s = s.header.stamp_ns.saturating_sub(run_start_ns) as f64 * 1e-9;
+            series.chair(t_s, &s);
+            if let Some(r) = referee.as_mut() {
+                let before = (r.report().stops.len(), r.report().crossings.len());
+                let sample = ChairSample {
+                    t_s,
+                    pose: Pose {
+                        x_m: s.x_m,
+                        y_m: s.y_m,
+                        yaw_rad: s.yaw_rad,
+                    },
+                    speed_mps: f64::from(s.applied_speed_mps),
+                    gate: GateState::from_code(s.gate_state).unwrap_or(GateState::Stopped),
+                    stop_reason: StopReason::from_code(s.stop_reason).unwrap_or(StopReason::None),
+                    drive_reason: last_drive.and_then(|d| drive_reason_of(d.reason)),
+                };
+                if let Err(e) = r.observe(&sample) {
+                    tracing::warn!(error = %e, "chair state not judged");
+                }
+                if let Some(snaps) = snapshots.as_mut() {
+                    let rep = r.report();
+                    if t_s > 1.0 && rep.stops.len() > before.0 && !snaps.has("first-stop") {
+                        snaps.want("first-stop");
+                    }
+                    for c in &rep.crossings[before.1..] {
+                        snaps.want(&format!("crossed-{}", c.passage));
+                    }
+                }
             }
             let gate = GateState::from_code(s.gate_state).unwrap_or(GateState::Stopped);
             let reason = StopReason::from_code(s.stop_reason).unwrap_or(StopReason::None);
@@ -667,9 +822,22 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
             last_chair = Some(s);
         }
 
+        if let Some(snaps) = snapshots.as_mut() {
+            if now.saturating_sub(run_start_ns) > 3_000_000_000 && !snaps.has("start") {
+                snaps.want("start");
+            }
+            if decided && !snaps.has("end") {
+                snaps.want("end");
+            }
+            snaps.take_wanted(&prefix);
+        }
+
         if status_line && now.saturating_sub(last_status_ns) >= 1_000_000_000 {
             last_status_ns = now;
-            eprintln!("{}", status_text(&ex, last_chair.as_ref(), now));
+            eprintln!(
+                "{}",
+                status_text(&ex, last_chair.as_ref(), last_drive.as_ref(), &stats, now)
+            );
         }
 
         if let Some(started) = shutdown_started {
@@ -692,6 +860,16 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
 
     // Final health: everything stopped (a leftover subscriber sees the run end).
     let now = monotonic_ns();
+    let restarts: u32 = ex.supervisor.health(now).iter().map(|e| e.restarts).sum();
+    let verdict = referee.as_mut().map(|r| {
+        r.finish(now.saturating_sub(run_start_ns) as f64 * 1e-9);
+        RunVerdict::new(
+            scenario_label.clone().unwrap_or_default(),
+            r,
+            &stats,
+            restarts,
+        )
+    });
     let _ = health_pub.send_copy(ex.health_message(health_seq, now));
     let failed_services: Vec<String> = ex
         .supervisor
@@ -706,7 +884,26 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         "run_stopped",
         json!({"failed_services": failed_services}),
     );
+    if let (Some(v), Some(path)) = (&verdict, &opts.json) {
+        let text = serde_json::to_string_pretty(v)?;
+        std::fs::write(path, text + "\n")
+            .with_context(|| format!("write the verdict to {}", path.display()))?;
+    }
+    if let Some(snaps) = snapshots.as_mut() {
+        snaps.join();
+    }
+    if let Some(dir) = &opts.out {
+        series
+            .write(dir)
+            .with_context(|| format!("write the time series into {}", dir.display()))?;
+    }
     let _ = std::fs::remove_file(&current);
+    drop(frame_view);
+    drop(disparity_view);
+    drop(drive_sub);
+    drop(drive_svc);
+    drop(map_sub);
+    drop(map_svc);
     drop(control);
     drop(control_svc);
     drop(state_sub);
@@ -729,42 +926,106 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         failed_services,
         leftover_files: leftovers,
         prefix,
+        verdict,
     })
 }
 
-fn status_text(ex: &Executor, chair: Option<&ChairState>, now_ns: u64) -> String {
-    let t = now_ns.saturating_sub(ex.run_start_ns) as f64 * 1e-9;
-    let chair = match chair {
-        Some(c) => {
-            let gate = GateState::from_code(c.gate_state).map_or("?", GateState::as_str);
-            let reason = StopReason::from_code(c.stop_reason).map_or("?", StopReason::as_str);
-            if c.gate_state == GateState::Driving as u32 {
-                format!(
-                    "chair {gate} {:+.2} m/s {:+.2} rad/s",
-                    c.applied_speed_mps, c.applied_yaw_rate_radps
-                )
-            } else {
-                format!("chair {gate} ({reason}) {:+.2} m/s", c.applied_speed_mps)
+fn drive_reason_of(code: u32) -> Option<DriveReason> {
+    use DriveReason::*;
+    [
+        Freespace,
+        UserCommand,
+        NoPassableFreespace,
+        ObstacleTooClose,
+        StaleInputs,
+        HeadLost,
+        Scripted,
+        GoalReached,
+    ]
+    .into_iter()
+    .find(|r| *r as u32 == code)
+}
+
+/// A subscriber of a slice topic the launcher only reads (never creates).
+struct SliceView<
+    T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static,
+    H: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static,
+> {
+    sub: iceoryx2::port::subscriber::Subscriber<ipc::Service, [T], H>,
+    _topic: service_runtime::context::SliceTopic<T, H>,
+}
+
+impl<
+        T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
+        H: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
+    > SliceView<T, H>
+{
+    fn open(node: &Node<ipc::Service>, qos: &ipc_types::TopicQos, prefix: &str) -> Option<Self> {
+        let deadline = std::time::Instant::now();
+        match crate::snapshot::open_run_topic::<T, H>(node, qos, prefix, deadline) {
+            Ok(Some(topic)) => match crate::snapshot::subscribe(&topic, qos, prefix) {
+                Ok(sub) => Some(Self { sub, _topic: topic }),
+                Err(e) => {
+                    tracing::debug!(error = %e, "not watching {}", qos.name);
+                    None
+                }
+            },
+            Ok(None) => None,
+            Err(e) => {
+                tracing::debug!(error = %e, "not watching {}", qos.name);
+                None
             }
         }
-        None => "chair: no state yet".into(),
-    };
-    let services: Vec<String> = ex
-        .supervisor
-        .health(now_ns)
-        .iter()
-        .map(|e| {
+    }
+}
+
+fn status_text(
+    ex: &Executor,
+    chair: Option<&ChairState>,
+    drive: Option<&DriveCommand>,
+    stats: &LoopStats,
+    now_ns: u64,
+) -> String {
+    let t = now_ns.saturating_sub(ex.run_start_ns) as f64 * 1e-9;
+    let mode = drive
+        .and_then(|d| DriveMode::from_code(d.mode))
+        .map_or("-", DriveMode::as_str);
+    let chair_text = match chair {
+        Some(c) => {
+            let gate = GateState::from_code(c.gate_state).unwrap_or(GateState::Stopped);
+            let state = if gate == GateState::Driving {
+                String::new()
+            } else {
+                let reason = StopReason::from_code(c.stop_reason).map_or("?", StopReason::as_str);
+                format!(" [{} {reason}]", gate.as_str())
+            };
             format!(
-                "{} {}{}",
-                e.name,
-                e.state.as_str(),
-                if e.restarts > 0 {
-                    format!(" r{}", e.restarts)
-                } else {
-                    String::new()
-                }
+                "{:+.2} m/s {:+.2} rad/s{state}",
+                c.applied_speed_mps, c.applied_yaw_rate_radps
             )
-        })
+        }
+        None => "no chair state".into(),
+    };
+    let (p_pass, p_user) = drive.map_or(("-".into(), "-".into()), |d| {
+        (format!("{:.2}", d.p_pass), format!("{:.2}", d.p_user))
+    });
+    let e2e = stats
+        .recent_end_to_end_ms()
+        .map_or("-".into(), |v| format!("{v:.0} ms"));
+    let health = ex.supervisor.health(now_ns);
+    let restarts: u32 = health.iter().map(|e| e.restarts).sum();
+    let down: Vec<String> = health
+        .iter()
+        .filter(|e| e.state != ipc_types::ServiceState::Running)
+        .map(|e| format!("{} {}", e.name, e.state.as_str()))
         .collect();
-    format!("[{t:7.1} s] {chair} | {}", services.join(" | "))
+    let down = if down.is_empty() {
+        String::new()
+    } else {
+        format!(" | {}", down.join(", "))
+    };
+    format!(
+        "[{t:6.1} s] {mode:<4} {chair_text} | P(pass) {p_pass} P(user) {p_user} | {} fps | e2e {e2e} | restarts {restarts}{down}",
+        stats.recent_rate_hz()
+    )
 }

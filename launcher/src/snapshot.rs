@@ -702,7 +702,7 @@ fn newest_pair(frame_stamps: &[u64], disparity_stamps: &[u64]) -> Option<(usize,
 
 /// Opens an existing topic of the run (never creates one: a snapshot must not set up the
 /// run's services), waiting until `deadline` while it does not exist yet.
-fn open_run_topic<T: fmt::Debug + ZeroCopySend, H: fmt::Debug + ZeroCopySend>(
+pub(crate) fn open_run_topic<T: fmt::Debug + ZeroCopySend, H: fmt::Debug + ZeroCopySend>(
     node: &Node<ipc::Service>,
     qos: &TopicQos,
     prefix: &str,
@@ -737,7 +737,7 @@ fn open_run_topic<T: fmt::Debug + ZeroCopySend, H: fmt::Debug + ZeroCopySend>(
     }
 }
 
-fn subscribe<T: fmt::Debug + ZeroCopySend, H: fmt::Debug + ZeroCopySend>(
+pub(crate) fn subscribe<T: fmt::Debug + ZeroCopySend, H: fmt::Debug + ZeroCopySend>(
     topic: &SliceTopic<T, H>,
     qos: &TopicQos,
     prefix: &str,

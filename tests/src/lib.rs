@@ -112,6 +112,31 @@ driver = "sim"
     )
 }
 
+/// `config/freespace.toml` as it ships, with only what a test must change: a run dir of
+/// its own (the run file must not meet another run's) and the scenarios folder by its
+/// absolute path (the copy lives elsewhere).
+pub fn default_config(run_dir: &Path) -> String {
+    let root = workspace_root();
+    let text = std::fs::read_to_string(root.join("config/freespace.toml")).expect("read");
+    let scenarios = "scenarios_dir = \"scenarios\"";
+    assert!(text.contains(scenarios), "the default config changed");
+    assert!(
+        text.contains("\n[launcher]\n"),
+        "the default config changed"
+    );
+    text.replace(
+        scenarios,
+        &format!(
+            "scenarios_dir = \"{}\"",
+            root.join("config/scenarios").display()
+        ),
+    )
+    .replace(
+        "\n[launcher]\n",
+        &format!("\n[launcher]\nrun_dir = \"{}\"\n", run_dir.display()),
+    )
+}
+
 /// A `[[service]]` entry for the drive fixture with the given arguments and policy lines.
 pub fn fixture_service(args: &[&str], policy: &str) -> String {
     let args: Vec<String> = args.iter().map(|a| format!("{a:?}")).collect();

@@ -5,38 +5,12 @@
 
 #![allow(clippy::expect_used)] // a panic is how a test fails
 
-use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use freespace_tests::{bin, kind, leftover_files, serial, workspace_root, TestRun};
+use freespace_tests::{bin, default_config, kind, leftover_files, serial, TestRun};
 
 const WAIT: Duration = Duration::from_secs(60);
-
-/// `config/freespace.toml` as it ships, with only what a test must change: a run dir of
-/// its own (the run file must not meet another run's) and the scenarios folder by its
-/// absolute path (the copy lives elsewhere).
-fn default_config(run_dir: &Path) -> String {
-    let root = workspace_root();
-    let text = std::fs::read_to_string(root.join("config/freespace.toml")).expect("read");
-    let scenarios = "scenarios_dir = \"scenarios\"";
-    assert!(text.contains(scenarios), "the default config changed");
-    assert!(
-        text.contains("\n[launcher]\n"),
-        "the default config changed"
-    );
-    text.replace(
-        scenarios,
-        &format!(
-            "scenarios_dir = \"{}\"",
-            root.join("config/scenarios").display()
-        ),
-    )
-    .replace(
-        "\n[launcher]\n",
-        &format!("\n[launcher]\nrun_dir = \"{}\"\n", run_dir.display()),
-    )
-}
 
 #[test]
 fn live_snapshot_of_a_running_default_run() {

@@ -1,0 +1,316 @@
+//! What `freespace run` measures of the closed loop, from the message stamps (no IPC here):
+//! end-to-end latency (capture stamp to the chair state that applied the command derived
+//! from that frame) with its split over the stages, the pipeline's frame rate, the frames
+//! the stereo stage dropped, and the time series written by `--out`.
+//!
+//! Stages, for each frame whose command reached the actuator (every stamp is
+//! CLOCK_MONOTONIC): capture = the frame seen by the launcher - the frame's stamp (render
+//! and publish, plus up to one launcher tick); stereo = the disparity's stamp - that;
+//! mapping = the map's stamp - the disparity's; estimation = the drive command's stamp -
+//! the map's; actuation = the chair state's stamp - the command's. They add up to the end
+//! to end latency.
+
+use std::collections::VecDeque;
+
+use serde::Serialize;
+
+/// How long a frame may wait for its disparity before it counts as dropped, ns.
+pub const DROP_AFTER_NS: u64 = 1_000_000_000;
+/// Stamps remembered per topic for matching.
+const KEEP: usize = 128;
+
+/// p50 / p99 of a set of durations, milliseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// samples
+    pub count: usize,
+    /// median, ms
+    pub p50_ms: f64,
+    /// 99th percentile, ms
+    pub p99_ms: f64,
+    /// largest, ms
+    pub max_ms: f64,
+}
+
+/// The nearest-rank percentiles of `samples_ms` (None when empty).
+pub fn percentiles(samples_ms: &[f64]) -> Option<Percentiles> {
+    if samples_ms.is_empty() {
+        return None;
+    }
+    let mut v = samples_ms.to_vec();
+    v.sort_by(f64::total_cmp);
+    let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    Some(Percentiles {
+        count: v.len(),
+        p50_ms: rank(0.50),
+        p99_ms: rank(0.99),
+        max_ms: v[v.len() - 1],
+    })
+}
+
+/// The stage names, in pipeline order.
+pub const STAGES: [&str; 5] = ["capture", "stereo", "mapping", "estimation", "actuation"];
+
+/// Latency figures of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LatencyReport {
+    /// capture stamp to the command applied at the actuator
+    pub end_to_end: Option<Percentiles>,
+    /// per stage, in [`STAGES`] order (only frames seen at every stage)
+    pub stages: Vec<(String, Option<Percentiles>)>,
+}
+
+/// Frame-rate figures of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RateReport {
+    /// frames the launcher saw on stereo/frame
+    pub frames: u64,
+    /// disparity maps seen on stereo/disparity
+    pub disparities: u64,
+    /// mean disparity rate between the first and the last map, Hz
+    pub disparity_rate_hz: Option<f64>,
+    /// frames that never got a disparity map (within [`DROP_AFTER_NS`])
+    pub stereo_drops: u64,
+    /// frames the launcher itself missed (gaps in stereo/frame's seq; not stereo drops)
+    pub frames_unseen: u64,
+}
+
+/// Collects stamps and computes the figures.
+#[derive(Debug, Default)]
+pub struct LoopStats {
+    /// (source stamp, seen by the launcher), frames still waiting for a disparity
+    pending_frames: VecDeque<(u64, u64)>,
+    /// (source stamp, seen) of matched frames
+    frames: VecDeque<(u64, u64)>,
+    disparities: VecDeque<(u64, u64)>,
+    maps: VecDeque<(u64, u64)>,
+    /// (seq, stamp, source stamp)
+    drives: VecDeque<(u64, u64, u64)>,
+    last_frame_seq: Option<u64>,
+    last_applied_source_ns: u64,
+    frame_count: u64,
+    disparity_count: u64,
+    first_disparity_ns: Option<u64>,
+    last_disparity_ns: u64,
+    drops: u64,
+    unseen: u64,
+    end_to_end_ms: Vec<f64>,
+    stage_ms: [Vec<f64>; 5],
+    /// disparity stamps of the last second, for the status line
+    recent_disparities: VecDeque<u64>,
+    /// end-to-end samples of the last second
+    recent_end_to_end: VecDeque<(u64, f64)>,
+}
+
+fn push_bounded<T>(q: &mut VecDeque<T>, v: T) {
+    if q.len() == KEEP {
+        q.pop_front();
+    }
+    q.push_back(v);
+}
+
+fn ms(ns: u64) -> f64 {
+    ns as f64 * 1e-6
+}
+
+impl LoopStats {
+    /// A stereo/frame seen at `seen_ns`.
+    pub fn frame(&mut self, seq: u64, stamp_ns: u64, seen_ns: u64) {
+        if let Some(last) = self.last_frame_seq {
+            if seq > last + 1 {
+                self.unseen += seq - last - 1;
+            }
+        }
+        self.last_frame_seq = Some(seq);
+        self.frame_count += 1;
+        push_bounded(&mut self.pending_frames, (stamp_ns, seen_ns));
+    }
+
+    /// A stereo/disparity map.
+    pub fn disparity(&mut self, stamp_ns: u64, source_stamp_ns: u64) {
+        self.disparity_count += 1;
+        self.first_disparity_ns.get_or_insert(stamp_ns);
+        self.last_disparity_ns = stamp_ns;
+        push_bounded(&mut self.disparities, (source_stamp_ns, stamp_ns));
+        if let Some(i) = self
+            .pending_frames
+            .iter()
+            .position(|(s, _)| *s == source_stamp_ns)
+        {
+            // frames before it that are still pending were skipped by stereo
+            for _ in 0..i {
+                self.pending_frames.pop_front();
+                self.drops += 1;
+            }
+            if let Some(f) = self.pending_frames.pop_front() {
+                push_bounded(&mut self.frames, f);
+            }
+        }
+        self.recent_disparities.push_back(stamp_ns);
+    }
+
+    /// A map/distance message.
+    pub fn map(&mut self, stamp_ns: u64, source_stamp_ns: u64) {
+        push_bounded(&mut self.maps, (source_stamp_ns, stamp_ns));
+    }
+
+    /// A control/drive command.
+    pub fn drive(&mut self, seq: u64, stamp_ns: u64, source_stamp_ns: u64) {
+        push_bounded(&mut self.drives, (seq, stamp_ns, source_stamp_ns));
+    }
+
+    /// A chair/state: the first state that applies a command from a new frame gives one
+    /// end-to-end sample (and a stage split, when every stage's message was seen).
+    pub fn chair_state(&mut self, stamp_ns: u64, source_stamp_ns: u64, applied_seq: u64) {
+        if source_stamp_ns == 0
+            || source_stamp_ns <= self.last_applied_source_ns
+            || stamp_ns < source_stamp_ns
+        {
+            return;
+        }
+        self.last_applied_source_ns = source_stamp_ns;
+        let e2e = ms(stamp_ns - source_stamp_ns);
+        self.end_to_end_ms.push(e2e);
+        self.recent_end_to_end.push_back((stamp_ns, e2e));
+        let find = |q: &VecDeque<(u64, u64)>| {
+            q.iter()
+                .rev()
+                .find(|(s, _)| *s == source_stamp_ns)
+                .map(|x| x.1)
+        };
+        let frame_seen = find(&self.frames);
+        let disparity = find(&self.disparities);
+        let map = find(&self.maps);
+        let drive = self
+            .drives
+            .iter()
+            .rev()
+            .find(|(seq, _, src)| *seq == applied_seq && *src == source_stamp_ns)
+            .map(|x| x.1);
+        if let (Some(f), Some(d), Some(m), Some(c)) = (frame_seen, disparity, map, drive) {
+            let points = [source_stamp_ns, f, d, m, c, stamp_ns];
+            if points.windows(2).all(|w| w[0] <= w[1]) {
+                for (i, w) in points.windows(2).enumerate() {
+                    self.stage_ms[i].push(ms(w[1] - w[0]));
+                }
+            }
+        }
+    }
+
+    /// Frames older than [`DROP_AFTER_NS`] without a disparity count as dropped.
+    pub fn expire(&mut self, now_ns: u64) {
+        while let Some(&(_, seen)) = self.pending_frames.front() {
+            if now_ns.saturating_sub(seen) < DROP_AFTER_NS {
+                break;
+            }
+            self.pending_frames.pop_front();
+            self.drops += 1;
+        }
+        while self
+            .recent_disparities
+            .front()
+            .is_some_and(|&s| now_ns.saturating_sub(s) > 1_000_000_000)
+        {
+            self.recent_disparities.pop_front();
+        }
+        while self
+            .recent_end_to_end
+            .front()
+            .is_some_and(|&(s, _)| now_ns.saturating_sub(s) > 1_000_000_000)
+        {
+            self.recent_end_to_end.pop_front();
+        }
+    }
+
+    /// Disparity maps in the last second (call [`LoopStats::expire`] first).
+    pub fn recent_rate_hz(&self) -> usize {
+        self.recent_disparities.len()
+    }
+
+    /// The median end-to-end latency of the last second, ms.
+    pub fn recent_end_to_end_ms(&self) -> Option<f64> {
+        let v: Vec<f64> = self.recent_end_to_end.iter().map(|x| x.1).collect();
+        percentiles(&v).map(|p| p.p50_ms)
+    }
+
+    /// The latency figures so far.
+    pub fn latency(&self) -> LatencyReport {
+        LatencyReport {
+            end_to_end: percentiles(&self.end_to_end_ms),
+            stages: STAGES
+                .iter()
+                .zip(&self.stage_ms)
+                .map(|(name, v)| (name.to_string(), percentiles(v)))
+                .collect(),
+        }
+    }
+
+    /// The frame-rate figures so far.
+    pub fn rates(&self) -> RateReport {
+        let span_ns = self
+            .first_disparity_ns
+            .map_or(0, |f| self.last_disparity_ns.saturating_sub(f));
+        RateReport {
+            frames: self.frame_count,
+            disparities: self.disparity_count,
+            disparity_rate_hz: (span_ns > 0 && self.disparity_count > 1)
+                .then(|| (self.disparity_count - 1) as f64 / (span_ns as f64 * 1e-9)),
+            stereo_drops: self.drops,
+            frames_unseen: self.unseen,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn percentiles_are_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        let p = percentiles(&v).unwrap();
+        assert_eq!(
+            (p.count, p.p50_ms, p.p99_ms, p.max_ms),
+            (100, 50.0, 99.0, 100.0)
+        );
+        assert_eq!(percentiles(&[7.0]).unwrap().p99_ms, 7.0);
+        assert!(percentiles(&[]).is_none());
+    }
+
+    #[test]
+    fn stages_add_up_to_end_to_end_and_drops_are_counted() {
+        let mut s = LoopStats::default();
+        let t0 = 1_000 * MS;
+        // frame 0: through every stage
+        s.frame(0, t0, t0 + 20 * MS);
+        s.disparity(t0 + 50 * MS, t0);
+        s.map(t0 + 60 * MS, t0);
+        s.drive(7, t0 + 62 * MS, t0);
+        s.chair_state(t0 + 70 * MS, t0, 7);
+        // a repeat of the same command is no new sample
+        s.chair_state(t0 + 80 * MS, t0, 7);
+        // frames 1 and 2: stereo skips 1, takes 2
+        let t1 = t0 + 66 * MS;
+        let t2 = t0 + 133 * MS;
+        s.frame(1, t1, t1 + 20 * MS);
+        s.frame(2, t2, t2 + 20 * MS);
+        s.disparity(t2 + 40 * MS, t2);
+        // frame 5 after a gap the launcher missed (3, 4)
+        s.frame(5, t0 + 333 * MS, t0 + 350 * MS);
+        s.expire(t0 + 2_000 * MS);
+        let lat = s.latency();
+        let e2e = lat.end_to_end.unwrap();
+        assert_eq!((e2e.count, e2e.p50_ms), (1, 70.0));
+        let stages: Vec<f64> = lat.stages.iter().map(|(_, p)| p.unwrap().p50_ms).collect();
+        assert_eq!(stages, vec![20.0, 30.0, 10.0, 2.0, 8.0]);
+        let r = s.rates();
+        assert_eq!(
+            (r.frames, r.disparities, r.stereo_drops, r.frames_unseen),
+            (4, 2, 2, 2)
+        );
+        assert!(r.disparity_rate_hz.unwrap() > 0.0);
+    }
+}
