@@ -568,8 +568,10 @@ mod tests {
             to: [2.75, -0.5],
         };
         let mut s = Series::new(Some(passage));
-        let mut map = DistanceMap::default();
-        map.freespace_count = 1;
+        let mut map = DistanceMap {
+            freespace_count: 1,
+            ..Default::default()
+        };
         map.freespaces[0].width_m = 0.97;
         map.freespaces[0].centre_x_m = 2.0;
         // the chair at x = 0.75: the freespace's centre is at the passage
