@@ -38,12 +38,15 @@ struct EdgePoint {
 }
 
 impl EdgePoint {
+    // plain square roots: `hypot` guards against overflow these ranges never reach, at
+    // the cost of a library call (the edge search makes tens of thousands per gap)
     fn dist_m(&self, o: &EdgePoint) -> f32 {
-        (self.x_m - o.x_m).hypot(self.y_m - o.y_m)
+        let (dx, dy) = (self.x_m - o.x_m, self.y_m - o.y_m);
+        (dx * dx + dy * dy).sqrt()
     }
 
     fn range_m(&self) -> f32 {
-        self.x_m.hypot(self.y_m)
+        (self.x_m * self.x_m + self.y_m * self.y_m).sqrt()
     }
 
     fn angle_rad(&self) -> f32 {
@@ -98,6 +101,11 @@ impl Extremes {
         [self.near, self.right, self.left]
     }
 }
+
+/// A gap's mouth is hidden where the scan holds standing obstacles more than this many
+/// grid cells nearer than it (a cell's nearest point lies up to about a cell from the
+/// surface).
+const MOUTH_HIDDEN_CELLS: f32 = 2.0;
 
 /// A cell's height over a gap is its `HEIGHT_RANK`-th lowest point above the standing
 /// height: one or two stray points (mismatches) do not set it.
@@ -420,8 +428,6 @@ struct PointParams {
     floor_band_sigmas: f32,
     chair_height_m: f32,
     standing_max_base_m: f32,
-    /// `f B`, pixel metres
-    fb: f32,
     /// fringe filter reach (0: off), pixels
     fringe_px: usize,
     /// fringe filter disparity step, pixels
@@ -521,69 +527,81 @@ fn collect_fit_points<T: Copy>(
 #[derive(Debug)]
 struct RowScratch {
     depth_m: Vec<f32>,
-    /// the row's disparities `f B / Z` (NaN invalid), for the fringe filter, pixels
-    disp_px: Vec<f32>,
-    /// the largest disparity within `fringe_px` of each pixel, pixels
-    max_disp_px: Vec<f32>,
-    /// block-wise running maxima of the sliding maximum, from the left and the right
-    run_pre: Vec<f32>,
-    run_suf: Vec<f32>,
+    fringe_rows: FringeRows,
     /// the pixel was dropped as occlusion fringe
     fringe: Vec<bool>,
     x_m: Vec<f32>,
     y_m: Vec<f32>,
     z_m: Vec<f32>,
     height_m: Vec<f32>,
+    /// depth sigma `Z^2 sigma_k`, metres
+    sigma_z_m: Vec<f32>,
+    /// half-width of the floor band at the point, metres
+    band_m: Vec<f32>,
     cell: Vec<u32>,
+}
+
+/// The per-pixel outputs of [`project_row`], separate slices (so that the compiler knows
+/// they do not overlap and runs the row on several pixels at once).
+struct ProjectedRow<'a> {
+    x_m: &'a mut [f32],
+    y_m: &'a mut [f32],
+    z_m: &'a mut [f32],
+    height_m: &'a mut [f32],
+    sigma_z_m: &'a mut [f32],
+    band_m: &'a mut [f32],
+    cell: &'a mut [u32],
 }
 
 impl RowScratch {
     fn new(width_px: usize) -> Self {
         Self {
             depth_m: vec![0.0; width_px],
-            disp_px: vec![f32::NAN; width_px],
-            max_disp_px: vec![f32::NAN; width_px],
-            run_pre: vec![f32::NAN; width_px],
-            run_suf: vec![f32::NAN; width_px],
+            fringe_rows: FringeRows {
+                q4: FringeRow::new(width_px),
+                f32: FringeRow::new(width_px),
+            },
             fringe: vec![false; width_px],
             x_m: vec![0.0; width_px],
             y_m: vec![0.0; width_px],
             z_m: vec![0.0; width_px],
             height_m: vec![0.0; width_px],
+            sigma_z_m: vec![0.0; width_px],
+            band_m: vec![0.0; width_px],
             cell: vec![NO_CELL; width_px],
         }
     }
 
-    /// Points, heights and cells of the row whose ray part is `row` from the depths
-    /// already in `depth_m`; every pixel, valid or not (invalid ones give NaN).
+    /// Points, heights, depth sigmas, floor bands and cells of the row whose ray part is
+    /// `row` from the depths already in `depth_m`; every pixel, valid or not (invalid
+    /// ones give NaN).
     fn project(&mut self, row: &[f32; 3], rays: &Rays, p: &PointParams) {
         project_row(
             row,
             &rays.col_each_m,
             p,
             &self.depth_m,
-            &mut self.x_m,
-            &mut self.y_m,
-            &mut self.z_m,
-            &mut self.height_m,
-            &mut self.cell,
+            ProjectedRow {
+                x_m: &mut self.x_m,
+                y_m: &mut self.y_m,
+                z_m: &mut self.z_m,
+                height_m: &mut self.height_m,
+                sigma_z_m: &mut self.sigma_z_m,
+                band_m: &mut self.band_m,
+                cell: &mut self.cell,
+            },
         );
     }
 }
 
 /// [`RowScratch::project`] over separate slices, so the compiler knows they do not
 /// overlap and can run it on several pixels at once.
-#[allow(clippy::too_many_arguments)]
 fn project_row(
     row: &[f32; 3],
     col_each_m: &[Vec<f32>; 3],
     p: &PointParams,
     depth_m: &[f32],
-    x_m: &mut [f32],
-    y_m: &mut [f32],
-    z_m: &mut [f32],
-    height_m: &mut [f32],
-    cell: &mut [u32],
+    out: ProjectedRow<'_>,
 ) {
     let n = depth_m.len();
     let t = p.geo.translation_m;
@@ -591,8 +609,9 @@ fn project_row(
     let off = p.plane.offset_m;
     let geo = &p.geo;
     let z = &depth_m[..n];
-    let (x, y, zz) = (&mut x_m[..n], &mut y_m[..n], &mut z_m[..n]);
-    let (h, cell) = (&mut height_m[..n], &mut cell[..n]);
+    let (x, y, zz) = (&mut out.x_m[..n], &mut out.y_m[..n], &mut out.z_m[..n]);
+    let (h, cell) = (&mut out.height_m[..n], &mut out.cell[..n]);
+    let (sigma, band) = (&mut out.sigma_z_m[..n], &mut out.band_m[..n]);
     let (c0, c1, c2) = (
         &col_each_m[0][..n],
         &col_each_m[1][..n],
@@ -611,6 +630,126 @@ fn project_row(
         zz[i] = q[2];
         h[i] = nrm[0] * q[0] + nrm[1] * q[1] + nrm[2] * q[2] - off;
         cell[i] = geo.cell_code(q[0], q[1]);
+        let sigma_z = z[i] * z[i] * p.sigma_k;
+        sigma[i] = sigma_z;
+        // the floor band widens with the height error a disparity error makes here: the
+        // depth error times the ray's vertical share per metre of depth
+        band[i] = max_plain(
+            p.floor_band_m,
+            p.floor_band_sigmas * sigma_z * ray[2].abs(),
+        );
+    }
+}
+
+/// A disparity as it arrives, a Q4 code or an f32 in pixels, as the occlusion-fringe
+/// filter sees it: a key in the input's own units that is 0 where the disparity is invalid
+/// (below every valid one), so the filter runs on the codes themselves.
+trait RawDisparity: Copy {
+    type Key: FringeKey;
+    fn fringe_key(self) -> Self::Key;
+    /// `step_px` in key units, such that `key + step < max` holds exactly when the
+    /// disparity is more than `step_px` below the maximum's
+    fn fringe_step(step_px: f32) -> Self::Key;
+    /// this input's fringe buffers
+    fn fringe_row(s: &mut FringeRows) -> &mut FringeRow<Self::Key>;
+}
+
+impl RawDisparity for u16 {
+    type Key = u16;
+
+    #[inline(always)]
+    fn fringe_key(self) -> u16 {
+        if self == DISPARITY_INVALID {
+            0
+        } else {
+            self
+        }
+    }
+
+    /// `code < max - 16 s` for integer codes is `code + floor(16 s) < max`.
+    fn fringe_step(step_px: f32) -> u16 {
+        let codes = (step_px * (1u32 << DISPARITY_FRACTION_BITS) as f32).floor();
+        codes.clamp(0.0, f32::from(u16::MAX)) as u16
+    }
+
+    fn fringe_row(s: &mut FringeRows) -> &mut FringeRow<u16> {
+        &mut s.q4
+    }
+}
+
+impl RawDisparity for f32 {
+    type Key = f32;
+
+    #[inline(always)]
+    fn fringe_key(self) -> f32 {
+        // NaN, +inf and d <= 0 are invalid
+        if self > 0.0 && self < f32::INFINITY {
+            self
+        } else {
+            0.0
+        }
+    }
+
+    fn fringe_step(step_px: f32) -> f32 {
+        step_px
+    }
+
+    fn fringe_row(s: &mut FringeRows) -> &mut FringeRow<f32> {
+        &mut s.f32
+    }
+}
+
+/// A fringe key: non-negative, never NaN, 0 for an invalid disparity.
+trait FringeKey: Copy + PartialOrd + Default {
+    /// `self + step`, saturating for integer keys
+    fn plus(self, step: Self) -> Self;
+}
+
+impl FringeKey for u16 {
+    #[inline(always)]
+    fn plus(self, step: u16) -> u16 {
+        self.saturating_add(step)
+    }
+}
+
+impl FringeKey for f32 {
+    #[inline(always)]
+    fn plus(self, step: f32) -> f32 {
+        self + step
+    }
+}
+
+/// Widest fringe reach the configuration allows, pixels.
+const MAX_FRINGE_PX: usize = 32;
+
+/// The fringe filter's buffers for Q4 codes and for f32 disparities.
+#[derive(Debug)]
+struct FringeRows {
+    q4: FringeRow<u16>,
+    f32: FringeRow<f32>,
+}
+
+/// The fringe filter's buffers for one row of keys.
+#[derive(Debug)]
+struct FringeRow<K> {
+    key: Vec<K>,
+    /// the largest key within the reach of each pixel
+    max: Vec<K>,
+    /// the row padded with `MAX_FRINGE_PX` zeros either side, and the sliding maximum's
+    /// second buffer
+    ping: Vec<K>,
+    pong: Vec<K>,
+}
+
+impl<K: FringeKey> FringeRow<K> {
+    fn new(width_px: usize) -> Self {
+        let padded = width_px + 2 * MAX_FRINGE_PX;
+        Self {
+            key: vec![K::default(); width_px],
+            max: vec![K::default(); width_px],
+            ping: vec![K::default(); padded],
+            pong: vec![K::default(); padded],
+        }
     }
 }
 
@@ -619,37 +758,33 @@ fn project_row(
 /// dropped (its depth set to NaN and its `fringe` flag set). That is the background side
 /// of a depth edge, where a block matcher's window straddles both surfaces (foreground
 /// fattening, the ramp of the half-occluded band) and puts points along the ray behind the
-/// edge. The foreground side is kept, so gap edges never move outward.
-fn drop_fringe(s: &mut RowScratch, p: &PointParams) {
-    for (d, &z) in s.disp_px.iter_mut().zip(&s.depth_m) {
-        // invalid (NaN) depth: disparity 0, below every valid one
-        *d = if z > 0.0 { p.fb / z } else { 0.0 };
+/// edge. The foreground side is kept, so gap edges never move outward. Runs on the input's
+/// own disparities (Q4 codes: integer maxima, no division).
+fn drop_fringe<T: RawDisparity>(row: &[T], s: &mut RowScratch, p: &PointParams) {
+    let step = T::fringe_step(p.fringe_step_px);
+    let f = T::fringe_row(&mut s.fringe_rows);
+    for (k, &raw) in f.key.iter_mut().zip(row) {
+        *k = raw.fringe_key();
     }
-    sliding_max(
-        &s.disp_px,
-        p.fringe_px,
-        &mut s.run_pre,
-        &mut s.run_suf,
-        &mut s.max_disp_px,
-    );
-    for (((z, f), &d), &m) in s
+    sliding_max(&f.key, p.fringe_px, &mut f.ping, &mut f.pong, &mut f.max);
+    let zero = T::Key::default();
+    for (((z, fl), &d), &m) in s
         .depth_m
         .iter_mut()
         .zip(s.fringe.iter_mut())
-        .zip(&s.disp_px)
-        .zip(&s.max_disp_px)
+        .zip(&f.key)
+        .zip(&f.max)
     {
-        *f = d > 0.0 && d < m - p.fringe_step_px;
-        if *f {
-            *z = f32::NAN;
-        }
+        let fringe = (d > zero) & (d.plus(step) < m);
+        *fl = fringe;
+        *z = if fringe { f32::NAN } else { *z };
     }
 }
 
-/// The larger of two non-NaN values, as one `maxps` (`f32::max` must handle NaN and does
-/// not vectorise as well).
+/// The larger of two non-NaN values, as one `max` instruction (`f32::max` must handle
+/// NaN and does not vectorise as well).
 #[inline(always)]
-fn max_plain(a: f32, b: f32) -> f32 {
+fn max_plain<K: PartialOrd>(a: K, b: K) -> K {
     if a > b {
         a
     } else {
@@ -658,53 +793,45 @@ fn max_plain(a: f32, b: f32) -> f32 {
 }
 
 /// `out[u]` = the largest value of `row[u - k ..= u + k]` for rows of non-negative,
-/// non-NaN values (invalid pixels carry 0). Van Herk / Gil-Werman: block-wise running
-/// maxima from the left (`pre`) and from the right (`suf`) over blocks of `2k + 1`, then
-/// one `max` per pixel; the first and last `k` pixels, whose windows are cut by the row's
-/// ends, are done directly. No allocation (`pre` and `suf` have the row's length).
-fn sliding_max(row: &[f32], k: usize, pre: &mut [f32], suf: &mut [f32], out: &mut [f32]) {
-    let n = row.len().min(out.len()).min(pre.len()).min(suf.len());
-    let w = 2 * k + 1;
-    let direct = |u: usize| {
-        let lo = u.saturating_sub(k);
-        let hi = (u + k).min(n - 1);
-        row[lo..=hi].iter().copied().fold(0.0, max_plain)
-    };
-    if n <= 2 * k + 1 {
-        for (u, o) in out.iter_mut().enumerate().take(n) {
-            *o = direct(u);
-        }
+/// non-NaN values (invalid pixels carry 0), `k <= MAX_FRINGE_PX`. The row, padded with
+/// `k` zeros either side, goes through maxima over windows that double (1, 2, 4, ...
+/// up to the largest power of two `p <= 2k + 1`), each pass one `max` per pixel between
+/// two buffers (several pixels at once); a window of `2k + 1` is then the larger of two
+/// overlapping windows of `p`. No allocation (`ping` and `pong` have room for the padded
+/// row).
+fn sliding_max<K: FringeKey>(row: &[K], k: usize, ping: &mut [K], pong: &mut [K], out: &mut [K]) {
+    let k = k.min(MAX_FRINGE_PX);
+    let n = row.len().min(out.len());
+    let len = (n + 2 * k).min(ping.len()).min(pong.len());
+    if len < n + 2 * k {
         return;
     }
-    for (start, chunk) in (0..n).step_by(w).zip(row[..n].chunks(w)) {
-        let mut m = 0.0f32;
-        for (i, &v) in chunk.iter().enumerate() {
-            m = max_plain(m, v);
-            pre[start + i] = m;
+    let zero = K::default();
+    let (mut src, mut dst) = (&mut ping[..len], &mut pong[..len]);
+    src[..k].fill(zero);
+    src[k..k + n].copy_from_slice(&row[..n]);
+    src[k + n..].fill(zero);
+    let w = 2 * k + 1;
+    let mut p = 1;
+    // src[i] = the maximum of the padded row's [i, i + p), for i <= len - p
+    while 2 * p <= w {
+        let m = len - p;
+        for ((d, &a), &b) in dst[..m].iter_mut().zip(&src[..m]).zip(&src[p..]) {
+            *d = max_plain(a, b);
         }
-        let mut m = 0.0f32;
-        for (i, &v) in chunk.iter().enumerate().rev() {
-            m = max_plain(m, v);
-            suf[start + i] = m;
-        }
+        std::mem::swap(&mut src, &mut dst);
+        p *= 2;
     }
-    for u in 0..k {
-        out[u] = direct(u);
-        out[n - 1 - u] = direct(n - 1 - u);
-    }
-    for ((o, &s), &p) in out[k..n - k]
-        .iter_mut()
-        .zip(&suf[..n - 2 * k])
-        .zip(&pre[2 * k..n])
-    {
-        *o = max_plain(s, p);
+    let off = w - p;
+    for ((o, &a), &b) in out[..n].iter_mut().zip(&src[..n]).zip(&src[off..]) {
+        *o = max_plain(a, b);
     }
 }
 
 /// Pass 2: disparity to points in `base`, their heights and classes, and the per-cell
 /// statistics. `depth_of` gives Z, NaN for an invalid or non-positive disparity.
 #[allow(clippy::too_many_arguments)]
-fn map_points<T: Copy>(
+fn map_points<T: RawDisparity>(
     data: &[T],
     rays: &Rays,
     p: &PointParams,
@@ -722,13 +849,14 @@ fn map_points<T: Copy>(
             *z = depth_of(raw);
         }
         if p.fringe_px > 0 {
-            drop_fringe(scratch, p);
+            drop_fringe(row_data, scratch, p);
         }
         scratch.project(row, rays, p);
         let s = &*scratch;
         let n = s.depth_m.len();
         let (zs, xs, ys, zzs) = (&s.depth_m[..n], &s.x_m[..n], &s.y_m[..n], &s.z_m[..n]);
         let (hs, cs) = (&s.height_m[..n], &s.cell[..n]);
+        let (sigmas, bands) = (&s.sigma_z_m[..n], &s.band_m[..n]);
         for u in 0..n {
             let z = zs[u];
             // NaN (invalid) fails this test too
@@ -753,11 +881,7 @@ fn map_points<T: Copy>(
             }
             let q = [xs[u], ys[u], zzs[u]];
             let height = hs[u];
-            let sigma_z = z * z * p.sigma_k;
-            // the floor band widens with the height error a disparity error makes here
-            let band = p
-                .floor_band_m
-                .max(p.floor_band_sigmas * sigma_z * ((q[2] - p.geo.translation_m[2]) / z).abs());
+            let (sigma_z, band) = (sigmas[u], bands[u]);
             let class = if height.abs() <= band {
                 PointClass::Floor
             } else if height > p.chair_height_m {
@@ -1104,7 +1228,6 @@ impl Mapper {
             floor_band_sigmas: self.cfg.floor_band_sigmas,
             chair_height_m: self.cfg.chair_height_m,
             standing_max_base_m: self.cfg.standing_max_base_m,
-            fb,
             fringe_px: self.cfg.fringe_px as usize,
             fringe_step_px: self.cfg.fringe_step_px,
         };
@@ -1392,8 +1515,13 @@ impl Mapper {
                 }
             }
             if let Some((_, edge_right, edge_left)) = best {
+                if self.mouth_hidden(edge_left, edge_right) {
+                    if std::env::var_os("MAPDBG").is_some() { eprintln!("hidden: right ({:.2},{:.2}) left ({:.2},{:.2})", edge_right.x_m, edge_right.y_m, edge_left.x_m, edge_left.y_m); }
+                    continue;
+                }
                 let mut heights = std::mem::take(&mut self.gap_heights);
                 let f = self.measure_gap(edge_left, edge_right, fx_px, &mut heights);
+                if std::env::var_os("MAPDBG").is_some() { eprintln!("gap bins r {}..{} l {}..{} right ({:.2},{:.2}) left ({:.2},{:.2}) w {:.3} h {:.3} nh {}", right.first_bin, right.last_bin, left.first_bin, left.last_bin, edge_right.x_m, edge_right.y_m, edge_left.x_m, edge_left.y_m, f.width_m, f.height_m, heights.len()); }
                 self.gap_heights = heights;
                 self.found.push(f);
                 self.found_gaps.push(GapInfo {
@@ -1453,6 +1581,41 @@ impl Mapper {
                 k += 1;
             }
         }
+    }
+
+    /// Whether the mouth between a gap's edge points lies behind the standing obstacles
+    /// of the scan: in most of the bins between the two edges' bearings the gap scan holds
+    /// a standing obstacle nearer than the mouth by more than `MOUTH_HIDDEN_CELLS` cells.
+    /// Through a real gap the scan looks past the mouth (nothing in those bins, or the
+    /// clusters' own sides behind it); a mouth hidden behind one of its own clusters is
+    /// where that cluster meets the other out of view (a box against a wall, whose join
+    /// the box itself hides), not a way through.
+    fn mouth_hidden(&self, left: EdgePoint, right: EdgePoint) -> bool {
+        let (Some(lb), Some(rb)) = (self.bin_of(left.angle_rad()), self.bin_of(right.angle_rad()))
+        else {
+            return false;
+        };
+        let tol_m = MOUTH_HIDDEN_CELLS * self.cfg.grid_cell_m;
+        let (mut between, mut hidden) = (0u32, 0u32);
+        for b in lb.min(rb) + 1..lb.max(rb) {
+            let Some(mouth_m) = self.bin_range_to_segment_m(b, &left, &right) else {
+                continue;
+            };
+            between += 1;
+            hidden += u32::from(self.gap_range_m[b] < mouth_m - tol_m);
+        }
+        hidden > 0 && 2 * hidden > between
+    }
+
+    /// Range along the centre ray of bin `b` to the segment from `a` to `c` (the line
+    /// through them where the ray runs parallel to it: `None`).
+    fn bin_range_to_segment_m(&self, b: usize, a: &EdgePoint, c: &EdgePoint) -> Option<f32> {
+        let theta = self.cfg.polar_start_rad() + (b as f32 + 0.5) * self.cfg.polar_bin_rad();
+        let (dx, dy) = (theta.cos(), theta.sin());
+        let (mx, my) = (c.x_m - a.x_m, c.y_m - a.y_m);
+        // s (dx, dy) = a + t (mx, my)
+        let denom = dx * my - dy * mx;
+        (denom.abs() > 1.0e-6).then(|| (a.x_m * my - a.y_m * mx) / denom)
     }
 
     /// Width, height and the rest of one gap between its left and right edge points.
@@ -1573,18 +1736,10 @@ impl Mapper {
                     out.grid[idx] = cell::OBSTACLE;
                 }
             }
-            let (mx, my) = (rx - lx, ry - ly);
             for b in g.right_bin.min(g.left_bin)..=g.left_bin.max(g.right_bin) {
-                let theta =
-                    self.cfg.polar_start_rad() + (b as f32 + 0.5) * self.cfg.polar_bin_rad();
-                let (dx, dy) = (theta.cos(), theta.sin());
-                // s (dx, dy) = left + t (mx, my)
-                let denom = dx * my - dy * mx;
-                let range = if denom.abs() > 1.0e-6 {
-                    (lx * my - ly * mx) / denom
-                } else {
-                    f.distance_m
-                };
+                let range = self
+                    .bin_range_to_segment_m(b, &g.left, &g.right)
+                    .unwrap_or(f.distance_m);
                 if range > 0.0 && range < out.polar_range_m[b] {
                     out.polar_range_m[b] = range;
                 }
@@ -1607,27 +1762,51 @@ mod tests {
             seed
         };
         for n in [1usize, 2, 5, 9, 10, 17, 19, 64, 640] {
-            for k in [0usize, 1, 4, 9] {
-                let row: Vec<f32> = (0..n)
+            for k in [0usize, 1, 2, 3, 4, 9, MAX_FRINGE_PX] {
+                let codes: Vec<u16> = (0..n)
                     .map(|_| {
                         let r = next();
                         if r % 5 == 0 {
-                            0.0
+                            0
                         } else {
-                            (r % 1000) as f32 * 0.1
+                            (r % 65535) as u16
                         }
                     })
                     .collect();
-                let (mut pre, mut suf) = (vec![0.0; n], vec![0.0; n]);
+                let row: Vec<f32> = codes.iter().map(|&c| f32::from(c) * 0.1).collect();
+                let (mut ping, mut pong) = (vec![0.0; n + 2 * k], vec![0.0; n + 2 * k]);
                 let mut out = vec![0.0; n];
-                sliding_max(&row, k, &mut pre, &mut suf, &mut out);
-                for (u, &got) in out.iter().enumerate() {
+                sliding_max(&row, k, &mut ping, &mut pong, &mut out);
+                let (mut ping, mut pong) = (vec![0u16; n + 2 * k], vec![0u16; n + 2 * k]);
+                let mut out_codes = vec![0u16; n];
+                sliding_max(&codes, k, &mut ping, &mut pong, &mut out_codes);
+                for u in 0..n {
                     let lo = u.saturating_sub(k);
                     let hi = (u + k).min(n - 1);
                     let plain = row[lo..=hi].iter().copied().fold(0.0, f32::max);
+                    let plain_code = codes[lo..=hi].iter().copied().max().unwrap_or(0);
                     assert!(
-                        got == plain,
-                        "n {n} k {k} u {u}: {got} vs {plain} in {row:?}"
+                        out[u] == plain && out_codes[u] == plain_code,
+                        "n {n} k {k} u {u}: {} vs {plain}, {} vs {plain_code}",
+                        out[u],
+                        out_codes[u]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_fringe_step_in_codes_is_the_step_in_pixels() {
+        for step_px in [0.0f32, 0.5, 1.0, 1.03, 2.0, 2.99, 7.5] {
+            let step = u16::fringe_step(step_px);
+            for max in [0u16, 1, 31, 32, 33, 100, 1000, 65534] {
+                for code in 1..=1100u16 {
+                    let by_px = f32::from(code) / 16.0 < f32::from(max) / 16.0 - step_px;
+                    assert_eq!(
+                        code.plus(step) < max,
+                        by_px,
+                        "step {step_px} px, code {code}, max {max}"
                     );
                 }
             }
