@@ -292,6 +292,8 @@ struct Rays {
     col_m: Vec<[f32; 3]>,
     /// the same, one vector per component
     col_each_m: [Vec<f32>; 3],
+    /// the row can hold floor-fit candidates ([`Mapper::fit_height_bound_m`])
+    fit_row: Vec<bool>,
 }
 
 impl Rays {
@@ -487,14 +489,35 @@ impl DepthTable {
     }
 }
 
-/// Pass 1 of a fitted frame: every `FIT_STRIDE`th point (counted over the points pass 2
-/// will make) within the fit's range, in `base`.
+/// Whether a ray from the camera at `t` (direction `ray` per metre of depth, in `base`)
+/// can pass within `height_m` of the nominal floor no farther than `range_m` from the base
+/// origin (horizontally): conservative, it may say yes where the ray does not.
+fn may_reach_floor(t: [f32; 3], ray: [f32; 3], height_m: f32, range_m: f32) -> bool {
+    if t[2] <= height_m {
+        // the camera itself is within the height
+        return true;
+    }
+    if ray[2] >= 0.0 {
+        return false;
+    }
+    // the depth where the ray comes down to the height, then its horizontal range there
+    // (at least the ray's horizontal run less the camera's own offset)
+    let s = (t[2] - height_m) / -ray[2];
+    let run = s * (ray[0] * ray[0] + ray[1] * ray[1]).sqrt();
+    run - (t[0] * t[0] + t[1] * t[1]).sqrt() <= range_m
+}
+
+/// Pass 1 of a fitted frame: every `FIT_STRIDE`th point (counted over the valid pixels of
+/// the rows that can see floor within the fit's range) that is within the fit's range and
+/// within `height_bound_m` of the nominal floor, in `base`.
+#[allow(clippy::too_many_arguments)]
 fn collect_fit_points<T: Copy>(
     data: &[T],
     rays: &Rays,
     translation_m: [f32; 3],
     max_range_m: f32,
     fit_max_range_m: f32,
+    height_bound_m: f32,
     depth_of: impl Fn(T) -> f32,
     fit_points: &mut Vec<[f32; 3]>,
 ) {
@@ -504,7 +527,12 @@ fn collect_fit_points<T: Copy>(
     let w = rays.width_px();
     // the index the next point will have
     let mut n = 0usize;
-    for (row_data, row) in data.chunks_exact(w).zip(&rays.row_m) {
+    for ((row_data, row), _) in data
+        .chunks_exact(w)
+        .zip(&rays.row_m)
+        .zip(&rays.fit_row)
+        .filter(|(_, &fit)| fit)
+    {
         for (&raw, col) in row_data.iter().zip(&rays.col_m) {
             let z = depth_of(raw);
             // NaN (invalid) fails this test too
@@ -512,7 +540,7 @@ fn collect_fit_points<T: Copy>(
             if point & n.is_multiple_of(FIT_STRIDE) {
                 let ray = ray(row, col);
                 let q = [t[0] + ray[0] * z, t[1] + ray[1] * z, t[2] + ray[2] * z];
-                if q[0] * q[0] + q[1] * q[1] <= fit_max_r2 {
+                if q[0] * q[0] + q[1] * q[1] <= fit_max_r2 && q[2].abs() <= height_bound_m {
                     fit_points.push(q);
                 }
             }
@@ -575,6 +603,7 @@ impl RowScratch {
     /// Points, heights, depth sigmas, floor bands and cells of the row whose ray part is
     /// `row` from the depths already in `depth_m`; every pixel, valid or not (invalid
     /// ones give NaN).
+    #[inline(always)]
     fn project(&mut self, row: &[f32; 3], rays: &Rays, p: &PointParams) {
         project_row(
             row,
@@ -596,6 +625,7 @@ impl RowScratch {
 
 /// [`RowScratch::project`] over separate slices, so the compiler knows they do not
 /// overlap and can run it on several pixels at once.
+#[inline(always)]
 fn project_row(
     row: &[f32; 3],
     col_each_m: &[Vec<f32>; 3],
@@ -760,6 +790,7 @@ impl<K: FringeKey> FringeRow<K> {
 /// fattening, the ramp of the half-occluded band) and puts points along the ray behind the
 /// edge. The foreground side is kept, so gap edges never move outward. Runs on the input's
 /// own disparities (Q4 codes: integer maxima, no division).
+#[inline(always)]
 fn drop_fringe<T: RawDisparity>(row: &[T], s: &mut RowScratch, p: &PointParams) {
     let step = T::fringe_step(p.fringe_step_px);
     let f = T::fringe_row(&mut s.fringe_rows);
@@ -799,6 +830,7 @@ fn max_plain<K: PartialOrd>(a: K, b: K) -> K {
 /// two buffers (several pixels at once); a window of `2k + 1` is then the larger of two
 /// overlapping windows of `p`. No allocation (`ping` and `pong` have room for the padded
 /// row).
+#[inline(always)]
 fn sliding_max<K: FringeKey>(row: &[K], k: usize, ping: &mut [K], pong: &mut [K], out: &mut [K]) {
     let k = k.min(MAX_FRINGE_PX);
     let n = row.len().min(out.len());
@@ -829,9 +861,51 @@ fn sliding_max<K: FringeKey>(row: &[K], k: usize, ping: &mut [K], pong: &mut [K]
 }
 
 /// Pass 2: disparity to points in `base`, their heights and classes, and the per-cell
-/// statistics. `depth_of` gives Z, NaN for an invalid or non-positive disparity.
+/// statistics. `depth_of` gives Z, NaN for an invalid or non-positive disparity. Where
+/// the CPU has AVX2 the same code runs compiled for it (the row loops on eight pixels at
+/// once instead of four; no fused multiply-add, so the results are the same bit for bit).
 #[allow(clippy::too_many_arguments)]
 fn map_points<T: RawDisparity>(
+    data: &[T],
+    rays: &Rays,
+    p: &PointParams,
+    depth_of: impl Fn(T) -> f32,
+    scratch: &mut RowScratch,
+    points: &mut [ClassifiedPoint],
+    far_rays: &mut [[f32; 3]],
+    cells: &mut Cells,
+) -> PointCounts {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above
+        return unsafe {
+            map_points_avx2(data, rays, p, depth_of, scratch, points, far_rays, cells)
+        };
+    }
+    map_points_body(data, rays, p, depth_of, scratch, points, far_rays, cells)
+}
+
+/// [`map_points_body`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn map_points_avx2<T: RawDisparity>(
+    data: &[T],
+    rays: &Rays,
+    p: &PointParams,
+    depth_of: impl Fn(T) -> f32,
+    scratch: &mut RowScratch,
+    points: &mut [ClassifiedPoint],
+    far_rays: &mut [[f32; 3]],
+    cells: &mut Cells,
+) -> PointCounts {
+    map_points_body(data, rays, p, depth_of, scratch, points, far_rays, cells)
+}
+
+/// The body of [`map_points`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn map_points_body<T: RawDisparity>(
     data: &[T],
     rays: &Rays,
     p: &PointParams,
@@ -1080,6 +1154,7 @@ impl Mapper {
                 row_m: vec![[0.0; 3]; height_px as usize],
                 col_m: vec![[0.0; 3]; width_px as usize],
                 col_each_m: [0, 1, 2].map(|_| vec![0.0; width_px as usize]),
+                fit_row: vec![true; height_px as usize],
             },
             scratch: RowScratch::new(width_px as usize),
             points: vec![ClassifiedPoint::default(); pixels],
@@ -1140,6 +1215,15 @@ impl Mapper {
                 *e = col[k];
             }
         }
+        let (bound_m, range_m) = (self.fit_height_bound_m(), self.cfg.ground_fit_max_range_m);
+        let t = self.translation_m;
+        for (fit, row) in self.rays.fit_row.iter_mut().zip(&self.rays.row_m) {
+            *fit = self
+                .rays
+                .col_m
+                .iter()
+                .any(|col| may_reach_floor(t, ray(row, col), bound_m, range_m));
+        }
         self.rays.geometry = g;
     }
 
@@ -1186,10 +1270,11 @@ impl Mapper {
             }
         };
         let (plane, fitted) = if self.cfg.ground_plane_fit {
-            let (t, max, fit_max) = (
+            let (t, max, fit_max, bound) = (
                 self.translation_m,
                 self.cfg.max_range_m,
                 self.cfg.ground_fit_max_range_m,
+                self.fit_height_bound_m(),
             );
             match disparity.data {
                 DisparityData::Q4(d) => collect_fit_points(
@@ -1198,6 +1283,7 @@ impl Mapper {
                     t,
                     max,
                     fit_max,
+                    bound,
                     |c| self.depth_table.depth_m(c),
                     &mut self.fit_points,
                 ),
@@ -1207,6 +1293,7 @@ impl Mapper {
                     t,
                     max,
                     fit_max,
+                    bound,
                     f32_depth,
                     &mut self.fit_points,
                 ),
@@ -1343,6 +1430,16 @@ impl Mapper {
         let tilt_ok = plane.tilt_rad() <= self.cfg.ground_fit_max_tilt_deg.to_radians();
         let offset_ok = plane.offset_m.abs() <= self.cfg.ground_fit_max_offset_m;
         (tilt_ok && offset_ok).then_some(plane)
+    }
+
+    /// Fit candidates are points within this height of the nominal floor: farther from
+    /// it, a point lies off every plane the fit may accept (tilt and offset within their
+    /// limits) by more than either band anywhere within the fit's range.
+    fn fit_height_bound_m(&self) -> f32 {
+        let c = &self.cfg;
+        let tilt = c.ground_fit_max_tilt_deg.to_radians();
+        let band = c.ground_fit_seed_band_m.max(c.floor_band_m);
+        c.ground_fit_max_offset_m + c.ground_fit_max_range_m * tilt.tan() + band / tilt.cos()
     }
 
     fn grid_geom(&self) -> GridGeom {
@@ -1495,11 +1592,20 @@ impl Mapper {
                 ..=right.last_bin;
             let left_bins = left.first_bin..=left.last_bin.min(left.first_bin + search - 1);
             let mut best: Option<(f32, EdgePoint, EdgePoint)> = None;
+            // a cell spans several bins: each run of bins with one owner is one candidate
+            let mut right_owner = NO_CELL;
             for rb in right_bins {
+                if std::mem::replace(&mut right_owner, self.gap_owner[rb]) == right_owner {
+                    continue;
+                }
                 let Some(rp) = self.owner_points(out, rb) else {
                     continue;
                 };
+                let mut left_owner = NO_CELL;
                 for lb in left_bins.clone() {
+                    if std::mem::replace(&mut left_owner, self.gap_owner[lb]) == left_owner {
+                        continue;
+                    }
                     let Some(lp) = self.owner_points(out, lb) else {
                         continue;
                     };
