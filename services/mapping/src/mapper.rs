@@ -507,9 +507,9 @@ fn may_reach_floor(t: [f32; 3], ray: [f32; 3], height_m: f32, range_m: f32) -> b
     run - (t[0] * t[0] + t[1] * t[1]).sqrt() <= range_m
 }
 
-/// Pass 1 of a fitted frame: every `FIT_STRIDE`th point (counted over the valid pixels of
-/// the rows that can see floor within the fit's range) that is within the fit's range and
-/// within `height_bound_m` of the nominal floor, in `base`.
+/// Pass 1 of a fitted frame: the points of every `FIT_STRIDE`th column of the rows that
+/// can see floor within the fit's range, where within that range and within
+/// `height_bound_m` of the nominal floor, in `base`.
 #[allow(clippy::too_many_arguments)]
 fn collect_fit_points<T: Copy>(
     data: &[T],
@@ -525,26 +525,23 @@ fn collect_fit_points<T: Copy>(
     let fit_max_r2 = fit_max_range_m * fit_max_range_m;
     let t = translation_m;
     let w = rays.width_px();
-    // the index the next point will have
-    let mut n = 0usize;
     for ((row_data, row), _) in data
         .chunks_exact(w)
         .zip(&rays.row_m)
         .zip(&rays.fit_row)
         .filter(|(_, &fit)| fit)
     {
-        for (&raw, col) in row_data.iter().zip(&rays.col_m) {
+        let cols = rays.col_m.iter().step_by(FIT_STRIDE);
+        for (&raw, col) in row_data.iter().step_by(FIT_STRIDE).zip(cols) {
             let z = depth_of(raw);
             // NaN (invalid) fails this test too
-            let point = z <= max_range_m;
-            if point & n.is_multiple_of(FIT_STRIDE) {
+            if z <= max_range_m {
                 let ray = ray(row, col);
                 let q = [t[0] + ray[0] * z, t[1] + ray[1] * z, t[2] + ray[2] * z];
                 if q[0] * q[0] + q[1] * q[1] <= fit_max_r2 && q[2].abs() <= height_bound_m {
                     fit_points.push(q);
                 }
             }
-            n += usize::from(point);
         }
     }
 }
@@ -664,10 +661,7 @@ fn project_row(
         sigma[i] = sigma_z;
         // the floor band widens with the height error a disparity error makes here: the
         // depth error times the ray's vertical share per metre of depth
-        band[i] = max_plain(
-            p.floor_band_m,
-            p.floor_band_sigmas * sigma_z * ray[2].abs(),
-        );
+        band[i] = max_plain(p.floor_band_m, p.floor_band_sigmas * sigma_z * ray[2].abs());
     }
 }
 
@@ -1087,7 +1081,7 @@ pub struct Mapper {
     points_len: usize,
     /// one slot per pixel: unit-depth rays of pixels beyond the maximum range
     far_rays: Vec<[f32; 3]>,
-    /// every `FIT_STRIDE`th point (in `base`) within the floor fit's range
+    /// the floor fit's candidates (every `FIT_STRIDE`th column, in `base`)
     fit_points: Vec<[f32; 3]>,
     /// Z per Q4 code for the last frame's `f B`
     depth_table: DepthTable,
@@ -1380,8 +1374,8 @@ impl Mapper {
         })
     }
 
-    /// Least-squares floor plane z = a x + b y + c on every `FIT_STRIDE`th point: first on
-    /// the seed band round the nominal floor, then `FIT_REFITS` times on the floor band
+    /// Least-squares floor plane z = a x + b y + c on the fit's candidates: first on the
+    /// seed band round the nominal floor, then up to `FIT_REFITS` times on the floor band
     /// round the previous fit (which drops what the wide seed band let in, e.g. the floor
     /// beyond a step down).
     fn fit_plane(&self) -> Option<GroundPlane> {
@@ -1420,11 +1414,18 @@ impl Mapper {
             if !(k.is_finite() && c.is_finite()) {
                 return None;
             }
-            plane = GroundPlane {
+            let fitted = GroundPlane {
                 normal: [(-a / k) as f32, (-b / k) as f32, (1.0 / k) as f32],
                 offset_m: (c / k) as f32,
                 inliers: n * FIT_STRIDE as u32,
             };
+            // a refit that returns the plane it started from selects the same points
+            // again: the remaining refits would repeat it exactly
+            let converged = band == self.cfg.floor_band_m && fitted == plane;
+            plane = fitted;
+            if converged {
+                break;
+            }
             band = self.cfg.floor_band_m;
         }
         let tilt_ok = plane.tilt_rad() <= self.cfg.ground_fit_max_tilt_deg.to_radians();
@@ -1622,12 +1623,10 @@ impl Mapper {
             }
             if let Some((_, edge_right, edge_left)) = best {
                 if self.mouth_hidden(edge_left, edge_right) {
-                    if std::env::var_os("MAPDBG").is_some() { eprintln!("hidden: right ({:.2},{:.2}) left ({:.2},{:.2})", edge_right.x_m, edge_right.y_m, edge_left.x_m, edge_left.y_m); }
                     continue;
                 }
                 let mut heights = std::mem::take(&mut self.gap_heights);
                 let f = self.measure_gap(edge_left, edge_right, fx_px, &mut heights);
-                if std::env::var_os("MAPDBG").is_some() { eprintln!("gap bins r {}..{} l {}..{} right ({:.2},{:.2}) left ({:.2},{:.2}) w {:.3} h {:.3} nh {}", right.first_bin, right.last_bin, left.first_bin, left.last_bin, edge_right.x_m, edge_right.y_m, edge_left.x_m, edge_left.y_m, f.width_m, f.height_m, heights.len()); }
                 self.gap_heights = heights;
                 self.found.push(f);
                 self.found_gaps.push(GapInfo {
@@ -1697,8 +1696,10 @@ impl Mapper {
     /// where that cluster meets the other out of view (a box against a wall, whose join
     /// the box itself hides), not a way through.
     fn mouth_hidden(&self, left: EdgePoint, right: EdgePoint) -> bool {
-        let (Some(lb), Some(rb)) = (self.bin_of(left.angle_rad()), self.bin_of(right.angle_rad()))
-        else {
+        let (Some(lb), Some(rb)) = (
+            self.bin_of(left.angle_rad()),
+            self.bin_of(right.angle_rad()),
+        ) else {
             return false;
         };
         let tol_m = MOUTH_HIDDEN_CELLS * self.cfg.grid_cell_m;
