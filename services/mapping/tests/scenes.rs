@@ -50,8 +50,20 @@ impl Scene {
             y_m: scenario.start.y_m,
             yaw_rad: scenario.start.yaw_rad,
         };
+        self.map_at(mapper, &scenario, pose, t_s)
+    }
+
+    /// Renders `scenario` at `pose` and time `t_s`, encodes the ground truth to Q4 and
+    /// maps it.
+    fn map_at(
+        &mut self,
+        mapper: &mut Mapper,
+        scenario: &capture::scenario::Scenario,
+        pose: ChairPose,
+        t_s: f64,
+    ) -> (DistanceMap, FrameStats) {
         self.renderer
-            .ground_truth_into(&scenario, pose, t_s, &mut self.disp, &mut self.depth)
+            .ground_truth_into(scenario, pose, t_s, &mut self.disp, &mut self.depth)
             .unwrap();
         for (o, &d) in self.q4.iter_mut().zip(&self.disp) {
             *o = if d.is_finite() && d >= 0.0 {
@@ -355,4 +367,35 @@ fn map_is_valid(map: &DistanceMap) {
     let mut m = *map;
     m.header = ipc_types::Header::new(0, 1, 1);
     m.validate().unwrap();
+}
+
+#[test]
+fn no_freespace_where_a_box_meets_the_corridor_wall() {
+    // config/scenarios/corridor.toml: boxes against both walls (x 2.5..3.0 m) leave the
+    // one 1.0 m gap between them on the axis. Close to them the box hides where it meets
+    // the wall behind it, and the wall's first visible point and the box's far corner made
+    // a gap (0.56-0.81 m wide, one "open" and passable) whose mouth the box itself hides
+    // in the scan
+    let path =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/corridor.toml");
+    let scenario = load_scenario(&path).unwrap();
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    for x_m in [1.4, 1.6, 1.7, 1.8] {
+        let pose = ChairPose {
+            x_m,
+            y_m: 0.0,
+            yaw_rad: 0.0,
+        };
+        let (map, _) = scene.map_at(&mut m, &scenario, pose, 0.0);
+        let found = freespaces(&map);
+        assert!(
+            found.iter().all(|f| f.centre_y_m.abs() < 0.3),
+            "chair at x {x_m} m: {found:?}"
+        );
+        assert!(
+            found.iter().any(|f| (f.width_m - 1.0).abs() <= WIDTH_TOL_M),
+            "chair at x {x_m} m: the 1.0 m gap is lost: {found:?}"
+        );
+    }
 }
