@@ -19,7 +19,10 @@
 //!    the scan within the look-ahead h_obs. Width is the distance between the two closest
 //!    ("inner") edge points of the clusters, height the lowest point over the gap's
 //!    corridor that is not floor and not standing obstacle. A gap lower than h is an
-//!    obstacle in the grid and the scan (thesis fig. 3.26) and is still reported.
+//!    obstacle in the grid and the scan (thesis fig. 3.26) and is still reported. A pair
+//!    of edges whose mouth the scan sees behind standing obstacles (most bins between
+//!    their bearings hold one nearer than the mouth) is no gap: a box hiding where it
+//!    meets the wall behind it.
 //!
 //! Frames follow REP 103: `base` x forward, y left, z up; camera optical z forward, x right,
 //! y down. Grid: row r spans `x in [grid_origin_x_m + r c, grid_origin_x_m + (r + 1) c)`,
