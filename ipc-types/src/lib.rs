@@ -299,14 +299,17 @@ pub struct StereoFrameHeader {
 assert_layout!(StereoFrameHeader, size = 88, align = 8);
 
 impl StereoFrameHeader {
-    /// Bytes of one image of the pair.
+    /// Bytes of one image of the pair. Saturates at `usize::MAX` for a garbage header (sides
+    /// up to `u32::MAX`), which [`Self::validate`] rejects by its sides.
     pub fn image_bytes(&self) -> usize {
-        self.width_px as usize * self.height_px as usize * 3
+        (self.width_px as usize)
+            .saturating_mul(self.height_px as usize)
+            .saturating_mul(3)
     }
 
-    /// Bytes of the whole payload (both images).
+    /// Bytes of the whole payload (both images); saturating like [`Self::image_bytes`].
     pub fn payload_bytes(&self) -> usize {
-        2 * self.image_bytes()
+        self.image_bytes().saturating_mul(2)
     }
 
     /// Validates the header and the length of its payload.
@@ -1231,6 +1234,23 @@ mod tests {
         bad.width_px = 0;
         assert!(matches!(
             bad.validate(0),
+            Err(MessageError::OutOfRange {
+                field: "width_px",
+                ..
+            })
+        ));
+    }
+
+    /// Regression (fuzzing, issue 7): a garbage header with both sides near `u32::MAX`
+    /// overflowed `payload_bytes` (a panic in a build with overflow checks).
+    #[test]
+    fn payload_bytes_of_a_garbage_header_saturates() {
+        let mut h = frame_header();
+        h.width_px = u32::MAX;
+        h.height_px = u32::MAX;
+        assert_eq!(h.payload_bytes(), usize::MAX);
+        assert!(matches!(
+            h.validate(0),
             Err(MessageError::OutOfRange {
                 field: "width_px",
                 ..
