@@ -22,7 +22,35 @@ use user_input::{HeadCalibration, HeadProcessor, HeadScript};
 const DEFAULT_CASES: u32 = 500;
 
 const CALIBRATION: &str = include_str!("../../../config/head-calibration.sample.toml");
+/// A `[head]` script with every key (no scenario in config/ has one yet).
+const HEAD_TABLE: &str = "
+[head]
+noise_v = 0.01
+seed = 1
+tremor_amplitude_deg = 2.0
+tremor_frequency_hz = 5.0
+
+[[head.segment]]
+start_s = 2.0
+duration_s = 3.0
+roll_deg = 25.0
+pitch_deg = 0.0
+ramp_s = 0.3
+
+[[head.segment]]
+start_s = 6.0
+duration_s = 1.5
+roll_deg = -10.0
+pitch_deg = 30.0
+ramp_s = 0.0
+
+[[head.dropout]]
+start_s = 9.0
+duration_s = 1.0
+";
 const SCENARIOS: &[&str] = &[
+    HEAD_TABLE,
+    concat!(include_str!("../../../config/scenarios/doorway.toml"), "\n[head]\nnoise_v = 0.0\n[[head.segment]]\nstart_s = 0.5\nduration_s = 1.0\nroll_deg = 15.0\n"),
     include_str!("../../../config/scenarios/corridor.toml"),
     include_str!("../../../config/scenarios/doorway.toml"),
     include_str!("../../../config/scenarios/one-gap.toml"),
@@ -240,6 +268,14 @@ proptest! {
     }
 
     #[test]
+    fn fuzz_head_script_wrong_types((text, key, value) in wrong_type_field(&[HEAD_TABLE])) {
+        let e = no_panic("HeadScript::from_scenario_text", || HeadScript::from_scenario_text(&text, "fuzz-scenario.toml"))?
+            .expect_err("a number field holding another type was accepted");
+        check_message(&e, &[&key])?;
+        check_message(&e, &[value])?;
+    }
+
+    #[test]
     fn fuzz_user_input_config(text in text_input(USER_INPUT_CONFIGS)) {
         if let Err(e) = no_panic("[user_input]", || parse_config(&text))? {
             check_message(&e, &["fuzz.toml"])?;
@@ -258,7 +294,8 @@ proptest! {
 #[test]
 fn valid_seeds_are_accepted() {
     for (i, s) in SCENARIOS.iter().enumerate() {
-        HeadScript::from_scenario_text(s, "seed").unwrap_or_else(|e| panic!("scenario {i}: {e}"));
+        let script = HeadScript::from_scenario_text(s, "seed").unwrap_or_else(|e| panic!("scenario {i}: {e}"));
+        assert_eq!(script.is_some(), i < 2, "scenario {i}");
     }
     HeadCalibration::parse(CALIBRATION, "seed").unwrap();
     assert_eq!(parse_csv(CSV, "seed").unwrap().len(), 3);
