@@ -42,9 +42,16 @@ pub fn cases(default: u32) -> u32 {
 
 /// The proptest configuration of one fuzz target: [`cases`] cases, no regression files
 /// written into the source tree (a failure found is turned into a named regression test).
+///
+/// The reject limits grow with the case count: a property that skips a few per cent of its
+/// inputs (`prop_assume!`) must not fail a long run for having skipped more than proptest's
+/// fixed default of 1024.
 pub fn config(default_cases: u32) -> Config {
+    let cases = cases(default_cases);
     Config {
-        cases: cases(default_cases),
+        cases,
+        max_global_rejects: (cases / 2).max(1024),
+        max_local_rejects: cases.saturating_mul(2).max(65_536),
         failure_persistence: None,
         max_shrink_iters: 4096,
         ..Config::default()
@@ -373,9 +380,7 @@ pub fn replace_value(text: &str, line: usize, value: &str) -> String {
 
 /// One numeric field of one seed given a value of the wrong type (one of
 /// [`WRONG_TYPE_VALUES`]): (the changed text, the field's key, the value).
-pub fn wrong_type_field(
-    seeds: &[&'static str],
-) -> BoxedStrategy<(String, String, &'static str)> {
+pub fn wrong_type_field(seeds: &[&'static str]) -> BoxedStrategy<(String, String, &'static str)> {
     let fields: Vec<(&'static str, usize, String)> = seeds
         .iter()
         .flat_map(|s| numeric_fields(s).into_iter().map(move |(l, k)| (*s, l, k)))
@@ -424,7 +429,10 @@ mod tests {
             numeric_fields(text),
             vec![(1, "x_m".into()), (3, "fx".into()), (4, "k".into())]
         );
-        assert_eq!(replace_value(text, 1, "true").lines().nth(1), Some("x_m = true"));
+        assert_eq!(
+            replace_value(text, 1, "true").lines().nth(1),
+            Some("x_m = true")
+        );
     }
 
     #[test]

@@ -323,31 +323,91 @@ const UNIT: RangeInclusive<f32> = 0.0..=1.0;
 const ANY_FINITE: RangeInclusive<f32> = f32::MIN..=f32::MAX;
 
 const DRIVE_FLOATS: &[FloatField<DriveCommand>] = &[
-    FloatField { name: "speed_mps", range: MAX_SPEED, set: |m, v| m.speed_mps = v },
-    FloatField { name: "yaw_rate_radps", range: MAX_YAW, set: |m, v| m.yaw_rate_radps = v },
-    FloatField { name: "p_user", range: UNIT, set: |m, v| m.p_user = v },
-    FloatField { name: "p_pass", range: UNIT, set: |m, v| m.p_pass = v },
+    FloatField {
+        name: "speed_mps",
+        range: MAX_SPEED,
+        set: |m, v| m.speed_mps = v,
+    },
+    FloatField {
+        name: "yaw_rate_radps",
+        range: MAX_YAW,
+        set: |m, v| m.yaw_rate_radps = v,
+    },
+    FloatField {
+        name: "p_user",
+        range: UNIT,
+        set: |m, v| m.p_user = v,
+    },
+    FloatField {
+        name: "p_pass",
+        range: UNIT,
+        set: |m, v| m.p_pass = v,
+    },
 ];
 const DRIVE_CODES: &[CodeField<DriveCommand>] = &[
-    CodeField { name: "mode", valid: 0..=2, set: |m, v| m.mode = v },
-    CodeField { name: "reason", valid: 0..=7, set: |m, v| m.reason = v },
+    CodeField {
+        name: "mode",
+        valid: 0..=2,
+        set: |m, v| m.mode = v,
+    },
+    CodeField {
+        name: "reason",
+        valid: 0..=7,
+        set: |m, v| m.reason = v,
+    },
 ];
 
 const HEAD_FLOATS: &[FloatField<HeadCommand>] = &[
-    FloatField { name: "raw_voltage_v[0]", range: -1.0..=30.0, set: |m, v| m.raw_voltage_v[0] = v },
-    FloatField { name: "raw_voltage_v[1]", range: -1.0..=30.0, set: |m, v| m.raw_voltage_v[1] = v },
-    FloatField { name: "angle_rad[0]", range: -3.2..=3.2, set: |m, v| m.angle_rad[0] = v },
-    FloatField { name: "angle_rad[1]", range: -3.2..=3.2, set: |m, v| m.angle_rad[1] = v },
-    FloatField { name: "forward_cmd", range: -1.0..=1.0, set: |m, v| m.forward_cmd = v },
-    FloatField { name: "turn_cmd", range: -1.0..=1.0, set: |m, v| m.turn_cmd = v },
+    FloatField {
+        name: "raw_voltage_v[0]",
+        range: -1.0..=30.0,
+        set: |m, v| m.raw_voltage_v[0] = v,
+    },
+    FloatField {
+        name: "raw_voltage_v[1]",
+        range: -1.0..=30.0,
+        set: |m, v| m.raw_voltage_v[1] = v,
+    },
+    FloatField {
+        name: "angle_rad[0]",
+        range: -3.2..=3.2,
+        set: |m, v| m.angle_rad[0] = v,
+    },
+    FloatField {
+        name: "angle_rad[1]",
+        range: -3.2..=3.2,
+        set: |m, v| m.angle_rad[1] = v,
+    },
+    FloatField {
+        name: "forward_cmd",
+        range: -1.0..=1.0,
+        set: |m, v| m.forward_cmd = v,
+    },
+    FloatField {
+        name: "turn_cmd",
+        range: -1.0..=1.0,
+        set: |m, v| m.turn_cmd = v,
+    },
 ];
 const HEAD_CODES: &[CodeField<HeadCommand>] = &[
-    CodeField { name: "window", valid: 0..=2, set: |m, v| m.window = v },
-    CodeField { name: "quality", valid: 0..=2, set: |m, v| m.quality = v },
+    CodeField {
+        name: "window",
+        valid: 0..=2,
+        set: |m, v| m.window = v,
+    },
+    CodeField {
+        name: "quality",
+        valid: 0..=2,
+        set: |m, v| m.quality = v,
+    },
 ];
 
 const CHAIR_FLOATS: &[FloatField<ChairState>] = &[
-    FloatField { name: "applied_speed_mps", range: MAX_SPEED, set: |m, v| m.applied_speed_mps = v },
+    FloatField {
+        name: "applied_speed_mps",
+        range: MAX_SPEED,
+        set: |m, v| m.applied_speed_mps = v,
+    },
     FloatField {
         name: "applied_yaw_rate_radps",
         range: MAX_YAW,
@@ -355,18 +415,42 @@ const CHAIR_FLOATS: &[FloatField<ChairState>] = &[
     },
 ];
 const CHAIR_CODES: &[CodeField<ChairState>] = &[
-    CodeField { name: "gate_state", valid: 0..=2, set: |m, v| m.gate_state = v },
-    CodeField { name: "stop_reason", valid: 0..=9, set: |m, v| m.stop_reason = v },
+    CodeField {
+        name: "gate_state",
+        valid: 0..=2,
+        set: |m, v| m.gate_state = v,
+    },
+    CodeField {
+        name: "stop_reason",
+        valid: 0..=9,
+        set: |m, v| m.stop_reason = v,
+    },
 ];
 
 /// The geometry fields of a 640 x 480 frame.
 macro_rules! geometry_fields {
     ($t:ty) => {
         &[
-            FloatField::<$t> { name: "fx_px", range: 1.0..=1.0e5, set: |m, v| m.geometry.fx_px = v },
-            FloatField::<$t> { name: "fy_px", range: 1.0..=1.0e5, set: |m, v| m.geometry.fy_px = v },
-            FloatField::<$t> { name: "cx_px", range: 0.0..=640.0, set: |m, v| m.geometry.cx_px = v },
-            FloatField::<$t> { name: "cy_px", range: 0.0..=480.0, set: |m, v| m.geometry.cy_px = v },
+            FloatField::<$t> {
+                name: "fx_px",
+                range: 1.0..=1.0e5,
+                set: |m, v| m.geometry.fx_px = v,
+            },
+            FloatField::<$t> {
+                name: "fy_px",
+                range: 1.0..=1.0e5,
+                set: |m, v| m.geometry.fy_px = v,
+            },
+            FloatField::<$t> {
+                name: "cx_px",
+                range: 0.0..=640.0,
+                set: |m, v| m.geometry.cx_px = v,
+            },
+            FloatField::<$t> {
+                name: "cy_px",
+                range: 0.0..=480.0,
+                set: |m, v| m.geometry.cy_px = v,
+            },
             FloatField::<$t> {
                 name: "baseline_m",
                 range: 1.0e-3..=10.0,
@@ -378,29 +462,90 @@ macro_rules! geometry_fields {
 
 const FRAME_FLOATS: &[FloatField<StereoFrameHeader>] = geometry_fields!(StereoFrameHeader);
 const FRAME_POSE: &[FloatField<StereoFrameHeader>] = &[
-    FloatField { name: "pose_in_world.x", range: ANY_FINITE, set: |m, v| m.pose_in_world[0] = v },
-    FloatField { name: "pose_in_world.y", range: ANY_FINITE, set: |m, v| m.pose_in_world[1] = v },
-    FloatField { name: "pose_in_world.yaw", range: ANY_FINITE, set: |m, v| m.pose_in_world[2] = v },
+    FloatField {
+        name: "pose_in_world.x",
+        range: ANY_FINITE,
+        set: |m, v| m.pose_in_world[0] = v,
+    },
+    FloatField {
+        name: "pose_in_world.y",
+        range: ANY_FINITE,
+        set: |m, v| m.pose_in_world[1] = v,
+    },
+    FloatField {
+        name: "pose_in_world.yaw",
+        range: ANY_FINITE,
+        set: |m, v| m.pose_in_world[2] = v,
+    },
 ];
 const FRAME_CODES: &[CodeField<StereoFrameHeader>] = &[
-    CodeField { name: "pixel_format", valid: 1..=1, set: |m, v| m.pixel_format = v },
-    CodeField { name: "rectified", valid: 0..=1, set: |m, v| m.rectified = v },
-    CodeField { name: "has_pose", valid: 0..=1, set: |m, v| m.has_pose = v },
+    CodeField {
+        name: "pixel_format",
+        valid: 1..=1,
+        set: |m, v| m.pixel_format = v,
+    },
+    CodeField {
+        name: "rectified",
+        valid: 0..=1,
+        set: |m, v| m.rectified = v,
+    },
+    CodeField {
+        name: "has_pose",
+        valid: 0..=1,
+        set: |m, v| m.has_pose = v,
+    },
 ];
-const DISPARITY_FLOATS: &[FloatField<DisparityFrameHeader>] = geometry_fields!(DisparityFrameHeader);
+const DISPARITY_FLOATS: &[FloatField<DisparityFrameHeader>] =
+    geometry_fields!(DisparityFrameHeader);
 const DISPARITY_CODES: &[CodeField<DisparityFrameHeader>] = &[
-    CodeField { name: "encoding", valid: 1..=1, set: |m, v| m.encoding = v },
-    CodeField { name: "num_disparities", valid: 1..=1024, set: |m, v| m.num_disparities = v },
-    CodeField { name: "min_disparity_px", valid: 0..=1024, set: |m, v| m.min_disparity_px = v },
+    CodeField {
+        name: "encoding",
+        valid: 1..=1,
+        set: |m, v| m.encoding = v,
+    },
+    CodeField {
+        name: "num_disparities",
+        valid: 1..=1024,
+        set: |m, v| m.num_disparities = v,
+    },
+    CodeField {
+        name: "min_disparity_px",
+        valid: 0..=1024,
+        set: |m, v| m.min_disparity_px = v,
+    },
 ];
 
 const MAP_FLOATS: &[FloatField<DistanceMap>] = &[
-    FloatField { name: "polar_start_rad", range: ANY_FINITE, set: |m, v| m.polar_start_rad = v },
-    FloatField { name: "polar_bin_rad", range: 1.0e-4..=0.1, set: |m, v| m.polar_bin_rad = v },
-    FloatField { name: "grid_cell_m", range: 0.01..=1.0, set: |m, v| m.grid_cell_m = v },
-    FloatField { name: "grid_origin_x_m", range: ANY_FINITE, set: |m, v| m.grid_origin_x_m = v },
-    FloatField { name: "grid_origin_y_m", range: ANY_FINITE, set: |m, v| m.grid_origin_y_m = v },
-    FloatField { name: "freespace.width_m", range: 0.0..=100.0, set: |m, v| m.freespaces[0].width_m = v },
+    FloatField {
+        name: "polar_start_rad",
+        range: ANY_FINITE,
+        set: |m, v| m.polar_start_rad = v,
+    },
+    FloatField {
+        name: "polar_bin_rad",
+        range: 1.0e-4..=0.1,
+        set: |m, v| m.polar_bin_rad = v,
+    },
+    FloatField {
+        name: "grid_cell_m",
+        range: 0.01..=1.0,
+        set: |m, v| m.grid_cell_m = v,
+    },
+    FloatField {
+        name: "grid_origin_x_m",
+        range: ANY_FINITE,
+        set: |m, v| m.grid_origin_x_m = v,
+    },
+    FloatField {
+        name: "grid_origin_y_m",
+        range: ANY_FINITE,
+        set: |m, v| m.grid_origin_y_m = v,
+    },
+    FloatField {
+        name: "freespace.width_m",
+        range: 0.0..=100.0,
+        set: |m, v| m.freespaces[0].width_m = v,
+    },
     FloatField {
         name: "freespace.centre_x_m",
         range: ANY_FINITE,
@@ -434,10 +579,26 @@ const MAP_FLOATS: &[FloatField<DistanceMap>] = &[
 ];
 
 const HEALTH_CODES: &[CodeField<SystemHealth>] = &[
-    CodeField { name: "service_count", valid: 0..=16, set: |m, v| m.service_count = v },
-    CodeField { name: "shutting_down", valid: 0..=1, set: |m, v| m.shutting_down = v },
-    CodeField { name: "services.state", valid: 0..=5, set: |m, v| m.services[1].state = v },
-    CodeField { name: "services.required", valid: 0..=1, set: |m, v| m.services[1].required = v },
+    CodeField {
+        name: "service_count",
+        valid: 0..=16,
+        set: |m, v| m.service_count = v,
+    },
+    CodeField {
+        name: "shutting_down",
+        valid: 0..=1,
+        set: |m, v| m.shutting_down = v,
+    },
+    CodeField {
+        name: "services.state",
+        valid: 0..=5,
+        set: |m, v| m.services[1].state = v,
+    },
+    CodeField {
+        name: "services.required",
+        valid: 0..=1,
+        set: |m, v| m.services[1].required = v,
+    },
 ];
 
 fn frame_validate(m: &StereoFrameHeader) -> Result<(), MessageError> {
@@ -461,24 +622,44 @@ fn frame_sane(m: &StereoFrameHeader) -> Result<(), TestCaseError> {
     prop_assert!((8..=MAX_IMAGE_SIDE_PX).contains(&m.height_px));
     if m.has_pose == 1 {
         let [x, y, yaw] = m.pose_in_world;
-        all_finite(&[("pose_in_world.x", x), ("pose_in_world.y", y), ("pose_in_world.yaw", yaw)])?;
+        all_finite(&[
+            ("pose_in_world.x", x),
+            ("pose_in_world.y", y),
+            ("pose_in_world.yaw", yaw),
+        ])?;
     }
     Ok(())
 }
 
 fn map_sane(m: &DistanceMap) -> Result<(), TestCaseError> {
     prop_assert!(m.freespace_count as usize <= MAX_FREESPACES);
-    prop_assert!(m.polar_range_m.iter().all(|r| *r >= 0.0), "negative or NaN range accepted");
-    prop_assert!(m.grid.iter().all(|c| *c <= cell::DROP_OFF), "unknown cell code accepted");
-    all_finite(&[("polar_bin_rad", m.polar_bin_rad), ("grid_cell_m", m.grid_cell_m)])?;
+    prop_assert!(
+        m.polar_range_m.iter().all(|r| *r >= 0.0),
+        "negative or NaN range accepted"
+    );
+    prop_assert!(
+        m.grid.iter().all(|c| *c <= cell::DROP_OFF),
+        "unknown cell code accepted"
+    );
+    all_finite(&[
+        ("polar_bin_rad", m.polar_bin_rad),
+        ("grid_cell_m", m.grid_cell_m),
+    ])?;
     for f in &m.freespaces[..m.freespace_count as usize] {
-        all_finite(&[("width_m", f.width_m), ("distance_m", f.distance_m), ("heading_rad", f.heading_rad)])?;
+        all_finite(&[
+            ("width_m", f.width_m),
+            ("distance_m", f.distance_m),
+            ("heading_rad", f.heading_rad),
+        ])?;
     }
     Ok(())
 }
 
 fn names_decode(raw: &[u8]) -> Result<(), TestCaseError> {
-    prop_assert!(decode_name("name", raw).is_ok(), "accepted a name that does not decode");
+    prop_assert!(
+        decode_name("name", raw).is_ok(),
+        "accepted a name that does not decode"
+    );
     Ok(())
 }
 

@@ -25,10 +25,16 @@ const DEFAULT_CASES: u32 = 300;
 const RUN_CONFIG: &str = include_str!("../../config/freespace.toml");
 const MAPPING_SAMPLE: &str = include_str!("../../services/mapping/mapping.sample.toml");
 
-/// The shipped config, and the same with every optional section written out.
+/// The shipped config, and the same with the optional sections written out (`[capture.dir]`,
+/// `[capture.rectify]`, `[mapping.map]`, `[actuation.serial]`).
 static SEEDS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
+    let run = RUN_CONFIG
+        .replace("# [capture.dir]\n# path", "[capture.dir]\npath")
+        .replace("# first_index = 0", "first_index = 0")
+        .replace("# [capture.rectify]\n", "[capture.rectify]\n")
+        .replace("# sim_raw = {", "sim_raw = {");
     let full = format!(
-        "{RUN_CONFIG}\n[mapping.map]\n{MAPPING_SAMPLE}\n[actuation.serial]\nport = \"/dev/ttyUSB0\"\nbaud = 115200\nneutral_v = 2.5\nspan_v = 1.2\nmax_speed_mps = 1.0\nmax_yaw_rate_radps = 0.8\n"
+        "{run}\n[mapping.map]\n{MAPPING_SAMPLE}\n[actuation.serial]\nport = \"/dev/ttyUSB0\"\nbaud = 115200\nneutral_v = 2.5\nspan_v = 1.2\nmax_speed_mps = 1.0\nmax_yaw_rate_radps = 0.8\n"
     );
     vec![RUN_CONFIG, Box::leak(full.into_boxed_str())]
 });
@@ -42,10 +48,12 @@ static LAUNCHER_READ_SEEDS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
             let mut out = String::new();
             let mut skip = false;
             for line in seed.lines() {
-                if line.starts_with('[') {
+                let header = line.starts_with('[');
+                if header {
                     skip = line.starts_with("[user_input");
                 }
-                if !skip {
+                // the header stays: the user-input service entry needs its section
+                if !skip || header {
                     out.push_str(line);
                     out.push('\n');
                 }
@@ -62,7 +70,9 @@ fn load_both(
 ) -> Result<(Result<RunConfig, String>, Result<SnapshotConfig, String>), TestCaseError> {
     let path = dir.join("fuzz-run.toml");
     std::fs::write(&path, text).unwrap();
-    let run = no_panic("RunConfig::load", || RunConfig::load(&path).map_err(|e| e.to_string()))?;
+    let run = no_panic("RunConfig::load", || {
+        RunConfig::load(&path).map_err(|e| e.to_string())
+    })?;
     let snap = no_panic("SnapshotConfig::load", || {
         SnapshotConfig::load(&path).map_err(|e| e.to_string())
     })?;
@@ -101,7 +111,10 @@ fn valid_seeds_are_accepted() {
         let (run, snap) = load_both(seed, dir.path()).unwrap();
         let run = run.unwrap_or_else(|e| panic!("seed {i}: {e}"));
         snap.unwrap_or_else(|e| panic!("seed {i}: {e}"));
-        assert!(run.capture.is_some() && run.actuation.is_some(), "seed {i}");
+        let capture = run
+            .capture
+            .unwrap_or_else(|| panic!("seed {i}: no [capture]"));
+        assert_eq!(capture.dir.is_some(), i % 2 == 1, "seed {i}: [capture.dir]");
         assert_eq!(
             run.actuation.unwrap().serial.is_some(),
             i % 2 == 1,

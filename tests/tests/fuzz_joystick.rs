@@ -13,8 +13,7 @@
 
 use actuation::drivers::{velocity_to_command, SerialDriverConfig};
 use actuation::joystick_protocol::{
-    encode, FrameDecoder, JoystickFrame, ProtocolError, FRAME_LEN, FULL_SCALE, KNOWN_FLAGS,
-    SYNC,
+    encode, FrameDecoder, JoystickFrame, ProtocolError, FRAME_LEN, FULL_SCALE, KNOWN_FLAGS, SYNC,
 };
 use freespace_tests::joystick_emulator::{EmulatorConfig, JoystickEmulator, NeutralReason};
 use fuzz_kit::{bytes_input, check_message, config, no_panic};
@@ -25,14 +24,18 @@ use proptest::test_runner::TestCaseError;
 const DEFAULT_CASES: u32 = 500;
 
 fn frame() -> impl Strategy<Value = JoystickFrame> {
-    (any::<u8>(), -FULL_SCALE..=FULL_SCALE, -FULL_SCALE..=FULL_SCALE, 0..=KNOWN_FLAGS).prop_map(
-        |(seq, speed, steer, flags)| JoystickFrame {
+    (
+        any::<u8>(),
+        -FULL_SCALE..=FULL_SCALE,
+        -FULL_SCALE..=FULL_SCALE,
+        0..=KNOWN_FLAGS,
+    )
+        .prop_map(|(seq, speed, steer, flags)| JoystickFrame {
             seq,
             speed,
             steer,
             flags,
-        },
-    )
+        })
 }
 
 /// Valid streams to mutate: frames back to back, and frames with garbage and false syncs.
@@ -72,7 +75,11 @@ fn decode_checked(
     let mut out = Vec::new();
     for &b in bytes {
         let item = no_panic("FrameDecoder::push", || decoder.push(b))?;
-        prop_assert!(decoder.buffered() < FRAME_LEN, "holds {} bytes", decoder.buffered());
+        prop_assert!(
+            decoder.buffered() < FRAME_LEN,
+            "holds {} bytes",
+            decoder.buffered()
+        );
         match item {
             Some(Ok(f)) => {
                 prop_assert_eq!(f.flags & !KNOWN_FLAGS, 0, "accepted flags {:#04x}", f.flags);
@@ -102,10 +109,18 @@ fn emulator_in_span(emulator: &JoystickEmulator, now_ns: u64) -> Result<(), Test
     }
     if out.neutral {
         prop_assert!(out.reason != NeutralReason::None);
-        prop_assert_eq!((out.v_speed, out.v_steer), (scale.neutral_v, scale.neutral_v));
+        prop_assert_eq!(
+            (out.v_speed, out.v_steer),
+            (scale.neutral_v, scale.neutral_v)
+        );
     } else {
-        let last = emulator.last_frame().expect("driving without an accepted frame");
-        prop_assert!(!last.estop() && !last.neutral_request(), "driving on {last:?}");
+        let last = emulator
+            .last_frame()
+            .expect("driving without an accepted frame");
+        prop_assert!(
+            !last.estop() && !last.neutral_request(),
+            "driving on {last:?}"
+        );
     }
     Ok(())
 }
@@ -129,7 +144,7 @@ proptest! {
     #[test]
     fn fuzz_joystick_frames_survive_garbage(
         items in proptest::collection::vec(
-            (frame(), proptest::collection::vec(any::<u8>().prop_filter("sync", |b| *b != SYNC[0]), 0..12)),
+            (frame(), proptest::collection::vec(any::<u8>().prop_map(|b| if b == SYNC[0] { 0 } else { b }), 0..12)),
             1..12,
         ),
     ) {

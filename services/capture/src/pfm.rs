@@ -9,7 +9,7 @@ use std::path::Path;
 #[derive(Debug, thiserror::Error)]
 pub enum PfmError {
     /// `values` does not hold `width * height` numbers.
-    #[error("{found} values for a {width}x{height} map (expected {})", width * height)]
+    #[error("{found} values for a {width}x{height} map (expected {})", expected_len(.width, .height))]
     Size {
         /// width
         width: usize,
@@ -28,9 +28,17 @@ pub enum PfmError {
     },
 }
 
+/// `width * height` for an error message, without overflowing on a garbage size.
+fn expected_len(width: &usize, height: &usize) -> String {
+    width
+        .checked_mul(*height)
+        .map_or_else(|| "more than usize::MAX".to_string(), |n| n.to_string())
+}
+
 /// Encodes a one-channel map as PFM bytes.
 pub fn encode_pfm(values: &[f32], width: usize, height: usize) -> Result<Vec<u8>, PfmError> {
-    if values.len() != width * height {
+    // checked: a garbage size must be an error, not an overflow
+    if width.checked_mul(height) != Some(values.len()) {
         return Err(PfmError::Size {
             width,
             height,
@@ -77,5 +85,15 @@ mod tests {
             encode_pfm(&[1.0], 2, 2),
             Err(PfmError::Size { found: 1, .. })
         ));
+    }
+
+    /// Regression (fuzzing, issue 7): a size whose product overflows panicked in the check
+    /// and in the error's message instead of being reported.
+    #[test]
+    fn an_overflowing_size_is_an_error() {
+        let err = encode_pfm(&[1.0], usize::MAX, 2).expect_err("overflowing size");
+        let text = err.to_string();
+        assert!(text.contains(&format!("{}x2", usize::MAX)), "{text}");
+        assert!(text.contains("more than usize::MAX"), "{text}");
     }
 }

@@ -49,12 +49,7 @@ fn geometry() -> impl Strategy<Value = StereoGeometry> {
 
 /// Q4 disparities: invalid, near (large), far (small) and arbitrary codes.
 fn q4_value() -> impl Strategy<Value = u16> {
-    prop_oneof![
-        Just(DISPARITY_INVALID),
-        0u16..16,
-        16u16..1024,
-        any::<u16>(),
-    ]
+    prop_oneof![Just(DISPARITY_INVALID), 0u16..16, 16u16..1024, any::<u16>(),]
 }
 
 /// What the service does with an accepted frame: stamp the map and validate it.

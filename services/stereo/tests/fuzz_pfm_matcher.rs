@@ -17,7 +17,7 @@ use fuzz_kit::{bytes_input, check_message, config, no_panic};
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
 use stereo::eval::parse_pfm;
-use stereo::matcher::{MatcherConfig, StereoMatcher};
+use stereo::matcher::{MatcherConfig, StereoMatcher, MAX_SIDE_PX};
 
 /// Cases per property in the normal test run.
 const DEFAULT_CASES: u32 = 300;
@@ -93,7 +93,7 @@ proptest! {
     #[test]
     fn fuzz_matcher_frames(
         text in matcher_toml(),
-        w in prop_oneof![0u32..48, Just(u32::MAX), 4097u32..5000],
+        w in prop_oneof![8 => 0u32..48, 1 => Just(u32::MAX), 1 => 8190u32..8200],
         h in prop_oneof![0u32..24, Just(u32::MAX)],
         seed in any::<u64>(),
         short_by in prop_oneof![4 => Just(0usize), 1 => 1usize..4],
@@ -113,7 +113,7 @@ proptest! {
                 return Ok(());
             }
         };
-        prop_assert!(w <= 4096 && h <= 4096);
+        prop_assert!(w <= MAX_SIDE_PX && h <= MAX_SIDE_PX);
         let n = w as usize * h as usize;
         let mut state = seed | 1;
         let mut pixel = || {

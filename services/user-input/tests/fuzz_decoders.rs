@@ -12,7 +12,7 @@
 use fuzz_kit::{check_message, config, no_panic, text_input, wrong_type_field};
 use proptest::prelude::*;
 use proptest::test_runner::TestCaseError;
-use service_runtime::config::section_from_table;
+use service_runtime::config::load_section;
 use user_input::csv::{parse_csv, CSV_HEADER};
 use user_input::protocol::{parse_line, FrameError, HeadFrame, HeadLineParser, ParseEvent};
 use user_input::service::{to_message, UserInputConfig};
@@ -66,7 +66,8 @@ const USER_INPUT_CONFIGS: &[&str] = &[
 ];
 
 /// A valid `$HEAD` stream: a few lines, `\r\n` or bare `\n`, with blank lines between.
-const HEAD_STREAM: &str = "$HEAD,0,2048,2047*1B\r\n$HEAD,1,0,4095*2d\n\r\n$HEAD,65535,100,3000*26\r\n";
+const HEAD_STREAM: &str =
+    "$HEAD,0,2048,2047*1B\r\n$HEAD,1,0,4095*2d\n\r\n$HEAD,65535,100,3000*26\r\n";
 
 fn head_streams() -> Vec<Vec<u8>> {
     let mut valid = Vec::new();
@@ -80,7 +81,11 @@ fn head_streams() -> Vec<Vec<u8>> {
             .as_bytes(),
         );
     }
-    vec![valid, HEAD_STREAM.as_bytes().to_vec(), b"$HEAD,7,1,2*XX\r\n".to_vec()]
+    vec![
+        valid,
+        HEAD_STREAM.as_bytes().to_vec(),
+        b"$HEAD,7,1,2*XX\r\n".to_vec(),
+    ]
 }
 
 /// The escaped offending bytes a [`FrameError`] carries; its message must show them.
@@ -117,7 +122,9 @@ fn check_accepted_calibration(
     cal: &HeadCalibration,
     readings: &[(u64, [f64; 2])],
 ) -> Result<(), TestCaseError> {
-    let text = cal.to_toml().map_err(|e| TestCaseError::fail(e.to_string()))?;
+    let text = cal
+        .to_toml()
+        .map_err(|e| TestCaseError::fail(e.to_string()))?;
     let back = HeadCalibration::parse(&text, "round-trip")
         .map_err(|e| TestCaseError::fail(format!("{e}\n{text}")))?;
     prop_assert_eq!(&back, cal);
@@ -159,10 +166,12 @@ fn readings() -> impl Strategy<Value = Vec<(u64, [f64; 2])>> {
     })
 }
 
+/// Loads `[user_input]` the way the service does, from a file.
 fn parse_config(text: &str) -> Result<UserInputConfig, String> {
-    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| e.to_string())?;
-    section_from_table::<UserInputConfig>(&table, std::path::Path::new("fuzz.toml"), "user_input")
-        .map_err(|e| e.to_string())
+    let dir = tempfile::tempdir().map_err(|e| e.to_string())?;
+    let path = dir.path().join("fuzz.toml");
+    std::fs::write(&path, text).map_err(|e| e.to_string())?;
+    load_section::<UserInputConfig>(&path, "user_input").map_err(|e| e.to_string())
 }
 
 proptest! {
@@ -294,7 +303,8 @@ proptest! {
 #[test]
 fn valid_seeds_are_accepted() {
     for (i, s) in SCENARIOS.iter().enumerate() {
-        let script = HeadScript::from_scenario_text(s, "seed").unwrap_or_else(|e| panic!("scenario {i}: {e}"));
+        let script = HeadScript::from_scenario_text(s, "seed")
+            .unwrap_or_else(|e| panic!("scenario {i}: {e}"));
         assert_eq!(script.is_some(), i < 2, "scenario {i}");
     }
     HeadCalibration::parse(CALIBRATION, "seed").unwrap();
@@ -304,5 +314,8 @@ fn valid_seeds_are_accepted() {
     }
     let events = HeadLineParser::new().parse(HEAD_STREAM.as_bytes());
     assert_eq!(events.len(), 3, "{events:?}");
-    assert!(events.iter().all(|e| matches!(e, ParseEvent::Frame(_))), "{events:?}");
+    assert!(
+        events.iter().all(|e| matches!(e, ParseEvent::Frame(_))),
+        "{events:?}"
+    );
 }
