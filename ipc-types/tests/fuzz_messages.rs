@@ -224,6 +224,20 @@ struct CodeField<T> {
     set: fn(&mut T, u32),
 }
 
+/// A [`FloatField`] row: name, accepted range, the field's path in the message.
+macro_rules! float_field {
+    ($name:literal, $range:expr, $($path:tt)+) => {
+        FloatField { name: $name, range: $range, set: |m, v| m.$($path)+ = v }
+    };
+}
+
+/// A [`CodeField`] row: name, accepted values, the field's path in the message.
+macro_rules! code_field {
+    ($name:literal, $valid:expr, $($path:tt)+) => {
+        CodeField { name: $name, valid: $valid, set: |m, v| m.$($path)+ = v }
+    };
+}
+
 /// Values for one field: anything, values inside the range, and the edges.
 fn float_value(range: RangeInclusive<f32>) -> BoxedStrategy<f32> {
     let (lo, hi) = (*range.start(), *range.end());
@@ -323,282 +337,106 @@ const UNIT: RangeInclusive<f32> = 0.0..=1.0;
 const ANY_FINITE: RangeInclusive<f32> = f32::MIN..=f32::MAX;
 
 const DRIVE_FLOATS: &[FloatField<DriveCommand>] = &[
-    FloatField {
-        name: "speed_mps",
-        range: MAX_SPEED,
-        set: |m, v| m.speed_mps = v,
-    },
-    FloatField {
-        name: "yaw_rate_radps",
-        range: MAX_YAW,
-        set: |m, v| m.yaw_rate_radps = v,
-    },
-    FloatField {
-        name: "p_user",
-        range: UNIT,
-        set: |m, v| m.p_user = v,
-    },
-    FloatField {
-        name: "p_pass",
-        range: UNIT,
-        set: |m, v| m.p_pass = v,
-    },
+    float_field!("speed_mps", MAX_SPEED, speed_mps),
+    float_field!("yaw_rate_radps", MAX_YAW, yaw_rate_radps),
+    float_field!("p_user", UNIT, p_user),
+    float_field!("p_pass", UNIT, p_pass),
 ];
 const DRIVE_CODES: &[CodeField<DriveCommand>] = &[
-    CodeField {
-        name: "mode",
-        valid: 0..=2,
-        set: |m, v| m.mode = v,
-    },
-    CodeField {
-        name: "reason",
-        valid: 0..=7,
-        set: |m, v| m.reason = v,
-    },
+    code_field!("mode", 0..=2, mode),
+    code_field!("reason", 0..=7, reason),
 ];
 
 const HEAD_FLOATS: &[FloatField<HeadCommand>] = &[
-    FloatField {
-        name: "raw_voltage_v[0]",
-        range: -1.0..=30.0,
-        set: |m, v| m.raw_voltage_v[0] = v,
-    },
-    FloatField {
-        name: "raw_voltage_v[1]",
-        range: -1.0..=30.0,
-        set: |m, v| m.raw_voltage_v[1] = v,
-    },
-    FloatField {
-        name: "angle_rad[0]",
-        range: -3.2..=3.2,
-        set: |m, v| m.angle_rad[0] = v,
-    },
-    FloatField {
-        name: "angle_rad[1]",
-        range: -3.2..=3.2,
-        set: |m, v| m.angle_rad[1] = v,
-    },
-    FloatField {
-        name: "forward_cmd",
-        range: -1.0..=1.0,
-        set: |m, v| m.forward_cmd = v,
-    },
-    FloatField {
-        name: "turn_cmd",
-        range: -1.0..=1.0,
-        set: |m, v| m.turn_cmd = v,
-    },
+    float_field!("raw_voltage_v[0]", -1.0..=30.0, raw_voltage_v[0]),
+    float_field!("raw_voltage_v[1]", -1.0..=30.0, raw_voltage_v[1]),
+    float_field!("angle_rad[0]", -3.2..=3.2, angle_rad[0]),
+    float_field!("angle_rad[1]", -3.2..=3.2, angle_rad[1]),
+    float_field!("forward_cmd", -1.0..=1.0, forward_cmd),
+    float_field!("turn_cmd", -1.0..=1.0, turn_cmd),
 ];
 const HEAD_CODES: &[CodeField<HeadCommand>] = &[
-    CodeField {
-        name: "window",
-        valid: 0..=2,
-        set: |m, v| m.window = v,
-    },
-    CodeField {
-        name: "quality",
-        valid: 0..=2,
-        set: |m, v| m.quality = v,
-    },
+    code_field!("window", 0..=2, window),
+    code_field!("quality", 0..=2, quality),
 ];
 
 const CHAIR_FLOATS: &[FloatField<ChairState>] = &[
-    FloatField {
-        name: "applied_speed_mps",
-        range: MAX_SPEED,
-        set: |m, v| m.applied_speed_mps = v,
-    },
-    FloatField {
-        name: "applied_yaw_rate_radps",
-        range: MAX_YAW,
-        set: |m, v| m.applied_yaw_rate_radps = v,
-    },
+    float_field!("applied_speed_mps", MAX_SPEED, applied_speed_mps),
+    float_field!("applied_yaw_rate_radps", MAX_YAW, applied_yaw_rate_radps),
 ];
 const CHAIR_CODES: &[CodeField<ChairState>] = &[
-    CodeField {
-        name: "gate_state",
-        valid: 0..=2,
-        set: |m, v| m.gate_state = v,
-    },
-    CodeField {
-        name: "stop_reason",
-        valid: 0..=9,
-        set: |m, v| m.stop_reason = v,
-    },
+    code_field!("gate_state", 0..=2, gate_state),
+    code_field!("stop_reason", 0..=9, stop_reason),
 ];
 
 /// The geometry fields of a 640 x 480 frame.
 macro_rules! geometry_fields {
     ($t:ty) => {
         &[
-            FloatField::<$t> {
-                name: "fx_px",
-                range: 1.0..=1.0e5,
-                set: |m, v| m.geometry.fx_px = v,
-            },
-            FloatField::<$t> {
-                name: "fy_px",
-                range: 1.0..=1.0e5,
-                set: |m, v| m.geometry.fy_px = v,
-            },
-            FloatField::<$t> {
-                name: "cx_px",
-                range: 0.0..=640.0,
-                set: |m, v| m.geometry.cx_px = v,
-            },
-            FloatField::<$t> {
-                name: "cy_px",
-                range: 0.0..=480.0,
-                set: |m, v| m.geometry.cy_px = v,
-            },
-            FloatField::<$t> {
-                name: "baseline_m",
-                range: 1.0e-3..=10.0,
-                set: |m, v| m.geometry.baseline_m = v,
-            },
+            float_field!("fx_px", 1.0..=1.0e5, geometry.fx_px),
+            float_field!("fy_px", 1.0..=1.0e5, geometry.fy_px),
+            float_field!("cx_px", 0.0..=640.0, geometry.cx_px),
+            float_field!("cy_px", 0.0..=480.0, geometry.cy_px),
+            float_field!("baseline_m", 1.0e-3..=10.0, geometry.baseline_m),
         ]
     };
 }
 
 const FRAME_FLOATS: &[FloatField<StereoFrameHeader>] = geometry_fields!(StereoFrameHeader);
 const FRAME_POSE: &[FloatField<StereoFrameHeader>] = &[
-    FloatField {
-        name: "pose_in_world.x",
-        range: ANY_FINITE,
-        set: |m, v| m.pose_in_world[0] = v,
-    },
-    FloatField {
-        name: "pose_in_world.y",
-        range: ANY_FINITE,
-        set: |m, v| m.pose_in_world[1] = v,
-    },
-    FloatField {
-        name: "pose_in_world.yaw",
-        range: ANY_FINITE,
-        set: |m, v| m.pose_in_world[2] = v,
-    },
+    float_field!("pose_in_world.x", ANY_FINITE, pose_in_world[0]),
+    float_field!("pose_in_world.y", ANY_FINITE, pose_in_world[1]),
+    float_field!("pose_in_world.yaw", ANY_FINITE, pose_in_world[2]),
 ];
 const FRAME_CODES: &[CodeField<StereoFrameHeader>] = &[
-    CodeField {
-        name: "pixel_format",
-        valid: 1..=1,
-        set: |m, v| m.pixel_format = v,
-    },
-    CodeField {
-        name: "rectified",
-        valid: 0..=1,
-        set: |m, v| m.rectified = v,
-    },
-    CodeField {
-        name: "has_pose",
-        valid: 0..=1,
-        set: |m, v| m.has_pose = v,
-    },
+    code_field!("pixel_format", 1..=1, pixel_format),
+    code_field!("rectified", 0..=1, rectified),
+    code_field!("has_pose", 0..=1, has_pose),
 ];
 const DISPARITY_FLOATS: &[FloatField<DisparityFrameHeader>] =
     geometry_fields!(DisparityFrameHeader);
 const DISPARITY_CODES: &[CodeField<DisparityFrameHeader>] = &[
-    CodeField {
-        name: "encoding",
-        valid: 1..=1,
-        set: |m, v| m.encoding = v,
-    },
-    CodeField {
-        name: "num_disparities",
-        valid: 1..=1024,
-        set: |m, v| m.num_disparities = v,
-    },
-    CodeField {
-        name: "min_disparity_px",
-        valid: 0..=1024,
-        set: |m, v| m.min_disparity_px = v,
-    },
+    code_field!("encoding", 1..=1, encoding),
+    code_field!("num_disparities", 1..=1024, num_disparities),
+    code_field!("min_disparity_px", 0..=1024, min_disparity_px),
 ];
 
 const MAP_FLOATS: &[FloatField<DistanceMap>] = &[
-    FloatField {
-        name: "polar_start_rad",
-        range: ANY_FINITE,
-        set: |m, v| m.polar_start_rad = v,
-    },
-    FloatField {
-        name: "polar_bin_rad",
-        range: 1.0e-4..=0.1,
-        set: |m, v| m.polar_bin_rad = v,
-    },
-    FloatField {
-        name: "grid_cell_m",
-        range: 0.01..=1.0,
-        set: |m, v| m.grid_cell_m = v,
-    },
-    FloatField {
-        name: "grid_origin_x_m",
-        range: ANY_FINITE,
-        set: |m, v| m.grid_origin_x_m = v,
-    },
-    FloatField {
-        name: "grid_origin_y_m",
-        range: ANY_FINITE,
-        set: |m, v| m.grid_origin_y_m = v,
-    },
-    FloatField {
-        name: "freespace.width_m",
-        range: 0.0..=100.0,
-        set: |m, v| m.freespaces[0].width_m = v,
-    },
-    FloatField {
-        name: "freespace.centre_x_m",
-        range: ANY_FINITE,
-        set: |m, v| m.freespaces[0].centre_x_m = v,
-    },
-    FloatField {
-        name: "freespace.centre_y_m",
-        range: ANY_FINITE,
-        set: |m, v| m.freespaces[0].centre_y_m = v,
-    },
-    FloatField {
-        name: "freespace.heading_rad",
-        range: -4.0..=4.0,
-        set: |m, v| m.freespaces[0].heading_rad = v,
-    },
-    FloatField {
-        name: "freespace.distance_m",
-        range: 0.0..=100.0,
-        set: |m, v| m.freespaces[0].distance_m = v,
-    },
-    FloatField {
-        name: "freespace.width_sigma_m",
-        range: 0.0..=100.0,
-        set: |m, v| m.freespaces[0].width_sigma_m = v,
-    },
-    FloatField {
-        name: "freespace.height_sigma_m",
-        range: 0.0..=100.0,
-        set: |m, v| m.freespaces[0].height_sigma_m = v,
-    },
+    float_field!("polar_start_rad", ANY_FINITE, polar_start_rad),
+    float_field!("polar_bin_rad", 1.0e-4..=0.1, polar_bin_rad),
+    float_field!("grid_cell_m", 0.01..=1.0, grid_cell_m),
+    float_field!("grid_origin_x_m", ANY_FINITE, grid_origin_x_m),
+    float_field!("grid_origin_y_m", ANY_FINITE, grid_origin_y_m),
+    float_field!("freespace.width_m", 0.0..=100.0, freespaces[0].width_m),
+    float_field!("freespace.centre_x_m", ANY_FINITE, freespaces[0].centre_x_m),
+    float_field!("freespace.centre_y_m", ANY_FINITE, freespaces[0].centre_y_m),
+    float_field!(
+        "freespace.heading_rad",
+        -4.0..=4.0,
+        freespaces[0].heading_rad
+    ),
+    float_field!(
+        "freespace.distance_m",
+        0.0..=100.0,
+        freespaces[0].distance_m
+    ),
+    float_field!(
+        "freespace.width_sigma_m",
+        0.0..=100.0,
+        freespaces[0].width_sigma_m
+    ),
+    float_field!(
+        "freespace.height_sigma_m",
+        0.0..=100.0,
+        freespaces[0].height_sigma_m
+    ),
 ];
 
 const HEALTH_CODES: &[CodeField<SystemHealth>] = &[
-    CodeField {
-        name: "service_count",
-        valid: 0..=16,
-        set: |m, v| m.service_count = v,
-    },
-    CodeField {
-        name: "shutting_down",
-        valid: 0..=1,
-        set: |m, v| m.shutting_down = v,
-    },
-    CodeField {
-        name: "services.state",
-        valid: 0..=5,
-        set: |m, v| m.services[1].state = v,
-    },
-    CodeField {
-        name: "services.required",
-        valid: 0..=1,
-        set: |m, v| m.services[1].required = v,
-    },
+    code_field!("service_count", 0..=16, service_count),
+    code_field!("shutting_down", 0..=1, shutting_down),
+    code_field!("services.state", 0..=5, services[1].state),
+    code_field!("services.required", 0..=1, services[1].required),
 ];
 
 fn frame_validate(m: &StereoFrameHeader) -> Result<(), MessageError> {
