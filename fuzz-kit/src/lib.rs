@@ -224,16 +224,16 @@ pub enum Mutation {
 pub fn mutation() -> impl Strategy<Value = Mutation> {
     let index = any::<usize>();
     prop_oneof![
-        1 => (index.clone(), 0u8..8).prop_map(|(at, bit)| Mutation::FlipBit { at, bit }),
-        1 => (index.clone(), any::<u8>()).prop_map(|(at, byte)| Mutation::SetByte { at, byte }),
-        1 => index.clone().prop_map(|at| Mutation::Truncate { at }),
-        1 => (index.clone(), 1usize..16).prop_map(|(at, len)| Mutation::Delete { at, len }),
-        1 => (index.clone(), insert_bytes()).prop_map(|(at, bytes)| Mutation::Insert { at, bytes }),
-        3 => (index.clone(), proptest::sample::select(SPECIAL_VALUES))
+        1 => (index, 0u8..8).prop_map(|(at, bit)| Mutation::FlipBit { at, bit }),
+        1 => (index, any::<u8>()).prop_map(|(at, byte)| Mutation::SetByte { at, byte }),
+        1 => index.prop_map(|at| Mutation::Truncate { at }),
+        1 => (index, 1usize..16).prop_map(|(at, len)| Mutation::Delete { at, len }),
+        1 => (index, insert_bytes()).prop_map(|(at, bytes)| Mutation::Insert { at, bytes }),
+        3 => (index, proptest::sample::select(SPECIAL_VALUES))
             .prop_map(|(line, value)| Mutation::ReplaceValue { line, value }),
-        1 => index.clone().prop_map(|line| Mutation::DuplicateLine { line }),
-        1 => index.clone().prop_map(|line| Mutation::DeleteLine { line }),
-        1 => (index.clone(), index).prop_map(|(a, b)| Mutation::SwapLines { a, b }),
+        1 => index.prop_map(|line| Mutation::DuplicateLine { line }),
+        1 => index.prop_map(|line| Mutation::DeleteLine { line }),
+        1 => (index, index).prop_map(|(a, b)| Mutation::SwapLines { a, b }),
     ]
 }
 
