@@ -1072,26 +1072,110 @@ impl ControlKind {
 }
 
 /// Fault kinds a control request can inject.
+///
+/// `Crash`, `Hang`, `Resume` and `Term` are signals the launcher sends. `Panic`, `Garbage`,
+/// `Slow` and `Stale` need the service's help: the launcher forwards them on
+/// [`FAULT_REQUEST`] and the service's runtime carries them out, but only in a run started
+/// with fault injection on ([`ENV_FAULT_INJECTION`]); otherwise they are refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
 pub enum FaultKind {
     /// SIGKILL
     Crash = 0,
-    /// SIGSTOP (resumed by `Resume`)
+    /// SIGSTOP (resumed by `Resume`, or killed by the watchdog)
     Hang = 1,
-    /// SIGCONT after a hang
+    /// SIGCONT after a hang, and the end of a `Garbage`, `Slow` or `Stale` fault
     Resume = 2,
     /// SIGTERM
     Term = 3,
+    /// the service panics inside its loop
+    Panic = 4,
+    /// the service publishes malformed samples (wrong sizes, NaN, out-of-range values) with
+    /// a frozen sequence number, until `Resume`
+    Garbage = 5,
+    /// each cycle of the service takes longer than its heartbeat deadline, until `Resume`
+    Slow = 6,
+    /// the service republishes the stamps of its last sample before the fault, until
+    /// `Resume`
+    Stale = 7,
 }
 
 impl FaultKind {
+    /// Every kind, in code order.
+    pub const ALL: [FaultKind; 8] = [
+        FaultKind::Crash,
+        FaultKind::Hang,
+        FaultKind::Resume,
+        FaultKind::Term,
+        FaultKind::Panic,
+        FaultKind::Garbage,
+        FaultKind::Slow,
+        FaultKind::Stale,
+    ];
+
     /// Decodes a wire code.
     pub fn from_code(code: u32) -> Option<Self> {
-        use FaultKind::*;
-        [Crash, Hang, Resume, Term]
-            .into_iter()
-            .find(|k| *k as u32 == code)
+        Self::ALL.into_iter().find(|k| *k as u32 == code)
+    }
+
+    /// The name on the command line and in the events log.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Crash => "crash",
+            Self::Hang => "hang",
+            Self::Resume => "resume",
+            Self::Term => "term",
+            Self::Panic => "panic",
+            Self::Garbage => "garbage",
+            Self::Slow => "slow",
+            Self::Stale => "stale",
+        }
+    }
+
+    /// The kind of a name ([`Self::as_str`]).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.as_str() == name)
+    }
+
+    /// True for the kinds the service itself carries out (they need fault injection on).
+    pub fn needs_service(self) -> bool {
+        matches!(
+            self,
+            Self::Panic | Self::Garbage | Self::Slow | Self::Stale
+        )
+    }
+}
+
+/// `fault/request`: the launcher asks one service process to start (or end) a
+/// service-assisted fault. Only published in a run with fault injection on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("freespace.v1.FaultRequest")]
+#[repr(C)]
+pub struct FaultRequest {
+    /// common header (no source frame)
+    pub header: Header,
+    /// the service's name as the launcher knows it, NUL padded
+    pub service: [u8; NAME_CAPACITY],
+    /// the process that must act; others of the same name (a swap candidate, a restarted
+    /// instance) ignore the request
+    pub pid: u32,
+    /// [`FaultKind`]: `Panic`, `Garbage`, `Slow` or `Stale` start a fault, `Resume` ends it
+    pub kind: u32,
+}
+assert_layout!(FaultRequest, size = 72, align = 8);
+
+impl FaultRequest {
+    /// Validates every field: a known, service-assisted kind (or `Resume`) and a name.
+    pub fn validate(&self) -> Result<(), MessageError> {
+        self.header.validate()?;
+        decode_name("service", &self.service)?;
+        match FaultKind::from_code(self.kind) {
+            Some(k) if k.needs_service() || k == FaultKind::Resume => Ok(()),
+            _ => Err(MessageError::UnknownCode {
+                field: "kind",
+                value: self.kind,
+            }),
+        }
     }
 }
 

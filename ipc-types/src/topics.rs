@@ -113,11 +113,24 @@ pub const SYSTEM_HEARTBEAT: TopicQos = TopicQos {
     publisher_loaned: 2,
 };
 
+/// `fault/request`: service-assisted fault injection, from the launcher to the services.
+/// Only used in a run with fault injection on; no history, so a restarted instance never
+/// inherits its predecessor's fault.
+pub const FAULT_REQUEST: TopicQos = TopicQos {
+    name: "freespace/fault/request",
+    max_publishers: 2,
+    max_subscribers: 24,
+    subscriber_buffer: 4,
+    subscriber_borrowed: 1,
+    history: 0,
+    publisher_loaned: 2,
+};
+
 /// Request-response service of the launcher (`freespace status`, `restart`, ...).
 pub const LAUNCHER_CONTROL: &str = "freespace/launcher/control";
 
 /// Every publish-subscribe topic, for tools that list them.
-pub const ALL_TOPICS: [TopicQos; 8] = [
+pub const ALL_TOPICS: [TopicQos; 9] = [
     STEREO_FRAME,
     STEREO_DISPARITY,
     MAP_DISTANCE,
@@ -126,6 +139,7 @@ pub const ALL_TOPICS: [TopicQos; 8] = [
     CHAIR_STATE,
     SYSTEM_HEALTH,
     SYSTEM_HEARTBEAT,
+    FAULT_REQUEST,
 ];
 
 /// Nanoseconds per millisecond.
@@ -153,6 +167,10 @@ pub const ENV_IOX2_PREFIX: &str = "FREESPACE_IOX2_PREFIX";
 pub const ENV_SERVICE_NAME: &str = "FREESPACE_SERVICE_NAME";
 /// Environment variable with the path of the scenario file of the run.
 pub const ENV_SCENARIO: &str = "FREESPACE_SCENARIO";
+/// Environment variable that turns the services' fault-injection hook on (`1`); the
+/// launcher sets it only in a run with `[launcher] fault_injection = true` or
+/// `freespace run --fault-injection`.
+pub const ENV_FAULT_INJECTION: &str = "FREESPACE_FAULT_INJECTION";
 /// Environment variable with the run's config file.
 pub const ENV_CONFIG: &str = "FREESPACE_CONFIG";
 

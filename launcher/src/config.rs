@@ -25,6 +25,9 @@ pub struct LauncherSection {
     pub run_dir: PathBuf,
     /// print a status line about once a second
     pub status_line: bool,
+    /// let `freespace fault` inject the faults that need the service's help (panic,
+    /// garbage, slow, stale); off unless a run asks for it
+    pub fault_injection: bool,
 }
 
 impl Default for LauncherSection {
@@ -36,6 +39,7 @@ impl Default for LauncherSection {
             shutdown_timeout_ms: 6000,
             run_dir: std::env::temp_dir().join("freespace-runs"),
             status_line: true,
+            fault_injection: false,
         }
     }
 }

@@ -5,6 +5,7 @@
 //! - [`control`]: the client of the launcher's request-response control service;
 //! - [`config`]: the run's config file, validated whole before anything starts;
 //! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI;
+//! - [`faults`]: `freespace fault` (signals, and the service-assisted faults);
 //! - [`snapshot`]: one frame through the matcher and mapper, written as pictures.
 //! - [`calibrate`]: the guided head-sensor calibration (`freespace calibrate`).
 
@@ -13,6 +14,7 @@ pub mod config;
 pub mod control;
 pub mod disparity;
 pub mod events;
+pub mod faults;
 pub mod run;
 pub mod snapshot;
 pub mod supervisor;

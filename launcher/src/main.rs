@@ -29,10 +29,18 @@ enum Fault {
     Crash,
     /// SIGSTOP the service (detected by its missed heartbeats)
     Hang,
-    /// SIGCONT a hung service
+    /// SIGCONT a hung service; also ends a garbage, slow or stale fault
     Resume,
     /// SIGTERM the service
     Term,
+    /// the service panics inside its loop (needs a run with --fault-injection)
+    Panic,
+    /// the service publishes malformed samples until `resume` (needs --fault-injection)
+    Garbage,
+    /// every cycle of the service outlasts its heartbeat deadline (needs --fault-injection)
+    Slow,
+    /// the service republishes old stamps until `resume` (needs --fault-injection)
+    Stale,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -65,6 +73,10 @@ enum Cmd {
         /// No status line.
         #[arg(long)]
         quiet: bool,
+        /// Let `freespace fault` inject the faults that need the service's help (panic,
+        /// garbage, slow, stale), as `[launcher] fault_injection = true`. Testing only.
+        #[arg(long)]
+        fault_injection: bool,
     },
     /// Show the state of every service of the running launcher.
     Status {
@@ -303,6 +315,7 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
             events,
             prefix,
             quiet,
+            fault_injection,
         } => {
             let outcome = run(&RunOptions {
                 config,
@@ -311,6 +324,7 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
                 events,
                 prefix,
                 quiet,
+                fault_injection,
             })?;
             if !outcome.leftover_files.is_empty() {
                 eprintln!(
@@ -344,6 +358,10 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
                 Fault::Hang => FaultKind::Hang,
                 Fault::Resume => FaultKind::Resume,
                 Fault::Term => FaultKind::Term,
+                Fault::Panic => FaultKind::Panic,
+                Fault::Garbage => FaultKind::Garbage,
+                Fault::Slow => FaultKind::Slow,
+                Fault::Stale => FaultKind::Stale,
             };
             control_cmd(&target, ControlKind::Fault, &service, Some(fault), None)
         }

@@ -27,6 +27,7 @@ use service_runtime::{iox2_config, monotonic_ns, open_topic};
 
 use crate::config::RunConfig;
 use crate::events::EventLog;
+use crate::faults::FaultInjector;
 use crate::supervisor::{
     Action, ExitStatusInfo, Input, ServiceSpec, Sig, Supervisor, SupervisorEvent,
 };
@@ -52,6 +53,8 @@ pub struct RunOptions {
     pub prefix: Option<String>,
     /// no status line
     pub quiet: bool,
+    /// turn on the service-assisted faults for this run (as `[launcher] fault_injection`)
+    pub fault_injection: bool,
 }
 
 /// How a run ended.
@@ -155,6 +158,8 @@ struct Executor {
     iox_cfg: Config,
     /// health must go out now (a death, a hang), not at the next period
     publish_now: bool,
+    /// `freespace fault`: signals, and service-assisted faults when the run enables them
+    faults: FaultInjector,
 }
 
 impl Executor {
@@ -168,6 +173,10 @@ impl Executor {
             .env(ipc_types::ENV_SERVICE_NAME, &entry.name)
             .env(ipc_types::ENV_CONFIG, &self.cfg.path)
             .env(ENV_RUN_START_NS, self.run_start_ns.to_string())
+            .env(
+                ipc_types::ENV_FAULT_INJECTION,
+                if self.faults.enabled() { "1" } else { "0" },
+            )
             .stdin(Stdio::null())
             // Own process group: a Ctrl-C in the terminal reaches only the launcher, which
             // then stops the children in order (no restart race).
@@ -430,29 +439,18 @@ impl Executor {
                         &format!("{service_name} has no running process"),
                     );
                 };
-                let (signal, name) = match fault {
-                    FaultKind::Crash => (Signal::SIGKILL, "crash"),
-                    FaultKind::Hang => (Signal::SIGSTOP, "hang"),
-                    FaultKind::Resume => (Signal::SIGCONT, "resume"),
-                    FaultKind::Term => (Signal::SIGTERM, "term"),
-                };
-                let mono = monotonic_ns();
-                match send_signal(pid, signal) {
-                    Ok(()) => {
+                let name = fault.as_str();
+                match self.faults.inject(service_name, pid, fault, monotonic_ns()) {
+                    Ok(text) => {
                         self.events.emit(
-                            mono,
+                            monotonic_ns(),
                             "fault_injected",
                             json!({"service": service_name, "kind": name, "pid": pid}),
                         );
                         tracing::warn!(service = service_name, pid, kind = name, "fault injected");
-                        ControlResponse::new(
-                            true,
-                            &format!("{name} injected into {service_name} (pid {pid})"),
-                        )
+                        ControlResponse::new(true, &text)
                     }
-                    Err(e) => {
-                        ControlResponse::new(false, &format!("signal to pid {pid} failed: {e}"))
-                    }
+                    Err(e) => ControlResponse::new(false, &e.to_string()),
                 }
             }
         }
@@ -515,6 +513,12 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         .create()
         .map_err(|e| anyhow::anyhow!("control server: {e:?}"))?;
 
+    let fault_injection = opts.fault_injection || cfg.launcher.fault_injection;
+    let faults = FaultInjector::new(&node, fault_injection)?;
+    if fault_injection {
+        tracing::warn!("fault injection is on for this run: services obey fault requests");
+    }
+
     let stop_flag = Arc::new(AtomicBool::new(false));
     {
         let flag = Arc::clone(&stop_flag);
@@ -548,6 +552,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         run_start_ns,
         iox_cfg,
         publish_now: false,
+        faults,
     };
     tracing::info!(prefix = %prefix, services = %ex.names.join(", "), "run starting");
     ex.events.emit(

@@ -302,6 +302,8 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
                 applied_command_seq: last_applied_seq,
                 down_service: out.down_service.unwrap_or([0; ipc_types::NAME_CAPACITY]),
             };
+            let mut state = state;
+            ctx.tamper(&mut state);
             match state_pub.send_copy(state) {
                 Ok(_) => {
                     state_seq += 1;

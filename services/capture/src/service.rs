@@ -715,6 +715,7 @@ pub fn run(
                                     pose.yaw_rad as f32,
                                 ],
                             };
+                            ctx.tamper(sample.user_header_mut());
                             match sample.send() {
                                 Ok(_) => seq += 1,
                                 Err(e) => tracing::error!(error = ?e, "frame not sent"),

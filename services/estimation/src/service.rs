@@ -348,6 +348,7 @@ pub fn run(
     let mut logs = Logs::default();
 
     // Sends one decision; the next repeat is due a period later.
+    let faults = ctx.faults();
     let mut send = |out: &EstimatorOutput,
                     chair: Option<&ChairState>,
                     now: u64,
@@ -358,6 +359,7 @@ pub fn run(
             tracing::error!(error = %e, ?cmd, "drive command invalid; sending a stop instead");
             cmd = plain_stop(seq, now);
         }
+        faults.tamper(&mut cmd);
         match publisher.send_copy(cmd) {
             Ok(_) => seq += 1,
             Err(e) => {

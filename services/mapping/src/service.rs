@@ -122,6 +122,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &MappingServiceConfig) -> anyhow::Resu
                     match m.process_into(view, &mut out) {
                         Ok(_) => {
                             out.header = Header::new(seq, monotonic_ns(), h.header.source_stamp_ns);
+                            ctx.tamper(&mut *out);
                             match out.send() {
                                 Ok(_) => seq += 1,
                                 Err(e) => tracing::error!(error = ?e, "distance map not sent"),

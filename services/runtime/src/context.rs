@@ -9,6 +9,7 @@ use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
 use ipc_types::{encode_name, Header, Heartbeat, TopicQos, HEARTBEAT_PERIOD_NS, SYSTEM_HEARTBEAT};
 
 use crate::clock::monotonic_ns;
+use crate::faults::{FaultHook, Tamper};
 
 /// Command-line arguments every service binary takes. The launcher passes `--config` and
 /// sets the environment (`FREESPACE_IOX2_PREFIX`, `FREESPACE_SERVICE_NAME`).
@@ -138,6 +139,7 @@ pub struct ServiceContext {
     heartbeat_seq: std::cell::Cell<u64>,
     last_beat_ns: std::cell::Cell<u64>,
     pid: u32,
+    faults: FaultHook,
 }
 
 impl Debug for ServiceContext {
@@ -175,6 +177,7 @@ impl ServiceContext {
                 .create()
         })
         .map_err(|e| ContextError::ipc("heartbeat publisher", e))?;
+        let faults = FaultHook::new(&node, &name)?;
         // No heartbeat yet: the first one goes out from the service's loop, so "running"
         // means the loop cycles. Set-up time is covered by the launcher's startup grace.
         Ok(Self {
@@ -184,6 +187,7 @@ impl ServiceContext {
             heartbeat_seq: std::cell::Cell::new(0),
             last_beat_ns: std::cell::Cell::new(0),
             pid: std::process::id(),
+            faults,
         })
     }
 
@@ -214,9 +218,25 @@ impl ServiceContext {
         }
     }
 
-    /// One turn of the service loop: heartbeat when due, then sleep up to `sleep` (0 is
-    /// fine) while watching for SIGTERM/SIGINT. Returns false when the service must stop.
+    /// The fault-injection hook (inert unless the run turned fault injection on).
+    pub fn faults(&self) -> &FaultHook {
+        &self.faults
+    }
+
+    /// Passes a sample about to be published through the injected fault, if any (see
+    /// [`crate::faults`]); call it on every sample right before sending.
+    pub fn tamper<T: Tamper>(&self, msg: &mut T) {
+        self.faults.tamper(msg);
+    }
+
+    /// One turn of the service loop: the fault hook, heartbeat when due, then sleep up to
+    /// `sleep` (0 is fine) while watching for SIGTERM/SIGINT. Returns false when the
+    /// service must stop.
     pub fn cycle(&self, sleep: Duration) -> bool {
+        let slow = self.faults.poll();
+        if !slow.is_zero() {
+            std::thread::sleep(slow);
+        }
         let now = monotonic_ns();
         if now.saturating_sub(self.last_beat_ns.get()) >= HEARTBEAT_PERIOD_NS / 2 {
             self.beat(now);

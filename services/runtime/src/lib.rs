@@ -5,13 +5,16 @@
 //! section with [`load_section`] (validated before anything starts), create a
 //! [`ServiceContext`], run its loop calling [`ServiceContext::cycle`] (heartbeat +
 //! signal check) at least every 40 ms, and map the result to an exit code with
-//! [`exit_code`].
+//! [`exit_code`]. Every sample a service publishes goes through
+//! [`ServiceContext::tamper`] first: the [`faults`] hook, inert unless the run turned fault
+//! injection on.
 
 pub mod cleanup;
 pub mod clock;
 pub mod config;
 pub mod context;
 pub mod exit;
+pub mod faults;
 pub mod logging;
 
 pub use clock::monotonic_ns;

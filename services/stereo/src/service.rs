@@ -167,6 +167,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
                                             reserved: 0,
                                             geometry: h.geometry,
                                         };
+                                        ctx.tamper(out.user_header_mut());
                                         match out.send() {
                                             Ok(_) => seq += 1,
                                             Err(e) => {

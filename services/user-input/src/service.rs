@@ -341,6 +341,7 @@ pub fn run(
                 }
                 msg = lost_message(seq, now);
             }
+            ctx.tamper(&mut msg);
             match publisher.send_copy(msg) {
                 Ok(_) => seq += 1,
                 Err(e) => tracing::warn!(error = ?e, "input/head not sent"),
