@@ -6,15 +6,19 @@
 //! - [`config`]: the run's config file, validated whole before anything starts;
 //! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI;
 //! - [`faults`]: `freespace fault` (signals, and the service-assisted faults);
+//! - [`campaign`]: `freespace faults`, the fault campaign and its report;
+//! - [`orphans`]: the run records, and the cleanup after a launcher that died;
 //! - [`snapshot`]: one frame through the matcher and mapper, written as pictures.
 //! - [`calibrate`]: the guided head-sensor calibration (`freespace calibrate`).
 
 pub mod calibrate;
+pub mod campaign;
 pub mod config;
 pub mod control;
 pub mod disparity;
 pub mod events;
 pub mod faults;
+pub mod orphans;
 pub mod run;
 pub mod snapshot;
 pub mod supervisor;

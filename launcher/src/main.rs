@@ -109,6 +109,13 @@ enum Cmd {
         #[command(flatten)]
         target: Target,
     },
+    /// The fault campaign: run the scenario under `freespace run --fault-injection`, inject
+    /// every fault kind into every service at random moments while the chair drives, and
+    /// report per cell the time to the actuator's stop (p50, max), contact, the time to the
+    /// restart and to driving again, lost and duplicated commands, and the shared-memory
+    /// files left; then crash one service past its restart cap and kill the launcher itself.
+    /// Writes Markdown tables (RELIABILITY.md-ready) to --report.
+    Faults(FaultsCmd),
     /// Stop the run (the chair stops, every service exits).
     Stop {
         #[command(flatten)]
@@ -239,6 +246,92 @@ struct CalibrateCmd {
     prefix: Option<String>,
 }
 
+/// `freespace faults`.
+#[derive(Debug, Clone, clap::Args)]
+struct FaultsCmd {
+    /// The run config (its [launcher] run_dir and services are used).
+    #[arg(long, default_value = "config/freespace.toml")]
+    config: PathBuf,
+    /// Scenario to drive (default: the config's).
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Trials per cell (service x fault kind).
+    #[arg(long, default_value_t = 3)]
+    trials: usize,
+    /// Services to inject into, comma separated (default: every service of the config).
+    #[arg(long, value_delimiter = ',')]
+    services: Vec<String>,
+    /// Fault kinds, comma separated (default: crash,hang,panic,term,garbage,slow,stale).
+    #[arg(long, value_delimiter = ',')]
+    kinds: Vec<String>,
+    /// Seed of the random injection moments.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Injections per run of the scenario before a fresh run.
+    #[arg(long, default_value_t = 4)]
+    injections_per_run: usize,
+    /// How long garbage and stale faults last before `resume`, ms.
+    #[arg(long, default_value_t = 1000)]
+    fault_hold_ms: u64,
+    /// Crash this service past its restart cap at the end ("none" to skip).
+    #[arg(long, default_value = "capture")]
+    cap_service: String,
+    /// Skip killing the launcher at the end.
+    #[arg(long)]
+    no_launcher_death: bool,
+    /// Longest wait for the chair to drive, s.
+    #[arg(long, default_value_t = 60)]
+    drive_timeout_s: u64,
+    /// Where the runs' events logs and output go (default: a folder in the temp dir).
+    #[arg(long)]
+    work_dir: Option<PathBuf>,
+    /// Write the Markdown report here (it is printed too).
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+fn faults_cmd(c: FaultsCmd) -> anyhow::Result<i32> {
+    use launcher::campaign::{run_campaign, CampaignOptions};
+    let kinds = c
+        .kinds
+        .iter()
+        .map(|k| {
+            FaultKind::from_name(k).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--kinds: unknown fault kind {k:?}; kinds: crash, hang, panic, term, garbage, slow, stale"
+                )
+            })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let work_dir = c.work_dir.unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("freespace-faults-{}", std::process::id()))
+    });
+    let opts = CampaignOptions {
+        config: c.config,
+        scenario: c.scenario,
+        trials: c.trials,
+        services: c.services,
+        kinds,
+        seed: c.seed,
+        injections_per_run: c.injections_per_run,
+        fault_hold_ms: c.fault_hold_ms,
+        cap_service: (c.cap_service != "none").then_some(c.cap_service),
+        launcher_death: !c.no_launcher_death,
+        freespace_bin: std::env::current_exe()?,
+        work_dir: work_dir.clone(),
+        drive_timeout_s: c.drive_timeout_s,
+    };
+    let report = run_campaign(&opts)?;
+    let text = report.markdown();
+    println!("{text}");
+    if let Some(path) = &c.report {
+        std::fs::write(path, &text)
+            .map_err(|e| anyhow::anyhow!("write the report {}: {e}", path.display()))?;
+    }
+    eprintln!("events logs and launcher output: {}", work_dir.display());
+    Ok(EXIT_OK)
+}
+
 /// Which running launcher to talk to.
 #[derive(Debug, Clone, clap::Args)]
 struct Target {
@@ -366,6 +459,7 @@ fn main_inner(cli: Cli) -> anyhow::Result<i32> {
             control_cmd(&target, ControlKind::Fault, &service, Some(fault), None)
         }
         Cmd::Stop { target } => control_cmd(&target, ControlKind::Stop, "", None, None),
+        Cmd::Faults(c) => faults_cmd(c),
         Cmd::Disparity {
             left,
             right,

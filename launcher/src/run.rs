@@ -28,6 +28,7 @@ use service_runtime::{iox2_config, monotonic_ns, open_topic};
 use crate::config::RunConfig;
 use crate::events::EventLog;
 use crate::faults::FaultInjector;
+use crate::orphans;
 use crate::supervisor::{
     Action, ExitStatusInfo, Input, ServiceSpec, Sig, Supervisor, SupervisorEvent,
 };
@@ -77,6 +78,9 @@ pub struct RunFile {
     pub pid: u32,
     /// the config file
     pub config: PathBuf,
+    /// pids of the live children (see [`crate::orphans`])
+    #[serde(default)]
+    pub children: Vec<u32>,
 }
 
 /// The file that names the most recent run in `run_dir`.
@@ -89,7 +93,12 @@ struct ScenarioEnv {
     start_pose: String,
 }
 
-fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<ScenarioEnv>> {
+/// The scenario a run of `cfg` simulates (`scenario` overrides `[capture.sim] scenario`),
+/// loaded, with its absolute path; `None` when the capture source is not the sim.
+pub fn run_scenario(
+    cfg: &RunConfig,
+    scenario: Option<&str>,
+) -> anyhow::Result<Option<(PathBuf, capture::scenario::Scenario)>> {
     let Some(capture) = &cfg.capture else {
         return Ok(None);
     };
@@ -98,19 +107,24 @@ fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<Sce
     }
     let base = cfg.path.parent().unwrap_or(Path::new("."));
     let dir = base.join(&capture.sim.scenarios_dir);
-    let name = opts
-        .scenario
-        .clone()
-        .unwrap_or_else(|| capture.sim.scenario.clone());
-    let path = capture::scenario::resolve_scenario(&name, &dir);
+    let name = scenario.unwrap_or(&capture.sim.scenario);
+    let path = capture::scenario::resolve_scenario(name, &dir);
     let path = std::path::absolute(&path).unwrap_or(path);
     let scenario =
         capture::scenario::load_scenario(&path).with_context(|| format!("scenario {name:?}"))?;
-    let p = scenario.start;
-    Ok(Some(ScenarioEnv {
-        path,
-        start_pose: format!("{},{},{}", p.x_m, p.y_m, p.yaw_rad),
-    }))
+    Ok(Some((path, scenario)))
+}
+
+fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<ScenarioEnv>> {
+    Ok(
+        run_scenario(cfg, opts.scenario.as_deref())?.map(|(path, scenario)| {
+            let p = scenario.start;
+            ScenarioEnv {
+                path,
+                start_pose: format!("{},{},{}", p.x_m, p.y_m, p.yaw_rad),
+            }
+        }),
+    )
 }
 
 fn sig_of(s: Sig) -> Signal {
@@ -160,6 +174,8 @@ struct Executor {
     publish_now: bool,
     /// `freespace fault`: signals, and service-assisted faults when the run enables them
     faults: FaultInjector,
+    /// this run's record in the run dir, with the live children (see [`crate::orphans`])
+    record: RunFile,
 }
 
 impl Executor {
@@ -198,7 +214,19 @@ impl Executor {
             .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
         let pid = child.id();
         self.children.insert(pid, (service, child));
+        self.write_record();
         Ok(pid)
+    }
+
+    /// Rewrites the run's record with the live children, so a next launcher can clean up
+    /// after this one if it dies.
+    fn write_record(&mut self) {
+        let mut pids: Vec<u32> = self.children.keys().copied().collect();
+        pids.sort_unstable();
+        self.record.children = pids;
+        if let Err(e) = orphans::write_run_record(&self.cfg.launcher.run_dir, &self.record) {
+            tracing::warn!(error = %e, "run record not written");
+        }
     }
 
     fn cleanup_dead_nodes(&self, pid: Option<u32>) -> usize {
@@ -316,8 +344,12 @@ impl Executor {
                 Err(e) => tracing::warn!(pid, error = %e, "waitpid failed"),
             }
         }
+        let changed = !gone.is_empty();
         for pid in gone {
             self.children.remove(&pid);
+        }
+        if changed {
+            self.write_record();
         }
         inputs
     }
@@ -528,11 +560,22 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
 
     std::fs::create_dir_all(&cfg.launcher.run_dir)
         .with_context(|| format!("create run dir {}", cfg.launcher.run_dir.display()))?;
+    // a launcher that died left its children's pids and its files: clean them up first
+    for dead in orphans::clean_dead_runs(&cfg.launcher.run_dir, std::process::id()) {
+        tracing::warn!("{dead}");
+    }
     let run_file = RunFile {
         prefix: prefix.clone(),
         pid: std::process::id(),
         config: cfg.path.clone(),
+        children: Vec::new(),
     };
+    orphans::write_run_record(&cfg.launcher.run_dir, &run_file).with_context(|| {
+        format!(
+            "write {}",
+            orphans::run_record_path(&cfg.launcher.run_dir, &prefix).display()
+        )
+    })?;
     let current = current_run_file(&cfg.launcher.run_dir);
     std::fs::write(&current, serde_json::to_string(&run_file)?)
         .with_context(|| format!("write {}", current.display()))?;
@@ -553,6 +596,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         iox_cfg,
         publish_now: false,
         faults,
+        record: run_file,
     };
     tracing::info!(prefix = %prefix, services = %ex.names.join(", "), "run starting");
     ex.events.emit(
@@ -712,6 +756,10 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         json!({"failed_services": failed_services}),
     );
     let _ = std::fs::remove_file(&current);
+    let _ = std::fs::remove_file(orphans::run_record_path(
+        &ex.cfg.launcher.run_dir,
+        &prefix,
+    ));
     drop(control);
     drop(control_svc);
     drop(state_sub);
