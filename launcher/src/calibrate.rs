@@ -1367,6 +1367,7 @@ mod tests {
             prefix: "fs_gone_".into(),
             pid: i32::MAX as u32,
             config: PathBuf::from("x.toml"),
+            children: Vec::new(),
         };
         std::fs::write(
             current_run_file(dir.path()),

@@ -593,8 +593,11 @@ impl ScenarioRun {
             index,
             monotonic_ns() & 0xff_ffff
         );
-        let events_path = opts.work_dir.join(format!("run{index:03}.events.jsonl"));
-        let log_path = opts.work_dir.join(format!("run{index:03}.log"));
+        // named by the prefix: a second campaign in the same folder never reads an older
+        // run's log
+        let events_path = opts.work_dir.join(format!("run{index:03}-{prefix}events.jsonl"));
+        let log_path = opts.work_dir.join(format!("run{index:03}-{prefix}launcher.log"));
+        let _ = std::fs::remove_file(&events_path);
         let log = std::fs::File::create(&log_path)
             .with_context(|| format!("create {}", log_path.display()))?;
         let mut cmd = Command::new(&opts.freespace_bin);

@@ -67,7 +67,7 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
         }
         if source_stamp_ns != 0 {
             let garbage = cli.garbage_every.is_some_and(|n| n > 0 && seq % n == n - 1);
-            let cmd = DriveCommand {
+            let mut cmd = DriveCommand {
                 header: Header::new(seq, now, source_stamp_ns.min(now)),
                 mode: DriveMode::Auto as u32,
                 speed_mps: if garbage { f32::NAN } else { cli.speed_mps },
@@ -76,6 +76,7 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
                 p_pass: 1.0,
                 reason: DriveReason::Scripted as u32,
             };
+            ctx.tamper(&mut cmd);
             publisher
                 .send_copy(cmd)
                 .map_err(|e| anyhow::anyhow!("send command: {e:?}"))?;
