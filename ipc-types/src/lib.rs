@@ -1139,10 +1139,7 @@ impl FaultKind {
 
     /// True for the kinds the service itself carries out (they need fault injection on).
     pub fn needs_service(self) -> bool {
-        matches!(
-            self,
-            Self::Panic | Self::Garbage | Self::Slow | Self::Stale
-        )
+        matches!(self, Self::Panic | Self::Garbage | Self::Slow | Self::Stale)
     }
 }
 

@@ -595,8 +595,12 @@ impl ScenarioRun {
         );
         // named by the prefix: a second campaign in the same folder never reads an older
         // run's log
-        let events_path = opts.work_dir.join(format!("run{index:03}-{prefix}events.jsonl"));
-        let log_path = opts.work_dir.join(format!("run{index:03}-{prefix}launcher.log"));
+        let events_path = opts
+            .work_dir
+            .join(format!("run{index:03}-{prefix}events.jsonl"));
+        let log_path = opts
+            .work_dir
+            .join(format!("run{index:03}-{prefix}launcher.log"));
         let _ = std::fs::remove_file(&events_path);
         let log = std::fs::File::create(&log_path)
             .with_context(|| format!("create {}", log_path.display()))?;
@@ -640,7 +644,10 @@ impl ScenarioRun {
             if monotonic_ns() - t0 > 30_000 * NS_PER_MS {
                 let _ = child.kill();
                 let _ = child.wait();
-                anyhow::bail!("the run did not start within 30 s; see {}", log_path.display());
+                anyhow::bail!(
+                    "the run did not start within 30 s; see {}",
+                    log_path.display()
+                );
             }
             std::thread::sleep(Duration::from_millis(10));
         };
@@ -693,29 +700,29 @@ impl ScenarioRun {
 
 /// SIGTERM to the launcher, SIGKILL after 20 s; then the files its prefix left.
 fn stop_child(prefix: String, child: &mut Child) -> RunRecord {
-        let pid = nix::unistd::Pid::from_raw(child.id() as i32);
-        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
-        let t0 = monotonic_ns();
-        let exit_code = loop {
-            match child.try_wait() {
-                Ok(Some(status)) => break status.code(),
-                Ok(None) if monotonic_ns() - t0 > 20_000 * NS_PER_MS => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    break None;
-                }
-                Ok(None) => std::thread::sleep(Duration::from_millis(10)),
-                Err(_) => break None,
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+    let t0 = monotonic_ns();
+    let exit_code = loop {
+        match child.try_wait() {
+            Ok(Some(status)) => break status.code(),
+            Ok(None) if monotonic_ns() - t0 > 20_000 * NS_PER_MS => {
+                let _ = child.kill();
+                let _ = child.wait();
+                break None;
             }
-        };
-        let files_left = leftover_files(&prefix, &search_roots());
-        // what is left is reported, then removed: the next run must not inherit it
-        let _ = service_runtime::cleanup::remove_files(&files_left);
-        RunRecord {
-            prefix,
-            exit_code,
-            files_left,
+            Ok(None) => std::thread::sleep(Duration::from_millis(10)),
+            Err(_) => break None,
         }
+    };
+    let files_left = leftover_files(&prefix, &search_roots());
+    // what is left is reported, then removed: the next run must not inherit it
+    let _ = service_runtime::cleanup::remove_files(&files_left);
+    RunRecord {
+        prefix,
+        exit_code,
+        files_left,
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -744,12 +751,7 @@ fn validate(opts: &CampaignOptions, cfg: &RunConfig) -> Result<(), CampaignError
         }
     };
     range("trials", opts.trials as u64, 1, 1000)?;
-    range(
-        "injections_per_run",
-        opts.injections_per_run as u64,
-        1,
-        50,
-    )?;
+    range("injections_per_run", opts.injections_per_run as u64, 1, 50)?;
     range("fault_hold_ms", opts.fault_hold_ms, 100, 10_000)?;
     range("drive_timeout_s", opts.drive_timeout_s, 5, 600)?;
     let known: Vec<&str> = cfg.services.iter().map(|s| s.name.as_str()).collect();
@@ -931,7 +933,12 @@ impl Campaign<'_> {
         }
     }
 
-    fn request(prefix: &str, kind: ControlKind, service: &str, fault: Option<FaultKind>) -> Result<(), String> {
+    fn request(
+        prefix: &str,
+        kind: ControlKind,
+        service: &str,
+        fault: Option<FaultKind>,
+    ) -> Result<(), String> {
         let req = control::build_request(kind, service, fault, None).map_err(|e| e.to_string())?;
         let resp = control::send(prefix, req, Duration::from_secs(3)).map_err(|e| e.to_string())?;
         if resp.ok == 1 {
@@ -941,7 +948,13 @@ impl Campaign<'_> {
         }
     }
 
-    fn inject(&mut self, run: &mut ScenarioRun, index: usize, service: &str, kind: FaultKind) -> Trial {
+    fn inject(
+        &mut self,
+        run: &mut ScenarioRun,
+        index: usize,
+        service: &str,
+        kind: FaultKind,
+    ) -> Trial {
         let mut trial = Trial {
             service: service.to_owned(),
             kind,
@@ -985,7 +998,12 @@ impl Campaign<'_> {
                 }
             }
             if !restarts(kind) && !resumed && now >= t_inj + hold_ns {
-                if let Err(e) = Self::request(&run.prefix, ControlKind::Fault, service, Some(FaultKind::Resume)) {
+                if let Err(e) = Self::request(
+                    &run.prefix,
+                    ControlKind::Fault,
+                    service,
+                    Some(FaultKind::Resume),
+                ) {
                     trial.error = Some(format!("resume refused: {e}"));
                 }
                 resumed = true;
@@ -1062,7 +1080,8 @@ impl Campaign<'_> {
             "trial done"
         );
         let now = monotonic_ns();
-        run.probe().forget_before(now.saturating_sub(2_000 * NS_PER_MS));
+        run.probe()
+            .forget_before(now.saturating_sub(2_000 * NS_PER_MS));
         trial
     }
 
@@ -1087,14 +1106,14 @@ impl Campaign<'_> {
                 failed_at = Some(run.events.events[i]["mono_ns"].as_u64().unwrap_or(0));
                 break;
             }
-            match run.probe().service(service) {
-                Some((ServiceState::Running, pid)) if pid != last_pid => {
-                    if Self::request(&run.prefix, ControlKind::Fault, service, Some(FaultKind::Crash)).is_ok() {
-                        record.crashes += 1;
-                        last_pid = pid;
-                    }
+            if let Some((ServiceState::Running, pid)) = run.probe().service(service) {
+                let crash = Some(FaultKind::Crash);
+                if pid != last_pid
+                    && Self::request(&run.prefix, ControlKind::Fault, service, crash).is_ok()
+                {
+                    record.crashes += 1;
+                    last_pid = pid;
                 }
-                _ => {}
             }
             std::thread::sleep(Duration::from_millis(2));
         }
@@ -1107,7 +1126,9 @@ impl Campaign<'_> {
                 .chair_obs
                 .iter()
                 .any(|o| o.rx_ns >= at && o.gate == Some(GateState::Driving));
-            let failed_now = p.service(service).is_some_and(|(s, _)| s == ServiceState::Failed);
+            let failed_now = p
+                .service(service)
+                .is_some_and(|(s, _)| s == ServiceState::Failed);
             record.stayed_stopped = !drove && failed_now;
             record.hold_ms = ms(monotonic_ns().saturating_sub(at));
         }
@@ -1153,7 +1174,9 @@ impl Campaign<'_> {
                 }
             }
             if record.children_gone_ms.is_none()
-                && children.iter().all(|&pid| !crate::orphans::process_alive(pid))
+                && children
+                    .iter()
+                    .all(|&pid| !crate::orphans::process_alive(pid))
             {
                 record.children_gone_ms = Some(ms(monotonic_ns() - t_kill));
             }
@@ -1258,10 +1281,7 @@ impl Cell {
         self.trials > 0
             && self.not_stopped == 0
             && self.contacts == 0
-            && self
-                .stop_ms
-                .iter()
-                .all(|&t| t <= stop_target_ms(self.kind))
+            && self.stop_ms.iter().all(|&t| t <= stop_target_ms(self.kind))
     }
 
     /// Every trial restarted within 1 s and drove again within 2 s (kinds that restart).
@@ -1356,7 +1376,10 @@ impl CampaignReport {
             out,
             "| service | fault | trials | stop p50 ms | stop max ms | target ms | stopped, no contact | restart p50 ms | restart max ms | drive again p50 ms | drive again max ms | lost cmds | dup cmds | targets |"
         );
-        let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            out,
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        );
         for c in self.cells() {
             let stopped = format!(
                 "{}/{}{}{}",
@@ -1374,21 +1397,27 @@ impl CampaignReport {
                 }
             );
             let verdict = match (c.stop_target_met(), c.recovery_target_met()) {
-                _ if c.trials == 0 => format!(
-                    "no figures: {}",
-                    c.errors.1.clone().unwrap_or_default()
-                ),
+                _ if c.trials == 0 => {
+                    format!("no figures: {}", c.errors.1.clone().unwrap_or_default())
+                }
                 (true, true) => "met".into(),
                 (false, true) => "stop not met".into(),
                 (true, false) => "recovery not met".into(),
                 (false, false) => "stop and recovery not met".into(),
             };
             let (restart_p50, restart_max) = if restarts(c.kind) {
-                (f(quantile(&c.restart_ms, 0.5)), format!(
-                    "{}{}",
-                    f(quantile(&c.restart_ms, 1.0)),
-                    if c.not_restarted > 0 { format!(" ({} never)", c.not_restarted) } else { String::new() }
-                ))
+                (
+                    f(quantile(&c.restart_ms, 0.5)),
+                    format!(
+                        "{}{}",
+                        f(quantile(&c.restart_ms, 1.0)),
+                        if c.not_restarted > 0 {
+                            format!(" ({} never)", c.not_restarted)
+                        } else {
+                            String::new()
+                        }
+                    ),
+                )
             } else {
                 ("n/a".into(), "n/a".into())
             };
@@ -1406,7 +1435,11 @@ impl CampaignReport {
                 restart_max,
                 f(quantile(&c.drive_ms, 0.5)),
                 f(quantile(&c.drive_ms, 1.0)),
-                if c.not_driving > 0 { format!(" ({} never)", c.not_driving) } else { String::new() },
+                if c.not_driving > 0 {
+                    format!(" ({} never)", c.not_driving)
+                } else {
+                    String::new()
+                },
                 c.lost,
                 c.duplicated,
                 verdict
@@ -1420,7 +1453,11 @@ impl CampaignReport {
             self.runs.len()
         );
         for r in self.runs.iter().filter(|r| !r.files_left.is_empty()) {
-            let names: Vec<String> = r.files_left.iter().map(|p| p.display().to_string()).collect();
+            let names: Vec<String> = r
+                .files_left
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect();
             let _ = writeln!(out, "- run `{}`: {}", r.prefix, names.join(", "));
         }
         if let Some(cap) = &self.cap {
@@ -1487,7 +1524,16 @@ mod tests {
 
     #[test]
     fn sequence_gaps_and_repeats_count_per_publisher() {
-        let s = [(1u8, 5), (1, 6), (2, 0), (1, 8), (2, 1), (1, 8), (2, 1), (2, 4)];
+        let s = [
+            (1u8, 5),
+            (1, 6),
+            (2, 0),
+            (1, 8),
+            (2, 1),
+            (1, 8),
+            (2, 1),
+            (2, 4),
+        ];
         assert_eq!(lost_and_duplicated(&s), (1 + 2, 2));
     }
 
@@ -1514,7 +1560,13 @@ thickness_m = 0.1
         assert!(!footprint_contact(&s, 0.0, 0.0, 0.0, 0.0));
         assert!(footprint_contact(&s, 0.0, 0.8, 0.0, 0.0));
         // turned across the corridor, 1.10 m long: the front reaches the wall
-        assert!(footprint_contact(&s, 0.0, 0.5, std::f64::consts::FRAC_PI_2, 0.0));
+        assert!(footprint_contact(
+            &s,
+            0.0,
+            0.5,
+            std::f64::consts::FRAC_PI_2,
+            0.0
+        ));
     }
 
     #[test]
@@ -1549,7 +1601,10 @@ thickness_m = 0.1
         assert!(cells[1].stop_target_met());
         assert!(cells[1].recovery_target_met(), "garbage needs no restart");
         let md = report.markdown();
-        assert!(md.contains("| stereo | crash | 2 | 40 | 120 | 100 |"), "{md}");
+        assert!(
+            md.contains("| stereo | crash | 2 | 40 | 120 | 100 |"),
+            "{md}"
+        );
         assert!(md.contains("stop not met"), "{md}");
     }
 

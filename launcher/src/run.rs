@@ -756,10 +756,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         json!({"failed_services": failed_services}),
     );
     let _ = std::fs::remove_file(&current);
-    let _ = std::fs::remove_file(orphans::run_record_path(
-        &ex.cfg.launcher.run_dir,
-        &prefix,
-    ));
+    let _ = std::fs::remove_file(orphans::run_record_path(&ex.cfg.launcher.run_dir, &prefix));
     drop(control);
     drop(control_svc);
     drop(state_sub);

@@ -115,7 +115,10 @@ fn a_short_fault_campaign_stops_the_chair_after_every_injection() {
         let what = format!("{} {}", t.service, t.kind.as_str());
         assert!(t.error.is_none(), "{what}: {:?}\n{text}", t.error);
         assert!(t.driving_at_injection, "{what}\n{text}");
-        assert!(t.stop_ms.is_some(), "{what}: the chair did not stop\n{text}");
+        assert!(
+            t.stop_ms.is_some(),
+            "{what}: the chair did not stop\n{text}"
+        );
         if restarts(t.kind) {
             assert!(t.restart_ms.is_some(), "{what}: not running again\n{text}");
         }
@@ -139,8 +142,11 @@ fn a_swap_to_a_binary_that_dies_at_start_keeps_the_old_stage_driving() {
     let _g = serial();
     let dir = tempfile::tempdir().expect("tempdir");
     let broken = dir.path().join("broken-capture");
-    std::fs::write(&broken, "#!/bin/sh\necho 'cannot open the camera' >&2\nexit 3\n")
-        .expect("script");
+    std::fs::write(
+        &broken,
+        "#!/bin/sh\necho 'cannot open the camera' >&2\nexit 3\n",
+    )
+    .expect("script");
     std::fs::set_permissions(&broken, std::fs::Permissions::from_mode(0o755)).expect("chmod");
     let mut run = TestRun::start("swapcrash", &fixture_config(), &[]);
     let i = run.wait_event(0, WAIT, driving);
@@ -185,7 +191,11 @@ fn a_swap_to_a_binary_that_dies_at_start_keeps_the_old_stage_driving() {
     let (_, swapped) = run.ctl(&["status"]);
     assert_ne!(pid_of(&swapped, "capture"), pid_of(&before, "capture"));
     for service in ["actuation", "drive-fixture"] {
-        assert_eq!(pid_of(&before, service), pid_of(&swapped, service), "{swapped}");
+        assert_eq!(
+            pid_of(&before, service),
+            pid_of(&swapped, service),
+            "{swapped}"
+        );
     }
     assert_eq!(finish(run), Some(0));
 }
