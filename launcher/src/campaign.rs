@@ -192,6 +192,27 @@ pub struct Trial {
     pub duplicated_commands: u64,
 }
 
+impl Trial {
+    /// A trial of `kind` into `service` in run `run`, with no figures yet.
+    pub fn new(service: &str, kind: FaultKind, run: usize) -> Self {
+        Self {
+            service: service.to_owned(),
+            kind,
+            run,
+            error: None,
+            driving_at_injection: false,
+            speed_mps: 0.0,
+            stop_ms: None,
+            stop_by_link: false,
+            contact: false,
+            restart_ms: None,
+            drive_ms: None,
+            lost_commands: 0,
+            duplicated_commands: 0,
+        }
+    }
+}
+
 /// One run of the scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunRecord {
@@ -915,19 +936,8 @@ impl Campaign<'_> {
             }
             if fresh_runs >= 3 {
                 return Ok(Trial {
-                    service: service.to_owned(),
-                    kind,
-                    run: self.runs_started.saturating_sub(1),
                     error: Some("the chair did not drive in three fresh runs".into()),
-                    driving_at_injection: false,
-                    speed_mps: 0.0,
-                    stop_ms: None,
-                    stop_by_link: false,
-                    contact: false,
-                    restart_ms: None,
-                    drive_ms: None,
-                    lost_commands: 0,
-                    duplicated_commands: 0,
+                    ..Trial::new(service, kind, self.runs_started.saturating_sub(1))
                 });
             }
         }
@@ -956,19 +966,9 @@ impl Campaign<'_> {
         kind: FaultKind,
     ) -> Trial {
         let mut trial = Trial {
-            service: service.to_owned(),
-            kind,
-            run: index,
-            error: None,
             driving_at_injection: true,
             speed_mps: run.probe().last_chair().map_or(0.0, |c| c.speed_mps),
-            stop_ms: None,
-            stop_by_link: false,
-            contact: false,
-            restart_ms: None,
-            drive_ms: None,
-            lost_commands: 0,
-            duplicated_commands: 0,
+            ..Trial::new(service, kind, index)
         };
         let old_pid = run.probe().service(service).map_or(0, |(_, p)| p);
         let events_from = run.events.events.len();
@@ -1572,19 +1572,10 @@ thickness_m = 0.1
     #[test]
     fn cells_and_targets() {
         let t = |kind, stop, restart, drive| Trial {
-            service: "stereo".into(),
-            kind,
-            run: 0,
-            error: None,
-            driving_at_injection: true,
-            speed_mps: 0.5,
             stop_ms: stop,
-            stop_by_link: false,
-            contact: false,
             restart_ms: restart,
             drive_ms: drive,
-            lost_commands: 0,
-            duplicated_commands: 0,
+            ..Trial::new("stereo", kind, 0)
         };
         let report = CampaignReport {
             trials: vec![

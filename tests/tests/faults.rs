@@ -17,7 +17,7 @@ use freespace_tests::{
     base_config, bin, fixture_service, kind, leftover_files, observer_node, serial, TestRun,
 };
 use ipc_types::{ChairState, FaultKind, GateState, CHAIR_STATE};
-use launcher::campaign::{restarts, run_campaign, CampaignOptions};
+use launcher::campaign::{restarts, run_campaign, CampaignOptions, CAMPAIGN_KINDS};
 use service_runtime::open_topic;
 
 const WAIT: Duration = Duration::from_secs(30);
@@ -71,18 +71,7 @@ fn a_short_fault_campaign_stops_the_chair_after_every_injection() {
     std::fs::write(&config, fixture_config()).expect("config");
     let mut report = None;
     for (services, kinds) in [
-        (
-            vec!["capture".to_owned()],
-            vec![
-                FaultKind::Crash,
-                FaultKind::Hang,
-                FaultKind::Panic,
-                FaultKind::Term,
-                FaultKind::Garbage,
-                FaultKind::Slow,
-                FaultKind::Stale,
-            ],
-        ),
+        (vec!["capture".to_owned()], CAMPAIGN_KINDS.to_vec()),
         (
             vec!["drive-fixture".to_owned(), "actuation".to_owned()],
             vec![FaultKind::Crash],
