@@ -13,8 +13,10 @@
 //!
 //! - **stop**: from the launcher's `fault_injected` event (the signal, or the request to
 //!   the service) to the first `chair/state` whose gate state is `stopping` or `stopped`.
-//!   When `chair/state` itself falls silent for more than 100 ms (the actuator is the one
-//!   that crashed, hung or stalls), the stop is the last state plus 100 ms: the drive link's
+//!   When `chair/state` itself falls silent for more than 100 ms from the injection on (the
+//!   actuator is the one that crashed, hung or stalls), the stop is the last state plus
+//!   100 ms (a silence that began more than 40 ms before the injection is the machine
+//!   starving the actuator, and does not count): the drive link's
 //!   contract (the serial joystick emulator goes neutral after 100 ms without a frame; the
 //!   simulated chair stops integrating with the process). Such stops are marked "link".
 //! - **contact**: whether the chair's footprint (1.10 m x 0.64 m, centred on the axle) met
@@ -71,6 +73,9 @@ pub const CAMPAIGN_KINDS: [FaultKind; 7] = [
 
 /// The drive link's timeout: a drive without a command frame for this long is neutral.
 const LINK_TIMEOUT_NS: u64 = 100 * NS_PER_MS;
+/// A silence of `chair/state` counts as the fault's stop only if it began at most this long
+/// before the injection (two periods of the 50 Hz stream).
+const SILENCE_SLACK_NS: u64 = 40 * NS_PER_MS;
 /// The chair must have been driving this long before an injection.
 const DRIVING_BEFORE_NS: u64 = 500 * NS_PER_MS;
 /// How long a trial is watched at most after the injection.
@@ -1217,14 +1222,18 @@ impl Campaign<'_> {
 /// The first stop after `t_inj`: a non-driving gate state, or a silence of `chair/state`
 /// longer than the link timeout (then the last state before it plus the timeout). `now` is
 /// the time of the observation, so a silence still going on counts once it is long enough.
+/// A silence counts only when it began at most [`SILENCE_SLACK_NS`] before the injection
+/// (the actuator's last state of a 50 Hz stream); one that began earlier is the machine
+/// starving the actuator, not the fault, and the stop is then the gate's.
 fn first_stop(obs: &[ChairObs], t_inj: u64, now: u64) -> Option<(u64, bool)> {
+    let counts = |gap_start: u64| gap_start.saturating_add(SILENCE_SLACK_NS) >= t_inj;
     let mut prev_rx = obs
         .iter()
         .rev()
         .find(|o| o.rx_ns < t_inj)
         .map_or(t_inj, |o| o.rx_ns);
     for o in obs.iter().filter(|o| o.rx_ns >= t_inj) {
-        if o.rx_ns.saturating_sub(prev_rx) > LINK_TIMEOUT_NS {
+        if o.rx_ns.saturating_sub(prev_rx) > LINK_TIMEOUT_NS && counts(prev_rx) {
             return Some((prev_rx + LINK_TIMEOUT_NS, true));
         }
         if o.gate != Some(GateState::Driving) {
@@ -1232,7 +1241,7 @@ fn first_stop(obs: &[ChairObs], t_inj: u64, now: u64) -> Option<(u64, bool)> {
         }
         prev_rx = o.rx_ns;
     }
-    if now.saturating_sub(prev_rx) > LINK_TIMEOUT_NS {
+    if now.saturating_sub(prev_rx) > LINK_TIMEOUT_NS && counts(prev_rx) {
         return Some((prev_rx + LINK_TIMEOUT_NS, true));
     }
     None
@@ -1520,6 +1529,17 @@ mod tests {
         assert_eq!(first_stop(&o, 30 * ms_, 200 * ms_), Some((120 * ms_, true)));
         let o = vec![obs(20, GateState::Driving), obs(300, GateState::Stopped)];
         assert_eq!(first_stop(&o, 30 * ms_, 400 * ms_), Some((120 * ms_, true)));
+        // a silence that began long before the injection is a starved actuator, not the
+        // fault: the stop is the gate's
+        let o = vec![
+            obs(0, GateState::Driving),
+            obs(150, GateState::Driving),
+            obs(170, GateState::Stopping),
+        ];
+        assert_eq!(
+            first_stop(&o, 90 * ms_, 200 * ms_),
+            Some((170 * ms_, false))
+        );
     }
 
     #[test]
