@@ -118,6 +118,20 @@ fn a_short_fault_campaign_stops_the_chair_after_every_injection() {
     }
 }
 
+/// The chair's last reported state is driving, or a driving state comes.
+fn drives_now_or_soon(run: &mut TestRun) {
+    run.poll_events();
+    let from = run.events.len();
+    let last = run
+        .events
+        .iter()
+        .rev()
+        .find(|e| kind(e) == "actuator_state");
+    if last.is_none_or(|e| !driving(e)) {
+        run.wait_event(from, WAIT, driving);
+    }
+}
+
 fn pid_of(status: &str, service: &str) -> Option<u32> {
     status
         .lines()
@@ -158,16 +172,7 @@ fn a_swap_to_a_binary_that_dies_at_start_keeps_the_old_stage_driving() {
     }
     // the old capture still feeds the chair: it drives (again, if a busy machine made the
     // gate stop for a moment)
-    let from = run.events.len();
-    let last_state = run
-        .events
-        .iter()
-        .rev()
-        .find(|e| kind(e) == "actuator_state")
-        .cloned();
-    if last_state.as_ref().is_none_or(|e| !driving(e)) {
-        run.wait_event(from, WAIT, driving);
-    }
+    drives_now_or_soon(&mut run);
     // a good binary swaps in while the chair drives; the others keep their pids
     let from = run.events.len();
     let capture = bin("freespace-capture");
@@ -176,7 +181,10 @@ fn a_swap_to_a_binary_that_dies_at_start_keeps_the_old_stage_driving() {
     let d = run.wait_event(from, WAIT, |e| {
         kind(e) == "swap_done" && e["service"] == "capture"
     });
-    run.wait_event(d, WAIT, driving);
+    run.poll_events();
+    assert!(run.events.len() > d);
+    // make-before-break: the chair may not even stop; it drives once the new one runs
+    drives_now_or_soon(&mut run);
     let (_, swapped) = run.ctl(&["status"]);
     assert_ne!(pid_of(&swapped, "capture"), pid_of(&before, "capture"));
     for service in ["actuation", "drive-fixture"] {
