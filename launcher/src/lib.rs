@@ -5,6 +5,9 @@
 //! - [`control`]: the client of the launcher's request-response control service;
 //! - [`config`]: the run's config file, validated whole before anything starts;
 //! - [`events`]: the JSON-lines events log; [`disparity`]: the offline matcher CLI;
+//! - [`faults`]: `freespace fault` (signals, and the service-assisted faults);
+//! - [`campaign`]: `freespace faults`, the fault campaign and its report;
+//! - [`orphans`]: the run records, and the cleanup after a launcher that died;
 //! - [`snapshot`]: one frame through the matcher and mapper, written as pictures;
 //! - [`referee`]: judges a simulated run against its scenario's success criteria;
 //! - [`closed_loop`]: latency, stage split, frame rate and drops from the message stamps;
@@ -12,11 +15,14 @@
 //! - [`calibrate`]: the guided head-sensor calibration (`freespace calibrate`).
 
 pub mod calibrate;
+pub mod campaign;
 pub mod closed_loop;
 pub mod config;
 pub mod control;
 pub mod disparity;
 pub mod events;
+pub mod faults;
+pub mod orphans;
 pub mod referee;
 pub mod run;
 pub mod snapshot;

@@ -30,6 +30,8 @@ use service_runtime::{iox2_config, monotonic_ns, open_topic};
 use crate::closed_loop::LoopStats;
 use crate::config::RunConfig;
 use crate::events::EventLog;
+use crate::faults::FaultInjector;
+use crate::orphans;
 use crate::referee::{ChairSample, Footprint, Pose, Referee};
 use crate::supervisor::{
     Action, ExitStatusInfo, Input, ServiceSpec, Sig, Supervisor, SupervisorEvent,
@@ -61,6 +63,8 @@ pub struct RunOptions {
     pub json: Option<PathBuf>,
     /// write pictures, the time series and its plot into this folder
     pub out: Option<PathBuf>,
+    /// turn on the service-assisted faults for this run (as `[launcher] fault_injection`)
+    pub fault_injection: bool,
 }
 
 /// How a run ended.
@@ -85,6 +89,9 @@ pub struct RunFile {
     pub pid: u32,
     /// the config file
     pub config: PathBuf,
+    /// pids of the live children (see [`crate::orphans`])
+    #[serde(default)]
+    pub children: Vec<u32>,
 }
 
 /// The file that names the most recent run in `run_dir`.
@@ -98,7 +105,12 @@ struct ScenarioEnv {
     scenario: capture::scenario::Scenario,
 }
 
-fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<ScenarioEnv>> {
+/// The scenario a run of `cfg` simulates (`scenario` overrides `[capture.sim] scenario`),
+/// loaded, with its absolute path; `None` when the capture source is not the sim.
+pub fn run_scenario(
+    cfg: &RunConfig,
+    scenario: Option<&str>,
+) -> anyhow::Result<Option<(PathBuf, capture::scenario::Scenario)>> {
     let Some(capture) = &cfg.capture else {
         return Ok(None);
     };
@@ -107,20 +119,25 @@ fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<Sce
     }
     let base = cfg.path.parent().unwrap_or(Path::new("."));
     let dir = base.join(&capture.sim.scenarios_dir);
-    let name = opts
-        .scenario
-        .clone()
-        .unwrap_or_else(|| capture.sim.scenario.clone());
-    let path = capture::scenario::resolve_scenario(&name, &dir);
+    let name = scenario.unwrap_or(&capture.sim.scenario);
+    let path = capture::scenario::resolve_scenario(name, &dir);
     let path = std::path::absolute(&path).unwrap_or(path);
     let scenario =
         capture::scenario::load_scenario(&path).with_context(|| format!("scenario {name:?}"))?;
-    let p = scenario.start;
-    Ok(Some(ScenarioEnv {
-        path,
-        start_pose: format!("{},{},{}", p.x_m, p.y_m, p.yaw_rad),
-        scenario,
-    }))
+    Ok(Some((path, scenario)))
+}
+
+fn scenario_env(cfg: &RunConfig, opts: &RunOptions) -> anyhow::Result<Option<ScenarioEnv>> {
+    Ok(
+        run_scenario(cfg, opts.scenario.as_deref())?.map(|(path, scenario)| {
+            let p = scenario.start;
+            ScenarioEnv {
+                path,
+                start_pose: format!("{},{},{}", p.x_m, p.y_m, p.yaw_rad),
+                scenario,
+            }
+        }),
+    )
 }
 
 fn sig_of(s: Sig) -> Signal {
@@ -168,6 +185,10 @@ struct Executor {
     iox_cfg: Config,
     /// health must go out now (a death, a hang), not at the next period
     publish_now: bool,
+    /// `freespace fault`: signals, and service-assisted faults when the run enables them
+    faults: FaultInjector,
+    /// this run's record in the run dir, with the live children (see [`crate::orphans`])
+    record: RunFile,
 }
 
 impl Executor {
@@ -181,6 +202,10 @@ impl Executor {
             .env(ipc_types::ENV_SERVICE_NAME, &entry.name)
             .env(ipc_types::ENV_CONFIG, &self.cfg.path)
             .env(ENV_RUN_START_NS, self.run_start_ns.to_string())
+            .env(
+                ipc_types::ENV_FAULT_INJECTION,
+                if self.faults.enabled() { "1" } else { "0" },
+            )
             .stdin(Stdio::null())
             // Own process group: a Ctrl-C in the terminal reaches only the launcher, which
             // then stops the children in order (no restart race).
@@ -202,7 +227,19 @@ impl Executor {
             .map_err(|e| format!("cannot start {}: {e}", bin.display()))?;
         let pid = child.id();
         self.children.insert(pid, (service, child));
+        self.write_record();
         Ok(pid)
+    }
+
+    /// Rewrites the run's record with the live children, so a next launcher can clean up
+    /// after this one if it dies.
+    fn write_record(&mut self) {
+        let mut pids: Vec<u32> = self.children.keys().copied().collect();
+        pids.sort_unstable();
+        self.record.children = pids;
+        if let Err(e) = orphans::write_run_record(&self.cfg.launcher.run_dir, &self.record) {
+            tracing::warn!(error = %e, "run record not written");
+        }
     }
 
     fn cleanup_dead_nodes(&self, pid: Option<u32>) -> usize {
@@ -320,8 +357,12 @@ impl Executor {
                 Err(e) => tracing::warn!(pid, error = %e, "waitpid failed"),
             }
         }
+        let changed = !gone.is_empty();
         for pid in gone {
             self.children.remove(&pid);
+        }
+        if changed {
+            self.write_record();
         }
         inputs
     }
@@ -443,29 +484,18 @@ impl Executor {
                         &format!("{service_name} has no running process"),
                     );
                 };
-                let (signal, name) = match fault {
-                    FaultKind::Crash => (Signal::SIGKILL, "crash"),
-                    FaultKind::Hang => (Signal::SIGSTOP, "hang"),
-                    FaultKind::Resume => (Signal::SIGCONT, "resume"),
-                    FaultKind::Term => (Signal::SIGTERM, "term"),
-                };
-                let mono = monotonic_ns();
-                match send_signal(pid, signal) {
-                    Ok(()) => {
+                let name = fault.as_str();
+                match self.faults.inject(service_name, pid, fault, monotonic_ns()) {
+                    Ok(text) => {
                         self.events.emit(
-                            mono,
+                            monotonic_ns(),
                             "fault_injected",
                             json!({"service": service_name, "kind": name, "pid": pid}),
                         );
                         tracing::warn!(service = service_name, pid, kind = name, "fault injected");
-                        ControlResponse::new(
-                            true,
-                            &format!("{name} injected into {service_name} (pid {pid})"),
-                        )
+                        ControlResponse::new(true, &text)
                     }
-                    Err(e) => {
-                        ControlResponse::new(false, &format!("signal to pid {pid} failed: {e}"))
-                    }
+                    Err(e) => ControlResponse::new(false, &e.to_string()),
                 }
             }
         }
@@ -545,6 +575,12 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         .create()
         .map_err(|e| anyhow::anyhow!("control server: {e:?}"))?;
 
+    let fault_injection = opts.fault_injection || cfg.launcher.fault_injection;
+    let faults = FaultInjector::new(&node, fault_injection)?;
+    if fault_injection {
+        tracing::warn!("fault injection is on for this run: services obey fault requests");
+    }
+
     let stop_flag = Arc::new(AtomicBool::new(false));
     {
         let flag = Arc::clone(&stop_flag);
@@ -554,11 +590,22 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
 
     std::fs::create_dir_all(&cfg.launcher.run_dir)
         .with_context(|| format!("create run dir {}", cfg.launcher.run_dir.display()))?;
+    // a launcher that died left its children's pids and its files: clean them up first
+    for dead in orphans::clean_dead_runs(&cfg.launcher.run_dir, std::process::id()) {
+        tracing::warn!("{dead}");
+    }
     let run_file = RunFile {
         prefix: prefix.clone(),
         pid: std::process::id(),
         config: cfg.path.clone(),
+        children: Vec::new(),
     };
+    orphans::write_run_record(&cfg.launcher.run_dir, &run_file).with_context(|| {
+        format!(
+            "write {}",
+            orphans::run_record_path(&cfg.launcher.run_dir, &prefix).display()
+        )
+    })?;
     let current = current_run_file(&cfg.launcher.run_dir);
     std::fs::write(&current, serde_json::to_string(&run_file)?)
         .with_context(|| format!("write {}", current.display()))?;
@@ -600,6 +647,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         run_start_ns,
         iox_cfg,
         publish_now: false,
+        faults,
+        record: run_file,
     };
     tracing::info!(prefix = %prefix, services = %ex.names.join(", "), "run starting");
     ex.events.emit(
@@ -904,6 +953,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
     drop(drive_svc);
     drop(map_sub);
     drop(map_svc);
+    let _ = std::fs::remove_file(orphans::run_record_path(&ex.cfg.launcher.run_dir, &prefix));
     drop(control);
     drop(control_svc);
     drop(state_sub);

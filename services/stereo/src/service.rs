@@ -172,6 +172,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
                                             reserved: 0,
                                             geometry: h.geometry,
                                         };
+                                        ctx.tamper(out.user_header_mut());
                                         let sent = out.send();
                                         let t_s = monotonic_ns();
                                         tracing::trace!(
