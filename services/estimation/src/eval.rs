@@ -136,6 +136,23 @@ pub struct MethodScore {
     pub mean_frames_to_decide: f64,
     /// 95th percentile of the same
     pub p95_frames_to_decide: u32,
+    /// wrong decisions by how near the gap was to the limit: the margin is the signed
+    /// `min(w - d_s, h_bar - h)` (negative: not passable), and the bands of its magnitude
+    /// are [`MARGIN_BANDS_M`] (the last band: at least the last bound)
+    pub wrong_by_margin: [u32; MARGIN_BANDS_M.len() + 1],
+    /// wrong decisions where the width was the nearer limit (the rest: the height)
+    pub wrong_width_limited: u32,
+}
+
+/// Upper bounds of the margin bands of [`MethodScore::wrong_by_margin`], metres.
+pub const MARGIN_BANDS_M: [f32; 4] = [0.005, 0.01, 0.02, 0.05];
+
+/// The band of [`MethodScore::wrong_by_margin`] that a margin falls in.
+fn margin_band(margin_m: f32) -> usize {
+    MARGIN_BANDS_M
+        .iter()
+        .position(|&b| margin_m.abs() < b)
+        .unwrap_or(MARGIN_BANDS_M.len())
 }
 
 /// The result of [`run_approaches`].
@@ -285,6 +302,11 @@ pub fn run_approaches(
             let too_narrow = w_true < d_s - sim.unsafe_width_margin_m;
             let too_low = h_true < h;
             score.correct += u32::from(pass == truth);
+            if pass != truth {
+                let (w_margin, h_margin) = (w_true - d_s, h_true - h);
+                score.wrong_by_margin[margin_band(w_margin.min(h_margin))] += 1;
+                score.wrong_width_limited += u32::from(w_margin <= h_margin);
+            }
             if pass {
                 score.passes_too_narrow += u32::from(too_narrow);
                 score.passes_too_low += u32::from(too_low);

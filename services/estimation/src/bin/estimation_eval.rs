@@ -67,6 +67,9 @@ struct Args {
     /// Print one JSON document instead of the tables
     #[arg(long)]
     json: bool,
+    /// Run only the approaches (no head-intention simulations)
+    #[arg(long)]
+    approaches_only: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -99,12 +102,16 @@ fn run(args: &Args) -> Result<Report> {
         tremor_hz: args.tremor_hz,
         ..HeadSim::default()
     };
-    let mut heads = vec![head.clone()];
-    heads.extend(args.tremor_deg.iter().map(|&a| HeadSim {
+    let mut heads = if args.approaches_only {
+        Vec::new()
+    } else {
+        vec![head.clone()]
+    };
+    heads.extend(args.tremor_deg.iter().filter(|_| !args.approaches_only).map(|&a| HeadSim {
         tremor_amplitude_deg: a,
         ..head.clone()
     }));
-    if args.wander_deg > 0.0 {
+    if args.wander_deg > 0.0 && !args.approaches_only {
         heads.push(HeadSim {
             wander_sigma_deg: args.wander_deg,
             ..head.clone()
@@ -149,12 +156,12 @@ fn print_tables(r: &Report) {
         a.sim.seed
     );
     println!(
-        "| method | correct | unsafe passes (narrow / low) | marginal passes | false refusals | decision cost | frames to decide (mean / p95) |"
+        "| method | correct | unsafe passes (narrow / low) | marginal passes | false refusals | decision cost | frames to decide (mean / p95) | wrong by margin <0.5 / <1 / <2 / <5 / >=5 cm (width-limited) |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for m in &a.methods {
         println!(
-            "| {} | {:.1} % ({}) | {} ({} / {}) | {} | {} | {:.0} | {:.1} / {} |",
+            "| {} | {:.1} % ({}) | {} ({} / {}) | {} | {} | {:.0} | {:.1} / {} | {} ({}) |",
             m.method,
             100.0 * m.correct_share,
             m.correct,
@@ -165,7 +172,13 @@ fn print_tables(r: &Report) {
             m.false_refusals,
             m.decision_cost,
             m.mean_frames_to_decide,
-            m.p95_frames_to_decide
+            m.p95_frames_to_decide,
+            m.wrong_by_margin
+                .iter()
+                .map(u32::to_string)
+                .collect::<Vec<_>>()
+                .join(" / "),
+            m.wrong_width_limited
         );
     }
     println!();
