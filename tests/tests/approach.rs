@@ -8,7 +8,9 @@
 //! Each frame: the capture sim renders the stereo pair from the chair's pose, the stereo
 //! matcher (default configuration: colour SAD, every refinement) computes the disparity as on
 //! the wire (u16 Q4), and the mapper (default configuration) builds the distance map. No
-//! processes, no IPC: the libraries the services wrap.
+//! processes, no IPC: the libraries the services wrap, through
+//! `estimation::rendered::RenderedPipeline` (which the estimation harness's rendered
+//! approaches use too).
 //!
 //! Distances are from the base origin to the nearest face of the scene's obstacle along x.
 //! The stopping distance is where the chair's front (0.75 m ahead of the base origin: a
@@ -20,12 +22,11 @@
 
 use std::path::PathBuf;
 
-use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use capture::scenario::{load_scenario, Scenario};
+use estimation::rendered::RenderedPipeline;
 use estimation::{EstimationConfig, Estimator};
-use ipc_types::{DistanceMap, DriveMode, DriveReason, Freespace, StereoGeometry};
-use mapping::{DisparityView, Mapper, MappingConfig};
-use stereo::matcher::{MatcherConfig, StereoMatcher};
+use ipc_types::{DistanceMap, DriveMode, DriveReason, Freespace};
+use mapping::MappingConfig;
 
 /// Width tolerance through the matcher, metres.
 const WIDTH_TOL_M: f32 = 0.05;
@@ -43,60 +44,6 @@ const SAFE_DISTANCE_M: f64 = 0.50;
 const STOPPING_DISTANCE_M: f64 = CHAIR_FRONT_M + SAFE_DISTANCE_M;
 /// Spacing of the classification approach's frames, metres (3.0 m to 1.25 m: 36 frames).
 const CLASSIFY_STEP_M: f64 = 0.05;
-
-struct Pipeline {
-    renderer: Renderer,
-    matcher: StereoMatcher,
-    mapper: Mapper,
-    left: Vec<u8>,
-    right: Vec<u8>,
-    q4: Vec<u16>,
-}
-
-impl Pipeline {
-    fn new() -> Self {
-        let camera = CameraModel::default();
-        let (w, h) = (camera.width_px, camera.height_px);
-        let n = camera.pixel_count();
-        Self {
-            renderer: Renderer::new(camera, CameraMount::default()).unwrap(),
-            matcher: StereoMatcher::new(MatcherConfig::default(), w, h).unwrap(),
-            mapper: Mapper::new(MappingConfig::default(), w, h).unwrap(),
-            left: vec![0; n * 3],
-            right: vec![0; n * 3],
-            q4: vec![0; n],
-        }
-    }
-
-    fn geometry(&self) -> StereoGeometry {
-        let c = self.renderer.camera();
-        c.stereo_geometry()
-    }
-
-    /// Renders, matches and maps one frame with the chair at `x_m` on the corridor's axis.
-    fn frame(&mut self, scenario: &Scenario, x_m: f64) -> DistanceMap {
-        let pose = ChairPose {
-            x_m,
-            y_m: 0.0,
-            yaw_rad: 0.0,
-        };
-        self.renderer
-            .render_into(scenario, pose, 0.0, &mut self.left, &mut self.right)
-            .unwrap();
-        self.matcher
-            .compute_u16_into(&self.left, &self.right, &mut self.q4)
-            .unwrap();
-        let c = *self.renderer.camera();
-        let mut map = DistanceMap::default();
-        self.mapper
-            .process_into(
-                DisparityView::q4(&self.q4, c.width_px, c.height_px, self.geometry()),
-                &mut map,
-            )
-            .unwrap();
-        map
-    }
-}
 
 fn scene(name: &str) -> Scenario {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -170,12 +117,12 @@ const CAMERA_BOTTOM_RAD: f64 = 0.452_9 + 0.174_53;
 /// returns the share of frames in which every gap was within both tolerances.
 fn accuracy_approach(name: &str, front_x_m: f64, gaps: &[Gap]) -> f64 {
     let scenario = scene(name);
-    let mut p = Pipeline::new();
+    let mut p = RenderedPipeline::new().unwrap();
     let mut good = 0usize;
     let mut width_err = Vec::new();
     for k in 0..ACCURACY_FRAMES {
         let distance_m = 3.0 - 1.0 * k as f64 / (ACCURACY_FRAMES - 1) as f64;
-        let map = p.frame(&scenario, front_x_m - distance_m);
+        let map = p.frame_at_x(&scenario, front_x_m - distance_m).unwrap();
         let mut ok = true;
         for g in gaps {
             let f = freespace_near(&map, g.centre_y_m);
@@ -234,7 +181,7 @@ fn classify_approach(
     mut check: impl FnMut(&DistanceMap, &MappingConfig, f64) -> Result<(), String>,
 ) {
     let scenario = scene(name);
-    let mut p = Pipeline::new();
+    let mut p = RenderedPipeline::new().unwrap();
     let cfg = MappingConfig::default();
     let mut estimator = Estimator::new(EstimationConfig::default()).unwrap();
     let mut failures = Vec::new();
@@ -243,7 +190,7 @@ fn classify_approach(
     let mut distance_m = 3.0;
     while distance_m >= STOPPING_DISTANCE_M - 1e-9 {
         let x_m = front_x_m - distance_m;
-        let mut map = p.frame(&scenario, x_m);
+        let mut map = p.frame_at_x(&scenario, x_m).unwrap();
         frames += 1;
         if let Err(e) = check(&map, &cfg, distance_m) {
             failures.push(format!("at {distance_m:.2} m: {e}"));

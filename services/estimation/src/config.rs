@@ -66,7 +66,8 @@ pub struct EstimationConfig {
     pub width_min_m: f32,
     /// highest width of the width grid, metres
     pub width_max_m: f32,
-    /// width grid step, metres
+    /// width grid step, metres (2 mm, not the spec's 1 cm: close up a measurement's sigma is
+    /// 3-6 mm, and the 1 cm cell that straddles d_s could never be decided)
     pub width_step_m: f32,
     /// lowest height of the height grid, metres
     pub height_min_m: f32,
@@ -80,6 +81,14 @@ pub struct EstimationConfig {
     pub width_sigma_floor_m: f32,
     /// smallest measurement sigma of a height, metres
     pub height_sigma_floor_m: f32,
+    /// range term of the stereo depth error the filters assume, sigma_Z = this * Z^2 with Z
+    /// the mouth's distance ahead of the camera (sigma_d / (f B) = 0.5 / (493 * 0.12)),
+    /// 1/m: a measurement's sigma is at least this model's (the width's sigma_Z sqrt 2, the
+    /// height's `sqrt((sigma_Z |h - camera_height| / Z)^2 + (Z / f)^2)`), whatever the
+    /// message says; 0 trusts the message's sigmas (above the floors)
+    pub range_sigma_per_range2_per_m: f32,
+    /// focal length f of the height model's pixel term, pixels
+    pub camera_focal_px: f32,
     /// weight of the uniform outlier term of the measurement model
     pub outlier_weight: f32,
     /// probability that an outlier reads "open" (nothing overhead) for a height
@@ -196,13 +205,15 @@ impl Default for EstimationConfig {
             max_missed_frames: 5,
             width_min_m: 0.30,
             width_max_m: 2.50,
-            width_step_m: 0.01,
+            width_step_m: 0.002,
             height_min_m: 0.50,
             height_max_m: 3.00,
-            height_step_m: 0.01,
+            height_step_m: 0.002,
             random_walk_sigma_m: 0.01,
-            width_sigma_floor_m: 0.01,
-            height_sigma_floor_m: 0.01,
+            width_sigma_floor_m: 0.002,
+            height_sigma_floor_m: 0.002,
+            range_sigma_per_range2_per_m: 0.0085,
+            camera_focal_px: 493.0,
             outlier_weight: 0.05,
             open_outlier_prob: 0.5,
             camera_height_m: 1.0,
@@ -318,6 +329,7 @@ impl EstimationConfig {
             ("height_sigma_floor_m", self.height_sigma_floor_m, 10.0),
             ("dynamic_sigma_floor_m", self.dynamic_sigma_floor_m, 10.0),
             ("camera_height_m", self.camera_height_m, 5.0),
+            ("camera_focal_px", self.camera_focal_px, 100_000.0),
             ("free_distance_cap_m", self.free_distance_cap_m, 100.0),
             ("steer_gain_per_s", self.steer_gain_per_s, 100.0),
             (
@@ -351,6 +363,12 @@ impl EstimationConfig {
             ("dynamic_width_min_m", self.dynamic_width_min_m, 0.0, 100.0),
             ("dynamic_width_max_m", self.dynamic_width_max_m, 0.0, 100.0),
             ("random_walk_sigma_m", self.random_walk_sigma_m, 0.0, 1.0),
+            (
+                "range_sigma_per_range2_per_m",
+                self.range_sigma_per_range2_per_m,
+                0.0,
+                10.0,
+            ),
             ("edge_speed_mps", self.edge_speed_mps, 0.0, 20.0),
             (
                 "scan_sigma_per_range2_per_m",
@@ -499,6 +517,28 @@ impl EstimationConfig {
         0.5 * self.chair_width_m + self.corridor_margin_m
     }
 
+    /// The width sigma the range model gives a freespace whose mouth is `distance_m` from
+    /// the base origin: `sqrt 2 k Z^2`, Z = `distance_m - camera_forward_m` (within 0.1..100 m).
+    pub fn width_sigma_model_m(&self, distance_m: f32) -> f32 {
+        let z = (distance_m - self.camera_forward_m).clamp(0.1, 100.0);
+        core::f32::consts::SQRT_2 * self.range_sigma_per_range2_per_m * z * z
+    }
+
+    /// The height sigma the range model gives a height `height_m` over a mouth
+    /// `distance_m` from the base origin: `sqrt((k Z |h - camera_height|)^2 + (Z / f)^2)`
+    /// (sigma_Z |h - camera_height| / Z with sigma_Z = k Z^2, and a pixel of the edge).
+    pub fn height_sigma_model_m(&self, distance_m: f32, height_m: f32) -> f32 {
+        let z = (distance_m - self.camera_forward_m).clamp(0.1, 100.0);
+        let above_m = (height_m - self.camera_height_m).abs().min(100.0);
+        let depth_term = self.range_sigma_per_range2_per_m * z * above_m;
+        let pixel_term = if self.range_sigma_per_range2_per_m > 0.0 {
+            z / self.camera_focal_px
+        } else {
+            0.0
+        };
+        depth_term.hypot(pixel_term)
+    }
+
     /// The highest height an "open" reading at mouth distance `distance_m` vouches for:
     /// the lower of the height grid's top and the top of the camera's view over the mouth
     /// (`camera_height_m + (distance_m - camera_forward_m) tan(camera_top_elevation_deg)`,
@@ -568,6 +608,24 @@ mod tests {
         let text = include_str!("../estimation.sample.toml");
         let cfg = EstimationConfig::from_toml_str(text, "estimation.sample.toml").unwrap();
         assert_eq!(cfg, EstimationConfig::default());
+    }
+
+    #[test]
+    fn range_sigma_model_matches_the_stereo_error() {
+        let cfg = EstimationConfig::default();
+        // 3.0 m to the mouth: Z = 2.7 m, sigma_Z = 0.0085 * 7.29 = 6.2 cm
+        assert!((cfg.width_sigma_model_m(3.0) - 0.0876).abs() < 0.001);
+        // 1.0 m: Z = 0.7 m, sigma_Z = 4.2 mm
+        assert!((cfg.width_sigma_model_m(1.0) - 0.00589).abs() < 0.0001);
+        // height 1.35 m at Z = 0.7 m: sqrt((0.0085 * 0.7 * 0.35)^2 + (0.7 / 493)^2)
+        let h = cfg.height_sigma_model_m(1.0, 1.35);
+        assert!((h - 0.00251).abs() < 0.0001, "{h}");
+        let off = EstimationConfig {
+            range_sigma_per_range2_per_m: 0.0,
+            ..EstimationConfig::default()
+        };
+        assert_eq!(off.width_sigma_model_m(3.0), 0.0);
+        assert_eq!(off.height_sigma_model_m(3.0, 2.0), 0.0);
     }
 
     #[test]

@@ -37,12 +37,17 @@
 //! head sample each frame.
 
 use ipc_types::{
-    ChairState, DistanceMap, Freespace, HeadCommand, HeadQuality, HeadWindow, Header, POLAR_BINS,
+    ChairState, DistanceMap, DriveMode, DriveReason, Freespace, HeadCommand, HeadQuality,
+    HeadWindow, Header, POLAR_BINS,
 };
 use serde::Serialize;
 
-use crate::config::EstimationConfig;
-use crate::estimator::{EstimationError, Estimator};
+use capture::render::ChairPose;
+use capture::scenario::{parse_scenario, Scenario, ScenarioError};
+
+use crate::config::{DecisionMode, EstimationConfig};
+use crate::estimator::{EstimationError, Estimator, EstimatorOutput};
+use crate::rendered::{PipelineError, RenderedPipeline};
 use crate::rng::{Rng, SplitMix64};
 use crate::tracks::TrackEstimate;
 
@@ -222,17 +227,7 @@ pub fn run_approaches(
     let frames =
         ((sim.start_distance_m - sim.decision_distance_m) / step_m + 1.0e-4).floor() as u32 + 1;
     let mut decisions = vec![[false; 3]; frames as usize];
-    let mut scores: Vec<MethodScore> = METHODS
-        .iter()
-        .map(|m| MethodScore {
-            method: (*m).to_owned(),
-            ..MethodScore::default()
-        })
-        .collect();
-    let mut settle: Vec<Vec<u32>> = (0..3)
-        .map(|_| Vec::with_capacity(sim.trials as usize))
-        .collect();
-    let mut passable_trials = 0;
+    let mut scorer = Scorer::new(cfg, sim.unsafe_width_margin_m, sim.trials);
     let mut map = open_map();
     map.freespace_count = 1;
     for trial in 0..sim.trials {
@@ -242,8 +237,6 @@ pub fn run_approaches(
         let y0 = rng.uniform_in(-1.0, 1.0) as f32 * sim.lateral_spread_m;
         let sigma_d =
             rng.uniform_in(f64::from(sim.sigma_d_min_px), f64::from(sim.sigma_d_max_px)) as f32;
-        let truth = w_true >= d_s && h_true >= h;
-        passable_trials += u32::from(truth);
         est.reset();
         let t0_ns = 1_000_000_000u64;
         for (k, decision) in decisions.iter_mut().enumerate() {
@@ -296,10 +289,67 @@ pub fn run_approaches(
                 None => [false; 3],
             };
         }
-        let last = decisions[decisions.len() - 1];
-        for (m, score) in scores.iter_mut().enumerate() {
+        scorer.add(w_true, h_true, &decisions);
+    }
+    let (passable_trials, methods) = scorer.finish();
+    Ok(ApproachReport {
+        sim: sim.clone(),
+        frames_per_approach: frames,
+        passable_trials,
+        methods,
+    })
+}
+
+/// Scores the three methods over approaches: "correct" is a pass of a truly passable gap
+/// (true width >= d_s and true height >= h) or a refusal of one that is not; a refusal of
+/// a passable gap is a false refusal; a pass through a gap narrower than d_s by more than
+/// the margin, or lower than h, is unsafe; a pass through one narrower by at most the
+/// margin (and high enough) is marginal (wrong, not unsafe).
+#[derive(Debug)]
+struct Scorer {
+    d_s: f32,
+    h: f32,
+    margin_m: f32,
+    false_pass_cost: f64,
+    trials: u32,
+    passable: u32,
+    scores: Vec<MethodScore>,
+    settle: Vec<Vec<u32>>,
+}
+
+impl Scorer {
+    fn new(cfg: &EstimationConfig, unsafe_width_margin_m: f32, trials: u32) -> Self {
+        Self {
+            d_s: cfg.safe_diameter_m,
+            h: cfg.chair_height_m,
+            margin_m: unsafe_width_margin_m,
+            false_pass_cost: f64::from(cfg.pass_threshold) / (1.0 - f64::from(cfg.pass_threshold)),
+            trials: 0,
+            passable: 0,
+            scores: METHODS
+                .iter()
+                .map(|m| MethodScore {
+                    method: (*m).to_owned(),
+                    ..MethodScore::default()
+                })
+                .collect(),
+            settle: (0..METHODS.len())
+                .map(|_| Vec::with_capacity(trials as usize))
+                .collect(),
+        }
+    }
+
+    /// One approach to a gap `w_true` wide and `h_true` high, with every method's decision
+    /// at every frame; the last frame's decisions count.
+    fn add(&mut self, w_true: f32, h_true: f32, decisions: &[[bool; 3]]) {
+        let (d_s, h) = (self.d_s, self.h);
+        let truth = w_true >= d_s && h_true >= h;
+        self.trials += 1;
+        self.passable += u32::from(truth);
+        let last = decisions.last().copied().unwrap_or([false; 3]);
+        for (m, score) in self.scores.iter_mut().enumerate() {
             let pass = last[m];
-            let too_narrow = w_true < d_s - sim.unsafe_width_margin_m;
+            let too_narrow = w_true < d_s - self.margin_m;
             let too_low = h_true < h;
             score.correct += u32::from(pass == truth);
             if pass != truth {
@@ -320,29 +370,27 @@ pub fn run_approaches(
             while first > 0 && decisions[first - 1][m] == pass {
                 first -= 1;
             }
-            settle[m].push(first as u32 + 1);
+            self.settle[m].push(first as u32 + 1);
         }
     }
-    let false_pass_cost = f64::from(cfg.pass_threshold) / (1.0 - f64::from(cfg.pass_threshold));
-    for (score, s) in scores.iter_mut().zip(settle.iter_mut()) {
-        let false_passes = sim.trials - score.correct - score.false_refusals;
-        score.decision_cost =
-            f64::from(score.false_refusals) + false_pass_cost * f64::from(false_passes);
-        score.correct_share = f64::from(score.correct) / f64::from(sim.trials.max(1));
-        s.sort_unstable();
-        score.mean_frames_to_decide = if s.is_empty() {
-            0.0
-        } else {
-            s.iter().map(|&v| f64::from(v)).sum::<f64>() / s.len() as f64
-        };
-        score.p95_frames_to_decide = percentile(s, 0.95);
+
+    /// The passable approaches and every method's score.
+    fn finish(mut self) -> (u32, Vec<MethodScore>) {
+        for (score, s) in self.scores.iter_mut().zip(self.settle.iter_mut()) {
+            let false_passes = self.trials - score.correct - score.false_refusals;
+            score.decision_cost =
+                f64::from(score.false_refusals) + self.false_pass_cost * f64::from(false_passes);
+            score.correct_share = f64::from(score.correct) / f64::from(self.trials.max(1));
+            s.sort_unstable();
+            score.mean_frames_to_decide = if s.is_empty() {
+                0.0
+            } else {
+                s.iter().map(|&v| f64::from(v)).sum::<f64>() / s.len() as f64
+            };
+            score.p95_frames_to_decide = percentile(s, 0.95);
+        }
+        (self.passable, self.scores)
     }
-    Ok(ApproachReport {
-        sim: sim.clone(),
-        frames_per_approach: frames,
-        passable_trials,
-        methods: scores,
-    })
 }
 
 fn percentile(sorted: &[u32], q: f64) -> u32 {
@@ -351,6 +399,351 @@ fn percentile(sorted: &[u32], q: f64) -> u32 {
     }
     let idx = ((sorted.len() as f64 - 1.0) * q).round() as usize;
     sorted[idx.min(sorted.len() - 1)]
+}
+
+/// Parameters of the rendered approaches ([`run_rendered_approaches`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RenderedSim {
+    /// number of approaches
+    pub trials: u32,
+    /// seed of the whole run (gap geometry and textures)
+    pub seed: u64,
+    /// true widths lie within +- this of d_s, metres
+    pub width_spread_m: f32,
+    /// true bar heights lie within +- this of h, metres
+    pub height_spread_m: f32,
+    /// true gap centres lie within +- this laterally, metres
+    pub lateral_spread_m: f32,
+    /// distance from the base origin to the pillars' faces at the first frame, metres
+    pub start_distance_m: f32,
+    /// distance at which the decision counts, metres
+    pub decision_distance_m: f32,
+    /// approach speed, m/s
+    pub speed_mps: f32,
+    /// frame rate, Hz
+    pub fps: f32,
+    /// depth of the pillars along the approach, metres
+    pub pillar_depth_m: f32,
+    /// the bar's centre line lies this far behind the pillars' faces, metres
+    pub bar_behind_face_m: f32,
+    /// half-width of the corridor the pillars close, metres
+    pub corridor_half_width_m: f32,
+    /// a pass through a gap narrower than d_s by more than this is unsafe, metres
+    pub unsafe_width_margin_m: f32,
+}
+
+impl Default for RenderedSim {
+    fn default() -> Self {
+        Self {
+            trials: 40,
+            seed: 1,
+            width_spread_m: 0.15,
+            height_spread_m: 0.15,
+            lateral_spread_m: 0.2,
+            start_distance_m: 3.0,
+            decision_distance_m: 1.0,
+            speed_mps: 0.5,
+            fps: 15.0,
+            pillar_depth_m: 0.3,
+            bar_behind_face_m: 0.15,
+            corridor_half_width_m: 1.3,
+            unsafe_width_margin_m: 0.02,
+        }
+    }
+}
+
+/// One rendered approach's gap, as drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RenderedGap {
+    /// clear width between the pillars, metres
+    pub width_m: f32,
+    /// the bar's underside, metres
+    pub height_m: f32,
+    /// the gap's centre, lateral, metres
+    pub centre_y_m: f32,
+    /// each method's decision at the decision distance (histogram, binary, single frame)
+    pub decisions: [bool; 3],
+    /// whether the estimator steering by each method drives through the gap there
+    pub drives_through: [bool; 3],
+    /// the deciding track's width and height means at the decision distance, metres
+    /// (`None`: no track on the gap)
+    pub track_width_height_m: Option<(f32, f32)>,
+}
+
+/// The result of [`run_rendered_approaches`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RenderedReport {
+    /// the simulation's parameters
+    pub sim: RenderedSim,
+    /// frames per approach
+    pub frames_per_approach: u32,
+    /// approaches whose gap was truly passable
+    pub passable_trials: u32,
+    /// the freespace decision of the track on the gap: histogram BR, thesis binary BR,
+    /// single-frame threshold
+    pub methods: Vec<MethodScore>,
+    /// the whole estimator with each decision mode: a pass is driving through the gap at
+    /// the decision distance (auto mode, reason "freespace", speed above 0, steering to
+    /// the track on the gap), after the path scan's and the dynamic freespace's checks
+    pub drive_methods: Vec<MethodScore>,
+    /// every approach
+    pub gaps: Vec<RenderedGap>,
+}
+
+impl RenderedReport {
+    /// The score of the method named `name`.
+    pub fn method(&self, name: &str) -> Option<&MethodScore> {
+        self.methods.iter().find(|m| m.method == name)
+    }
+}
+
+/// Errors of the rendered approaches.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderedEvalError {
+    /// The renderer, matcher or mapper failed.
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+    /// The estimator failed.
+    #[error(transparent)]
+    Estimation(#[from] EstimationError),
+    /// The generated scenario did not parse (a bug in [`gap_scenario`]).
+    #[error("generated scenario: {0}")]
+    Scenario(#[from] ScenarioError),
+}
+
+/// The scene of one rendered approach: a corridor `2 corridor_half_width_m` wide closed by
+/// two pillars (2 m high, `pillar_depth_m` deep, their faces at `face_x_m`) with a clear
+/// gap `width_m` wide centred at `centre_y_m`, a bar across the corridor with its underside
+/// at `height_m`, `bar_behind_face_m` behind the faces; every texture from `texture_seed`.
+pub fn gap_scenario(
+    sim: &RenderedSim,
+    face_x_m: f32,
+    width_m: f32,
+    height_m: f32,
+    centre_y_m: f32,
+    texture_seed: u64,
+) -> Result<Scenario, ScenarioError> {
+    let half = f64::from(sim.corridor_half_width_m);
+    let (x_face, depth) = (f64::from(face_x_m), f64::from(sim.pillar_depth_m));
+    let x_pillar = x_face + 0.5 * depth;
+    let left_inner = f64::from(centre_y_m) + 0.5 * f64::from(width_m);
+    let right_inner = f64::from(centre_y_m) - 0.5 * f64::from(width_m);
+    let x_bar = x_face + f64::from(sim.bar_behind_face_m);
+    let wall = half + 0.05;
+    let seed = |k: u64| texture_seed.wrapping_mul(31).wrapping_add(k) % 1_000_000;
+    let text = format!(
+        r#"
+[scenario]
+name = "rendered-gap"
+description = "a {width_m:.3} m gap at y {centre_y_m:.3} under a bar at {height_m:.3} m"
+
+[world]
+floor_texture_seed = {floor}
+
+[[world.boxes]]
+centre = [{x_pillar}, {left_c}]
+size_m = [{depth}, {left_len}, 2.0]
+texture_seed = {s1}
+
+[[world.boxes]]
+centre = [{x_pillar}, {right_c}]
+size_m = [{depth}, {right_len}, 2.0]
+texture_seed = {s2}
+
+[[world.bars]]
+from = [{x_bar}, {half}]
+to = [{x_bar}, {neg_half}]
+height_m = {height_m}
+texture_seed = {s3}
+
+[[world.walls]]
+from = [-2.0, {wall}]
+to = [12.0, {wall}]
+texture_seed = {s4}
+
+[[world.walls]]
+from = [-2.0, {neg_wall}]
+to = [12.0, {neg_wall}]
+texture_seed = {s5}
+
+[[world.walls]]
+from = [12.05, {neg_wall}]
+to = [12.05, {wall}]
+texture_seed = {s6}
+"#,
+        floor = seed(0),
+        left_c = 0.5 * (left_inner + half),
+        left_len = half - left_inner,
+        right_c = 0.5 * (right_inner - half),
+        right_len = right_inner + half,
+        neg_half = -half,
+        neg_wall = -wall,
+        s1 = seed(1),
+        s2 = seed(2),
+        s3 = seed(3),
+        s4 = seed(4),
+        s5 = seed(5),
+        s6 = seed(6),
+    );
+    parse_scenario(&text, "eval::gap_scenario")
+}
+
+/// The track the decision is read from: the live track with the most hits among those
+/// centred within 0.3 m of `centre_y_m` laterally.
+fn track_on_gap(est: &Estimator, centre_y_m: f32) -> Option<TrackEstimate> {
+    est.tracks()
+        .estimates()
+        .filter(|e| (e.centre_y_m - centre_y_m).abs() < 0.3)
+        .max_by_key(|e| e.hits)
+        .copied()
+}
+
+/// The estimator drives through the gap centred at `centre_y_m`.
+fn drives_through(out: &EstimatorOutput, centre_y_m: f32) -> bool {
+    out.mode == DriveMode::Auto
+        && out.reason == DriveReason::Freespace
+        && out.speed_mps > 0.0
+        && out
+            .chosen
+            .is_some_and(|t| (t.centre_y_m - centre_y_m).abs() < 0.3)
+}
+
+/// Approaches rendered by the capture sim and measured by the real stereo matcher and
+/// mapper ([`RenderedPipeline`], default configurations), with the same gap distribution
+/// as [`run_approaches`]: width uniform within +-`width_spread_m` of d_s, the bar's
+/// underside within +-`height_spread_m` of h, the gap's centre within
+/// +-`lateral_spread_m`, every texture seed drawn too; run by [`run_rendered_gaps`].
+/// `progress` is called after each approach.
+pub fn run_rendered_approaches(
+    sim: &RenderedSim,
+    cfg: &EstimationConfig,
+    progress: impl FnMut(u32, &RenderedGap),
+) -> Result<RenderedReport, RenderedEvalError> {
+    let (d_s, h) = (cfg.safe_diameter_m, cfg.chair_height_m);
+    let gaps: Vec<GapSpec> = (0..sim.trials)
+        .map(|trial| {
+            let mut rng = trial_rng(sim.seed, 4, u64::from(trial));
+            GapSpec {
+                width_m: d_s + rng.uniform_in(-1.0, 1.0) as f32 * sim.width_spread_m,
+                height_m: h + rng.uniform_in(-1.0, 1.0) as f32 * sim.height_spread_m,
+                centre_y_m: rng.uniform_in(-1.0, 1.0) as f32 * sim.lateral_spread_m,
+                texture_seed: rng.next_u64(),
+            }
+        })
+        .collect();
+    run_rendered_gaps(sim, cfg, &gaps, progress)
+}
+
+/// One gap of a rendered approach.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GapSpec {
+    /// clear width between the pillars, metres
+    pub width_m: f32,
+    /// the bar's underside, metres
+    pub height_m: f32,
+    /// the gap's centre, lateral, metres
+    pub centre_y_m: f32,
+    /// seed of every texture of the scene
+    pub texture_seed: u64,
+}
+
+/// One rendered approach per gap ([`gap_scenario`]; `sim.trials` is ignored): the chair
+/// drives straight along the corridor's axis at `speed_mps`, one frame at `fps`, from
+/// `start_distance_m` to `decision_distance_m` from the pillars' faces; every frame is
+/// rendered, matched and mapped ([`RenderedPipeline`]) and the estimator takes the map with
+/// the chair's pose and the frame's stamps. The decision is read from the track on the gap
+/// (none: refused) at the last frame and scored as in [`run_approaches`].
+pub fn run_rendered_gaps(
+    sim: &RenderedSim,
+    cfg: &EstimationConfig,
+    specs: &[GapSpec],
+    mut progress: impl FnMut(u32, &RenderedGap),
+) -> Result<RenderedReport, RenderedEvalError> {
+    let mut pipeline = RenderedPipeline::new()?;
+    // one estimator per decision mode: the same tracks, each steering by its own decider
+    let mut ests = Vec::with_capacity(3);
+    for decision_mode in [
+        DecisionMode::Histogram,
+        DecisionMode::ThesisBinary,
+        DecisionMode::SingleFrame,
+    ] {
+        ests.push(Estimator::new(EstimationConfig {
+            decision_mode,
+            ..cfg.clone()
+        })?);
+    }
+    let period_ns = (1.0e9 / f64::from(sim.fps)).round() as u64;
+    let step_m = f64::from(sim.speed_mps / sim.fps);
+    let frames = ((f64::from(sim.start_distance_m - sim.decision_distance_m)) / step_m + 1.0e-4)
+        .floor() as u32
+        + 1;
+    let face_x_m = sim.start_distance_m;
+    let mut scorer = Scorer::new(cfg, sim.unsafe_width_margin_m, specs.len() as u32);
+    let mut drive_scorer = Scorer::new(cfg, sim.unsafe_width_margin_m, specs.len() as u32);
+    let mut decisions = vec![[false; 3]; frames as usize];
+    let mut drives = vec![[false; 3]; frames as usize];
+    let mut gaps = Vec::with_capacity(specs.len());
+    let mut map = open_map();
+    for (trial, g) in specs.iter().enumerate() {
+        let scenario = gap_scenario(
+            sim,
+            face_x_m,
+            g.width_m,
+            g.height_m,
+            g.centre_y_m,
+            g.texture_seed,
+        )?;
+        ests.iter_mut().for_each(Estimator::reset);
+        let t0_ns = 1_000_000_000u64;
+        let mut last_track = None;
+        for (k, (decision, drive)) in decisions.iter_mut().zip(drives.iter_mut()).enumerate() {
+            let src_ns = t0_ns + k as u64 * period_ns;
+            let x_m = k as f64 * step_m;
+            let pose = ChairPose {
+                x_m,
+                y_m: 0.0,
+                yaw_rad: 0.0,
+            };
+            pipeline.frame_into(&scenario, pose, 0.0, &mut map)?;
+            map.header = Header::new(k as u64, src_ns + 30_000_000, src_ns);
+            let now_ns = src_ns + 31_000_000;
+            let chair = chair_at(x_m, 0.0, 0.0, now_ns - 5_000_000);
+            for (est, d) in ests.iter_mut().zip(drive.iter_mut()) {
+                let out = est.step(&map, &chair, None, now_ns)?;
+                *d = drives_through(&out, g.centre_y_m);
+            }
+            last_track = track_on_gap(&ests[0], g.centre_y_m);
+            *decision = match last_track {
+                Some(e) => [e.histogram_pass, e.binary_pass, e.single_frame_pass],
+                None => [false; 3],
+            };
+        }
+        drive_scorer.add(g.width_m, g.height_m, &drives);
+        scorer.add(g.width_m, g.height_m, &decisions);
+        let gap = RenderedGap {
+            width_m: g.width_m,
+            height_m: g.height_m,
+            centre_y_m: g.centre_y_m,
+            decisions: decisions.last().copied().unwrap_or([false; 3]),
+            drives_through: drives.last().copied().unwrap_or([false; 3]),
+            track_width_height_m: last_track.map(|e| (e.width_mean_m, e.height_mean_m)),
+        };
+        progress(trial as u32, &gap);
+        gaps.push(gap);
+    }
+    let (passable_trials, methods) = scorer.finish();
+    let (_, drive_methods) = drive_scorer.finish();
+    Ok(RenderedReport {
+        drive_methods,
+        sim: RenderedSim {
+            trials: specs.len() as u32,
+            ..sim.clone()
+        },
+        frames_per_approach: frames,
+        passable_trials,
+        methods,
+        gaps,
+    })
 }
 
 /// Parameters of the head-intention simulations.
@@ -753,6 +1146,35 @@ mod tests {
         let neutral = run_neutral(&sim, 2.0, &cfg).unwrap();
         assert!(neutral.frames > 1700);
         assert_eq!(neutral.false_switches, 0, "{neutral:#?}");
+    }
+
+    /// The CI sample of the rendered approaches (5 Hz instead of 15 Hz to keep it to 63
+    /// rendered frames): a gap 4 cm too narrow, one under a bar 4 cm too low, and a
+    /// passable one. The histogram BR must refuse the first two and pass the third.
+    #[test]
+    fn rendered_approaches_never_pass_an_unsafe_gap() {
+        let sim = RenderedSim {
+            fps: 5.0,
+            ..RenderedSim::default()
+        };
+        let gap = |width_m, height_m, centre_y_m, texture_seed| GapSpec {
+            width_m,
+            height_m,
+            centre_y_m,
+            texture_seed,
+        };
+        let specs = [
+            gap(0.76, 1.50, 0.05, 11),
+            gap(0.95, 1.31, -0.10, 12),
+            gap(0.92, 1.48, 0.0, 13),
+        ];
+        let report =
+            run_rendered_gaps(&sim, &EstimationConfig::default(), &specs, |_, _| {}).unwrap();
+        assert_eq!(report.frames_per_approach, 21);
+        let hist = report.method("histogram_br").unwrap();
+        assert_eq!(hist.unsafe_passes, 0, "{report:#?}");
+        let passes: Vec<bool> = report.gaps.iter().map(|g| g.decisions[0]).collect();
+        assert_eq!(passes, [false, false, true], "{report:#?}");
     }
 
     #[test]

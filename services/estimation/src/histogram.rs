@@ -12,7 +12,9 @@
 //!   mass leaves at the ends.
 //! - A measurement z with standard deviation sigma_z has the likelihood
 //!   `(1 - eps) N(z; x, sigma_z^2) + eps / span` (span = the grid's extent): the uniform
-//!   outlier term keeps one bad frame from zeroing the belief.
+//!   outlier term keeps one bad frame from zeroing the belief. Each bin stands for a cell
+//!   of one step around its value, and the Gaussian term is its mass over that cell divided
+//!   by the step, so a sigma below the step is used as it is.
 //! - A censored measurement "at least z_min" (an open gap: nothing seen overhead up to
 //!   z_min) has the likelihood `(1 - eps) Phi((x - z_min) / sigma) + eps q`, where q is the
 //!   probability that an outlier reads "open".
@@ -87,6 +89,19 @@ fn erfc(x: f64) -> f64 {
     } else {
         2.0 - ans
     }
+}
+
+/// P(lo <= X < hi) for X ~ N(mean, sigma^2), each tail from the side that keeps its
+/// relative precision.
+fn gaussian_mass(mean: f64, sigma: f64, lo: f64, hi: f64) -> f64 {
+    let m = if lo >= mean {
+        normal_cdf((mean - lo) / sigma) - normal_cdf((mean - hi) / sigma)
+    } else if hi <= mean {
+        normal_cdf((hi - mean) / sigma) - normal_cdf((lo - mean) / sigma)
+    } else {
+        1.0 - normal_cdf((lo - mean) / sigma) - normal_cdf((mean - hi) / sigma)
+    };
+    m.max(0.0)
 }
 
 fn check_finite(what: &'static str, value: f64) -> Result<(), FilterError> {
@@ -258,8 +273,12 @@ impl HistogramFilter {
     }
 
     /// Update with a Gaussian measurement `z_m` of standard deviation `sigma_m` mixed with a
-    /// uniform outlier term of weight `outlier_weight`. The filter never uses a sigma below
-    /// half a bin (a narrower likelihood could fall between two bins).
+    /// uniform outlier term of weight `outlier_weight`. Each bin's likelihood is the
+    /// Gaussian's mass over the bin's cell `[v - step/2, v + step/2)` divided by the step
+    /// (the same cell model as [`HistogramFilter::prob_at_least`]): for a sigma well above
+    /// the step it is the Gaussian density at the bin's value, and a sigma below the step
+    /// (a precise measurement close up) still puts its mass in the cells it falls in rather
+    /// than between two bin values.
     pub fn update_gaussian(
         &mut self,
         z_m: f64,
@@ -275,14 +294,14 @@ impl HistogramFilter {
             });
         }
         check_probability("outlier_weight", outlier_weight, 0.0, 0.999)?;
-        let sigma = sigma_m.max(0.5 * self.step_m);
         let span = self.max_m() - self.min_m + self.step_m;
         let outlier = outlier_weight / span;
-        let norm = (1.0 - outlier_weight) / (sigma * (2.0 * core::f64::consts::PI).sqrt());
+        let scale = (1.0 - outlier_weight) / self.step_m;
+        let half = 0.5 * self.step_m;
         for i in 0..self.len() {
-            let d = (z_m - self.value_m(i)) / sigma;
-            let like = norm * (-0.5 * d * d).exp() + outlier;
-            self.belief[i] *= like;
+            let v = self.value_m(i);
+            let mass = gaussian_mass(z_m, sigma_m, v - half, v + half);
+            self.belief[i] *= scale * mass + outlier;
         }
         self.normalise();
         Ok(())
@@ -458,6 +477,28 @@ mod tests {
         assert!(f.std_m() < 0.02);
         assert!(f.prob_at_least(0.80) > 0.99);
         assert!(f.prob_at_least(0.95) < 0.01);
+    }
+
+    #[test]
+    fn a_sigma_below_the_step_puts_the_mass_in_the_cell_it_falls_in() {
+        // cells are [v - 5 mm, v + 5 mm): 0.8045 lies in the 0.80 cell, 0.8055 in the 0.81 one
+        let mut f = width_filter();
+        f.update_gaussian(0.8045, 0.0002, 0.0).unwrap();
+        let i80 = 50;
+        assert!((f.value_m(i80) - 0.80).abs() < 1e-9);
+        assert!(f.belief()[i80] > 0.99, "{}", f.belief()[i80]);
+        let mut g = width_filter();
+        g.update_gaussian(0.8055, 0.0002, 0.0).unwrap();
+        assert!(g.belief()[i80 + 1] > 0.99, "{}", g.belief()[i80 + 1]);
+        // a measurement on a cell edge splits its mass between the two cells
+        let mut e = width_filter();
+        e.update_gaussian(0.805, 0.003, 0.0).unwrap();
+        assert!((e.belief()[i80] - e.belief()[i80 + 1]).abs() < 1e-6);
+        // and a wide sigma is the Gaussian density at the bin values
+        let mut w = width_filter();
+        w.update_gaussian(1.40, 0.10, 0.0).unwrap();
+        let ratio = w.belief()[110 + 10] / w.belief()[110];
+        assert!((ratio - (-0.5f64).exp()).abs() < 0.01, "{ratio}");
     }
 
     #[test]

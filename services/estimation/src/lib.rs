@@ -21,6 +21,7 @@
 //! | [`control`] | the autonomous steering and speed law |
 //! | [`estimator`] | the per-frame decision and the safety rules |
 //! | [`eval`] | the evaluation harness's simulations (used by `estimation-eval` and a test) |
+//! | [`rendered`] | rendered frames through the real matcher and mapper (the harness's rendered approaches, the approach tests) |
 //! | [`rng`] | seeded xoshiro256** with normals |
 //! | [`service`] | the `freespace-estimation` service (IPC): `[estimation]` config, goal, command rate |
 
@@ -33,6 +34,7 @@ pub mod eval;
 pub mod histogram;
 pub mod intention;
 pub mod path;
+pub mod rendered;
 pub mod rng;
 pub mod service;
 pub mod tracks;

@@ -382,11 +382,23 @@ impl TrackTable {
 
     fn update(t: &mut Track, f: &Freespace, cfg: &EstimationConfig) -> Result<(), FilterError> {
         let eps = f64::from(cfg.outlier_weight);
-        let w_sigma = f.width_sigma_m.max(cfg.width_sigma_floor_m);
+        let w_sigma = f
+            .width_sigma_m
+            .max(cfg.width_sigma_model_m(f.distance_m))
+            .max(cfg.width_sigma_floor_m);
         t.width
             .update_gaussian(f64::from(f.width_m), f64::from(w_sigma), eps)?;
-        let h_sigma = f.height_sigma_m.max(cfg.height_sigma_floor_m);
         let open = f.height_m == f32::MAX;
+        // an open reading's edge: the model at the height it vouches for
+        let h_model = cfg.height_sigma_model_m(
+            f.distance_m,
+            if open {
+                cfg.open_height_bound_m(f.distance_m)
+            } else {
+                f.height_m
+            },
+        );
+        let h_sigma = f.height_sigma_m.max(h_model).max(cfg.height_sigma_floor_m);
         if open {
             t.height.update_at_least(
                 f64::from(cfg.open_height_bound_m(f.distance_m)),

@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 use estimation::eval::{
-    run_approaches, run_neutral, run_tilts, ApproachReport, ApproachSim, HeadSim, NeutralReport,
-    TiltReport,
+    run_approaches, run_neutral, run_rendered_approaches, run_tilts, ApproachReport, ApproachSim,
+    HeadSim, MethodScore, NeutralReport, RenderedReport, RenderedSim, TiltReport,
 };
 use estimation::EstimationConfig;
 use serde::Serialize;
@@ -22,6 +22,14 @@ use serde::Serialize;
 /// The histogram BR, the thesis binary BR and the single-frame threshold decide on the same
 /// measurements; reported: share decided correctly, unsafe passes (too narrow by more than
 /// 2 cm, or too low), false refusals, frames to decide.
+///
+/// (c) Rendered approaches (`--rendered N`): the same gap distribution, rendered by the
+/// capture sim (two pillars closing a corridor, a bar across it) and measured by the real
+/// stereo matcher and mapper at every frame from 3.0 m to 1.0 m; the same three deciders
+/// and scores.
+///
+/// "Correct": a pass of a gap whose true width is >= d_s and true height >= h, or a
+/// refusal of any other; a refusal of a passable gap is a false refusal.
 ///
 /// (b) Head intention: deliberate 20 deg tilts (share with P(u_user) > 0.8 within 0.5 s) and a
 /// neutral head (false switches to user mode per 10 minutes), each with sensor noise only,
@@ -70,11 +78,19 @@ struct Args {
     /// Run only the approaches (no head-intention simulations)
     #[arg(long)]
     approaches_only: bool,
+    /// Rendered approaches to run (c): 0 for none. Each is about 61 rendered frames through
+    /// the matcher and mapper (seconds each in a release build)
+    #[arg(long, default_value_t = 0)]
+    rendered: u32,
+    /// Skip the modelled approaches (a) (e.g. to run only rendered ones)
+    #[arg(long)]
+    no_modelled: bool,
 }
 
 #[derive(Debug, Serialize)]
 struct Report {
-    approaches: ApproachReport,
+    approaches: Option<ApproachReport>,
+    rendered: Option<RenderedReport>,
     tilts: Vec<TiltReport>,
     neutral: Vec<NeutralReport>,
 }
@@ -95,7 +111,37 @@ fn run(args: &Args) -> Result<Report> {
         decision_distance_m: args.decision_distance,
         ..ApproachSim::default()
     };
-    let approaches = run_approaches(&sim, &cfg).context("approach simulation")?;
+    let approaches = if args.no_modelled {
+        None
+    } else {
+        Some(run_approaches(&sim, &cfg).context("approach simulation")?)
+    };
+    let rendered = if args.rendered > 0 {
+        let rsim = RenderedSim {
+            trials: args.rendered,
+            seed: args.seed,
+            decision_distance_m: args.decision_distance,
+            ..RenderedSim::default()
+        };
+        Some(
+            run_rendered_approaches(&rsim, &cfg, |i, g| {
+                eprintln!(
+                    "rendered {}/{}: width {:.3} m, height {:.3} m, y {:.2} m: pass (histogram, binary, single) {:?}, drives through {:?}, track {:?}",
+                    i + 1,
+                    rsim.trials,
+                    g.width_m,
+                    g.height_m,
+                    g.centre_y_m,
+                    g.decisions,
+                    g.drives_through,
+                    g.track_width_height_m
+                );
+            })
+            .context("rendered approaches")?,
+        )
+    } else {
+        None
+    };
     let head = HeadSim {
         seed: args.seed,
         noise_deg: args.head_noise_deg,
@@ -107,10 +153,15 @@ fn run(args: &Args) -> Result<Report> {
     } else {
         vec![head.clone()]
     };
-    heads.extend(args.tremor_deg.iter().filter(|_| !args.approaches_only).map(|&a| HeadSim {
-        tremor_amplitude_deg: a,
-        ..head.clone()
-    }));
+    heads.extend(
+        args.tremor_deg
+            .iter()
+            .filter(|_| !args.approaches_only)
+            .map(|&a| HeadSim {
+                tremor_amplitude_deg: a,
+                ..head.clone()
+            }),
+    );
     if args.wander_deg > 0.0 && !args.approaches_only {
         heads.push(HeadSim {
             wander_sigma_deg: args.wander_deg,
@@ -125,6 +176,7 @@ fn run(args: &Args) -> Result<Report> {
     }
     Ok(Report {
         approaches,
+        rendered,
         tilts,
         neutral,
     })
@@ -144,22 +196,12 @@ fn scenario(h: &HeadSim) -> String {
     s
 }
 
-fn print_tables(r: &Report) {
-    let a = &r.approaches;
-    println!(
-        "Approaches: {} ({} passable), {} frames each from {} m to {} m, seed {}",
-        a.sim.trials,
-        a.passable_trials,
-        a.frames_per_approach,
-        a.sim.start_distance_m,
-        a.sim.decision_distance_m,
-        a.sim.seed
-    );
+fn print_methods(methods: &[MethodScore]) {
     println!(
         "| method | correct | unsafe passes (narrow / low) | marginal passes | false refusals | decision cost | frames to decide (mean / p95) | wrong by margin <0.5 / <1 / <2 / <5 / >=5 cm (width-limited) |"
     );
     println!("|---|---|---|---|---|---|---|---|");
-    for m in &a.methods {
+    for m in methods {
         println!(
             "| {} | {:.1} % ({}) | {} ({} / {}) | {} | {} | {:.0} | {:.1} / {} | {} ({}) |",
             m.method,
@@ -181,7 +223,42 @@ fn print_tables(r: &Report) {
             m.wrong_width_limited
         );
     }
-    println!();
+}
+
+fn print_tables(r: &Report) {
+    if let Some(a) = &r.approaches {
+        println!(
+            "Modelled approaches: {} ({} passable), {} frames each from {} m to {} m, seed {}",
+            a.sim.trials,
+            a.passable_trials,
+            a.frames_per_approach,
+            a.sim.start_distance_m,
+            a.sim.decision_distance_m,
+            a.sim.seed
+        );
+        print_methods(&a.methods);
+        println!();
+    }
+    if let Some(a) = &r.rendered {
+        println!(
+            "Rendered approaches: {} ({} passable), {} frames each from {} m to {} m, seed {}",
+            a.sim.trials,
+            a.passable_trials,
+            a.frames_per_approach,
+            a.sim.start_distance_m,
+            a.sim.decision_distance_m,
+            a.sim.seed
+        );
+        println!("The freespace decision (the track on the gap):");
+        print_methods(&a.methods);
+        println!();
+        println!("The whole estimator steering by each decider (drives through the gap):");
+        print_methods(&a.drive_methods);
+        println!();
+    }
+    if r.tilts.is_empty() {
+        return;
+    }
     println!(
         "Deliberate tilts of {} deg:",
         r.tilts.first().map_or(0.0, |t| t.sim.tilt_deg)
