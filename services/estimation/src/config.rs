@@ -47,8 +47,12 @@ pub struct EstimationConfig {
     pub chair_height_m: f32,
     /// safe diameter d_s, metres: a narrower freespace is not passable
     pub safe_diameter_m: f32,
-    /// safe distance k_s, metres: stop when an obstacle in the path is nearer
+    /// safe distance k_s, metres: stop when an obstacle in the path is nearer than this to
+    /// the chair's front
     pub safe_distance_m: f32,
+    /// the chair's front ahead of the base origin (the floor point between the drive
+    /// wheels), metres: free distances are measured from the front, not from the base
+    pub chair_front_m: f32,
     /// look-ahead h_obs, metres: obstacles beyond it do not shape the dynamic freespace
     pub look_ahead_m: f32,
 
@@ -133,10 +137,20 @@ pub struct EstimationConfig {
     /// heading through a freespace, obstacles at most this much before its mouth count as
     /// its own edges, metres
     pub mouth_tolerance_m: f32,
-    /// heading through a freespace, d_f = distance to its mouth + this, metres
+    /// heading through a freespace, d_f = the front's distance to its mouth + this (the
+    /// passage, a chair length and k_s, so the chair does not stop in the mouth), metres
     pub gap_depth_m: f32,
     /// d_f when nothing is seen in the corridor, metres
     pub free_distance_cap_m: f32,
+    /// steering to a freespace whose mouth is this near (from the base), the chair commits
+    /// to it: it keeps it over other freespaces and drives through it after its track is
+    /// lost, metres
+    pub commit_distance_m: f32,
+    /// driving through a committed freespace whose track is lost, the chair steers to the
+    /// point this far beyond its centre along the direction of approach, metres
+    pub passage_aim_m: f32,
+    /// a committed freespace is passed once the base is this far beyond its centre, metres
+    pub passage_clear_m: f32,
 
     // --- autonomous controls (section 8) ---
     /// steering gain K_w, 1/s
@@ -190,6 +204,7 @@ impl Default for EstimationConfig {
             chair_height_m: 1.35,
             safe_diameter_m: 0.80,
             safe_distance_m: 0.50,
+            chair_front_m: 0.85,
             look_ahead_m: 3.0,
             max_tracks: 16,
             gate_m: 0.5,
@@ -224,8 +239,11 @@ impl Default for EstimationConfig {
             slow_down_factor: 0.5,
             corridor_margin_m: 0.05,
             mouth_tolerance_m: 0.15,
-            gap_depth_m: 0.5,
+            gap_depth_m: 1.35,
             free_distance_cap_m: 8.0,
+            commit_distance_m: 2.0,
+            passage_aim_m: 1.5,
+            passage_clear_m: 0.6,
             steer_gain_per_s: 1.5,
             max_yaw_rate_radps: 0.8,
             speed_ramp_m: 1.5,
@@ -319,6 +337,9 @@ impl EstimationConfig {
             ("dynamic_sigma_floor_m", self.dynamic_sigma_floor_m, 10.0),
             ("camera_height_m", self.camera_height_m, 5.0),
             ("free_distance_cap_m", self.free_distance_cap_m, 100.0),
+            ("commit_distance_m", self.commit_distance_m, 100.0),
+            ("passage_aim_m", self.passage_aim_m, 100.0),
+            ("passage_clear_m", self.passage_clear_m, 100.0),
             ("steer_gain_per_s", self.steer_gain_per_s, 100.0),
             (
                 "max_yaw_rate_radps",
@@ -359,6 +380,7 @@ impl EstimationConfig {
                 10.0,
             ),
             ("camera_forward_m", self.camera_forward_m, -5.0, 5.0),
+            ("chair_front_m", self.chair_front_m, 0.0, 5.0),
             (
                 "camera_top_elevation_deg",
                 self.camera_top_elevation_deg,

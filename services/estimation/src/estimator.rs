@@ -15,8 +15,10 @@
 //!    Lost), no command (neutral or rejected), or a command toward a direction, whose
 //!    evidence is scaled by the P(pass) of that direction ([`crate::intention`]);
 //! 5. the mode: user when P(u_user) > `user_threshold`, else auto;
-//! 6. auto: the passable track (by the configured decision mode) nearest the goal direction,
-//!    else the goal direction itself; the dynamic freespace along that path
+//! 6. auto: the freespace the user's last head command pointed at (the track farthest
+//!    toward the commanded direction, kept while it is live, passable and ahead: the
+//!    semi-autonomous choice of section 8), else the passable track (by the configured
+//!    decision mode) nearest the goal direction, else the goal direction itself; the dynamic freespace along that path
 //!    ([`crate::dynamic`]); the steering law ([`crate::control`]) with d_f from the scan
 //!    ([`crate::path`]) or, heading through the chosen freespace, its mouth distance plus
 //!    the gap depth; while the dynamic freespace is not passable the speed is scaled down and
@@ -90,6 +92,13 @@ pub enum Goal {
     UserDirection,
 }
 
+/// The world-frame point of `(x_m, y_m)` in the `base` of `pose` (x, y, yaw).
+fn to_world(pose: (f64, f64, f64), x_m: f32, y_m: f32) -> (f64, f64) {
+    let (s, c) = pose.2.sin_cos();
+    let (x, y) = (f64::from(x_m), f64::from(y_m));
+    (pose.0 + c * x - s * y, pose.1 + s * x + c * y)
+}
+
 /// What one step decided, with the estimates behind it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EstimatorOutput {
@@ -157,6 +166,43 @@ pub struct Estimator {
     last_source_ns: Option<u64>,
     last_pose: Option<(f64, f64, f64)>,
     last_user_direction_rad: Option<f32>,
+    /// the track the user's last head command pointed at
+    user_choice: Option<u32>,
+    /// the freespace the chair is committed to pass through
+    passage: Option<Passage>,
+}
+
+/// A freespace the chair has come within `commit_distance_m` of while steering to it: kept
+/// in the odometry (world) frame, so that the chair still drives through it after the
+/// camera has lost its edges (they leave the view about a metre before the mouth) and
+/// does not turn to the goal or to another freespace half-way through.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Passage {
+    /// the track
+    id: u32,
+    /// centre in the world frame, metres
+    centre_w: (f64, f64),
+    /// direction of passage in the world frame (the approach), radians
+    dir_w: f64,
+}
+
+impl Passage {
+    /// How far the base is past the centre along the direction of passage, metres.
+    fn progress_m(&self, pose: (f64, f64, f64)) -> f64 {
+        let (s, c) = self.dir_w.sin_cos();
+        (pose.0 - self.centre_w.0) * c + (pose.1 - self.centre_w.1) * s
+    }
+
+    /// The point `ahead_m` beyond the centre along the direction of passage, in `base`.
+    fn aim_in_base(&self, pose: (f64, f64, f64), ahead_m: f64) -> (f64, f64) {
+        let (s, c) = self.dir_w.sin_cos();
+        let (ax, ay) = (
+            self.centre_w.0 + ahead_m * c - pose.0,
+            self.centre_w.1 + ahead_m * s - pose.1,
+        );
+        let (sy, cy) = pose.2.sin_cos();
+        (cy * ax + sy * ay, -sy * ax + cy * ay)
+    }
 }
 
 impl Estimator {
@@ -172,6 +218,8 @@ impl Estimator {
             last_source_ns: None,
             last_pose: None,
             last_user_direction_rad: None,
+            user_choice: None,
+            passage: None,
         })
     }
 
@@ -183,6 +231,8 @@ impl Estimator {
         self.last_source_ns = None;
         self.last_pose = None;
         self.last_user_direction_rad = None;
+        self.user_choice = None;
+        self.passage = None;
     }
 
     /// The configuration.
@@ -198,6 +248,26 @@ impl Estimator {
     /// The track table.
     pub fn tracks(&self) -> &TrackTable {
         &self.tracks
+    }
+
+    /// The id of the freespace track the user's last head command pointed at, while it is
+    /// live.
+    pub fn user_choice(&self) -> Option<u32> {
+        self.user_choice
+    }
+
+    /// The track a head command toward `direction_rad` (in `base`) points at: of the tracks
+    /// ahead on that side (less than 90 deg from the direction), the one nearest the
+    /// direction. A sideways command (a pure turn, +-90 deg) thus picks the freespace
+    /// farthest that way.
+    fn track_toward(&self, direction_rad: f32) -> Option<u32> {
+        self.tracks
+            .estimates()
+            .filter(|e| e.centre_x_m > 0.0)
+            .map(|e| (e.id, wrap_angle_rad(f64::from(e.heading_rad - direction_rad)).abs()))
+            .filter(|&(_, off)| off < core::f64::consts::FRAC_PI_2)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(id, _)| id)
     }
 
     /// P(u_user).
@@ -320,7 +390,9 @@ impl Estimator {
             HeadInput::Neutral => HeadObservation::NoCommand,
             HeadInput::Command { forward, turn } => {
                 if forward >= 0.0 || turn.abs() > forward.abs() {
-                    self.last_user_direction_rad = Some(turn.atan2(forward.max(0.0)));
+                    let dir = turn.atan2(forward.max(0.0));
+                    self.last_user_direction_rad = Some(dir);
+                    self.user_choice = self.track_toward(dir);
                 }
                 HeadObservation::Command {
                     direction_p_pass: self.direction_p_pass(map, forward, turn),
@@ -350,14 +422,50 @@ impl Estimator {
             Goal::UserDirection => self.last_user_direction_rad.unwrap_or(0.0),
         };
 
-        // the auto target: the passable track nearest the goal direction
+        // the auto target: the user's freespace while it is live, passable and ahead, else
+        // the freespace being passed through, else the passable track nearest the goal
+        // direction
         let mode = cfg.decision_mode;
+        let live = |id: Option<u32>| {
+            id.and_then(|id| self.tracks.estimates().find(|e| e.id == id).copied())
+        };
+        let user_pick = live(self.user_choice);
+        if user_pick.is_none_or(|e| e.centre_x_m <= 0.0) {
+            // retired or passed: the choice is spent
+            self.user_choice = None;
+        }
+        if self
+            .passage
+            .is_some_and(|p| p.progress_m(pose) > f64::from(cfg.passage_clear_m))
+        {
+            // through: the next freespace is chosen freely again
+            self.passage = None;
+        }
+        // the passage's track: its own, or (once that is lost) a new track of the same
+        // freespace, whose centre lies within the association gate of the passage's
+        let passage_track = self.passage.and_then(|p| {
+            live(Some(p.id)).or_else(|| {
+                self.tracks
+                    .estimates()
+                    .find(|e| {
+                        let (wx, wy) = to_world(pose, e.centre_x_m, e.centre_y_m);
+                        (wx - p.centre_w.0).hypot(wy - p.centre_w.1) <= f64::from(cfg.gate_m)
+                    })
+                    .copied()
+            })
+        });
+        let usable = |e: &TrackEstimate| e.passes(mode) && e.centre_x_m > 0.0;
         let chosen = if user_mode {
             None
+        } else if let Some(u) = user_pick.filter(usable) {
+            Some(u)
+        } else if self.passage.is_some() {
+            // committed: no other freespace until this one is passed
+            passage_track.filter(usable)
         } else {
             self.tracks
                 .estimates()
-                .filter(|e| e.passes(mode) && e.centre_x_m > 0.0)
+                .filter(|e| usable(e))
                 .min_by(|a, b| {
                     let da = wrap_angle_rad(f64::from(a.heading_rad - goal_dir)).abs();
                     let db = wrap_angle_rad(f64::from(b.heading_rad - goal_dir)).abs();
@@ -365,13 +473,47 @@ impl Estimator {
                 })
                 .copied()
         };
+        // commit to the chosen freespace once its mouth is near; a passage whose track
+        // has retired is still driven through (toward a point beyond its centre)
+        if let Some(e) = &chosen {
+            let near = e.distance_m <= cfg.commit_distance_m;
+            let same = passage_track.is_some_and(|t| t.id == e.id);
+            if near || same {
+                let (cx, cyb) = (f64::from(e.centre_x_m), f64::from(e.centre_y_m));
+                let centre_w = to_world(pose, e.centre_x_m, e.centre_y_m);
+                // the direction of passage is the approach's, frozen close to the mouth
+                // where the bearing to the centre turns unsteady
+                let freeze = f64::from(cfg.commit_distance_m) * 0.75;
+                let dir_w = match self.passage {
+                    Some(p) if same && cx.hypot(cyb) < freeze => p.dir_w,
+                    _ => pose.2 + cyb.atan2(cx),
+                };
+                self.passage = Some(Passage {
+                    id: e.id,
+                    centre_w,
+                    dir_w,
+                });
+            }
+        }
+        // steering through the committed passage: toward a point beyond its centre, which
+        // lines the chair up with the approach instead of swinging to the centre's bearing
+        // at close range
+        let through_passage = match (&chosen, self.passage) {
+            (None, Some(p)) if !user_mode => Some(p),
+            (Some(e), Some(p)) if p.id == e.id => Some(p),
+            _ => None,
+        };
         let max_steer = cfg.max_goal_steer_deg.to_radians();
         let theta = if user_mode {
             0.0
         } else {
-            match &chosen {
-                Some(e) => e.centre_y_m.atan2(e.centre_x_m),
-                None => goal_dir.clamp(-max_steer, max_steer),
+            match (&chosen, through_passage) {
+                (_, Some(p)) => {
+                    let (ax, ay) = p.aim_in_base(pose, f64::from(cfg.passage_aim_m));
+                    (ay.atan2(ax) as f32).clamp(-max_steer, max_steer)
+                }
+                (Some(e), None) => e.centre_y_m.atan2(e.centre_x_m),
+                (None, None) => goal_dir.clamp(-max_steer, max_steer),
             }
         };
 
@@ -431,10 +573,12 @@ impl Estimator {
         } else if nearest_in_path < cfg.safe_distance_m {
             out.reason = DriveReason::ObstacleTooClose;
         } else {
-            // heading through the chosen freespace: its own edges do not shorten d_f
+            // heading through the chosen freespace: its own edges do not shorten d_f (the
+            // mouth distance is from the base origin, d_f from the chair's front)
+            let front = cfg.chair_front_m;
             let through = |d: f32| match &chosen {
-                Some(e) if d >= e.distance_m - cfg.mouth_tolerance_m => {
-                    d.max(e.distance_m + cfg.gap_depth_m)
+                Some(e) if d + front >= e.distance_m - cfg.mouth_tolerance_m => {
+                    d.max(e.distance_m - front + cfg.gap_depth_m)
                 }
                 _ => d,
             };
@@ -446,7 +590,7 @@ impl Estimator {
             }
             let (speed, yaw) = steer_toward_angle(theta, d_f, v_max, cfg);
             out.free_distance_m = d_f;
-            out.reason = if chosen.is_some() || dynamic.passing {
+            out.reason = if chosen.is_some() || through_passage.is_some() || dynamic.passing {
                 DriveReason::Freespace
             } else {
                 DriveReason::NoPassableFreespace
@@ -637,7 +781,8 @@ mod tests {
     #[test]
     fn speed_is_limited_by_the_free_distance_in_user_mode() {
         let mut m = open_map();
-        put_point(&mut m, 1.25, 0.0);
+        // 2.10 m from the base: 1.25 m from the chair's front
+        put_point(&mut m, 2.10, 0.0);
         let mut est = estimator();
         let forward = |now| Some(head(HeadWindow::Command, 1.0, 0.2, now));
         let out = run(&mut est, &m, 5, 0, &forward);
@@ -800,6 +945,140 @@ mod tests {
         let out = run(&mut est, &m, 10, 1, &neutral);
         assert_eq!(out.mode, DriveMode::Auto);
         assert!(out.chosen.unwrap().centre_y_m < 0.0, "{out:?}");
+    }
+
+    #[test]
+    fn a_head_turn_picks_the_freespace_that_way_and_auto_keeps_it() {
+        // two passable gaps; the goal lies nearest the left one
+        let mut m = open_map();
+        for (right, left) in [(-2.0, -1.4), (-0.4, 0.2), (1.2, 2.0)] {
+            crate::path::tests::put_wall(&mut m, 3.0, right, left);
+        }
+        m.freespace_count = 2;
+        m.freespaces[0] = gap(3.0, 0.7, 1.0, f32::MAX);
+        m.freespaces[1] = gap(3.0, -0.9, 1.0, f32::MAX);
+        let mut est = estimator();
+        est.set_goal(Goal::PointInWorld { x_m: 6.5, y_m: 0.3 });
+        let out = run(&mut est, &m, 10, 0, &neutral);
+        assert!(out.chosen.unwrap().centre_y_m > 0.0, "{out:?}");
+        assert_eq!(est.user_choice(), None);
+        // the user turns the head right: user mode, turning right in place
+        let right = |now| Some(head(HeadWindow::Command, 0.0, -0.5, now));
+        let out = run(&mut est, &m, 6, 10, &right);
+        assert_eq!(out.mode, DriveMode::User, "{out:?}");
+        assert!(out.yaw_rate_radps < 0.0);
+        let right_id = est.tracks().estimates().find(|e| e.centre_y_m < 0.0).unwrap().id;
+        assert_eq!(est.user_choice(), Some(right_id));
+        // head upright again: back to auto, through the user's gap, not the goal's
+        let out = run(&mut est, &m, 10, 16, &neutral);
+        assert_eq!(out.mode, DriveMode::Auto, "{out:?}");
+        assert_eq!(out.chosen.unwrap().id, right_id, "{out:?}");
+        assert!(out.yaw_rate_radps < 0.0 && out.speed_mps > 0.0, "{out:?}");
+        // a left turn picks the left gap back
+        let left = |now| Some(head(HeadWindow::Command, 0.0, 0.5, now));
+        run(&mut est, &m, 3, 26, &left);
+        let out = run(&mut est, &m, 10, 29, &neutral);
+        assert!(out.chosen.unwrap().centre_y_m > 0.0, "{out:?}");
+        // once the user's track is gone the choice is spent and the goal decides again
+        run(&mut est, &m, 3, 39, &right);
+        let only_left = gap_map(3.0, 0.7, 1.0, f32::MAX);
+        let out = run(&mut est, &only_left, 12, 42, &neutral);
+        assert_eq!(est.user_choice(), None);
+        assert!(out.chosen.unwrap().centre_y_m > 0.0, "{out:?}");
+        // a command toward a side with no freespace picks none
+        let mut est = estimator();
+        run(&mut est, &only_left, 5, 0, &neutral);
+        run(&mut est, &only_left, 3, 5, &right);
+        assert_eq!(est.user_choice(), None);
+    }
+
+    /// Drives the estimator's own commands with a unicycle for `frames` frames from `pose`;
+    /// `map_at` gives the map seen from a pose. Returns the last output and the final pose.
+    fn drive(
+        est: &mut Estimator,
+        mut pose: (f64, f64, f64),
+        first_frame: u64,
+        frames: u64,
+        map_at: &dyn Fn((f64, f64, f64)) -> DistanceMap,
+    ) -> (EstimatorOutput, (f64, f64, f64)) {
+        let dt = PERIOD_NS as f64 * 1e-9;
+        let mut out = None;
+        for k in first_frame..first_frame + frames {
+            let src = 1_000_000_000 + k * PERIOD_NS;
+            let mut m = map_at(pose);
+            m.header = Header::new(k, src + 30_000_000, src);
+            let now = src + 31_000_000;
+            let o = est
+                .step(&m, &chair_at(pose.0, pose.1, pose.2, now - 1_000_000), None, now)
+                .unwrap();
+            pose.2 += f64::from(o.yaw_rate_radps) * dt;
+            pose.0 += f64::from(o.speed_mps) * dt * pose.2.cos();
+            pose.1 += f64::from(o.speed_mps) * dt * pose.2.sin();
+            out = Some(o);
+        }
+        (out.unwrap(), pose)
+    }
+
+    #[test]
+    fn a_committed_freespace_is_driven_through_after_its_track_is_lost() {
+        // a 1.0 m gap centred at world (3.0, 0.6) in a wall along y; the goal lies far to
+        // the right behind the wall. The camera sees the gap only while its mouth is more
+        // than 1.2 m ahead: nearer, the map has no freespace and no points (nothing seen).
+        let (gx, gy) = (3.0f64, 0.6f64);
+        let map_at = |p: (f64, f64, f64)| {
+            let mut m = open_map();
+            let (s, c) = p.2.sin_cos();
+            let to_base = |wx: f64, wy: f64| {
+                let (dx, dy) = (wx - p.0, wy - p.1);
+                ((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32)
+            };
+            let (bx, by) = to_base(gx, gy);
+            if bx > 1.2 {
+                for k in 0..=400 {
+                    let wy = -2.0 + f64::from(k) * 0.01;
+                    if (wy - gy).abs() > 0.5 {
+                        let (x, y) = to_base(gx, wy);
+                        put_point(&mut m, x, y);
+                    }
+                }
+                m.freespace_count = 1;
+                m.freespaces[0] = gap(bx, by, 1.0, f32::MAX);
+            }
+            m
+        };
+        // the y where the base crosses the wall line, driving 150 frames (10 s)
+        let crossing = |est: &mut Estimator| {
+            est.set_goal(Goal::PointInWorld { x_m: 6.0, y_m: -2.0 });
+            let mut pose = (0.0, 0.0, 0.0);
+            let mut crossed_at = None;
+            for k in 0..150 {
+                let before = pose.0;
+                pose = drive(est, pose, k, 1, &map_at).1;
+                if before < gx && pose.0 >= gx {
+                    crossed_at = Some(pose.1);
+                }
+            }
+            crossed_at
+        };
+        // through the gap (its edges at y = 0.1 and 1.1: the 0.64 m chair's centre must
+        // stay within 0.18 m of the gap's), not cut toward the goal
+        let committed = crossing(&mut estimator());
+        assert!(
+            committed.is_some_and(|y| (y - gy).abs() < 0.15),
+            "{committed:?}"
+        );
+        // without the commitment the chair turns to the goal once the track is lost and
+        // crosses the wall line outside the gap
+        let mut loose = Estimator::new(EstimationConfig {
+            commit_distance_m: 0.1,
+            ..EstimationConfig::default()
+        })
+        .unwrap();
+        let loose = crossing(&mut loose);
+        assert!(
+            loose.is_none_or(|y| (y - gy).abs() > 0.18),
+            "{loose:?}"
+        );
     }
 
     #[test]

@@ -6,10 +6,12 @@
 //! an obstacle point at the bin's centre angle a: `(r cos a, r sin a)` in `base`. In the
 //! path's frame (s along the path direction theta, l to its left):
 //!
-//! - free distance d_f: the smallest s > 0 of the points with `|l| <= corridor half-width`
-//!   (half the chair plus a margin): the nearest obstacle in the chair's swept corridor;
+//! - free distance d_f: the smallest `s - chair_front_m` (at least 0) of the points with
+//!   s > 0 and `|l| <= corridor half-width` (half the chair plus a margin): how far the
+//!   chair's front is from the nearest obstacle in its swept corridor (the safe distance
+//!   k_s is kept from the front, 0.85 m ahead of the base origin, not from the base);
 //! - safe free distance: the same in the corridor of the safe diameter `|l| <= d_s / 2`:
-//!   where the path first becomes narrower than d_s;
+//!   where the path first becomes narrower than d_s, from the front;
 //! - path width W_d (the dynamic freespace measurement of section 6): among the points with
 //!   `0 < s <= h_obs` and `r < h_obs`, the nearest lateral clearance on the left plus the
 //!   nearest on the right, each side capped at half the dynamic grid (a side with no
@@ -29,9 +31,11 @@ use crate::config::EstimationConfig;
 pub struct PathScan {
     /// direction of the path in `base`, radians
     pub direction_rad: f32,
-    /// nearest obstacle in the swept corridor along the path, metres (capped)
+    /// nearest obstacle in the swept corridor along the path, from the chair's front,
+    /// metres (capped)
     pub free_distance_m: f32,
-    /// nearest obstacle in the corridor of the safe diameter, metres (capped)
+    /// nearest obstacle in the corridor of the safe diameter, from the chair's front,
+    /// metres (capped)
     pub safe_free_distance_m: f32,
     /// measured path width W_d, metres
     pub width_m: f32,
@@ -51,6 +55,7 @@ pub fn scan_path(map: &DistanceMap, direction_rad: f32, cfg: &EstimationConfig) 
     let safe_half = 0.5 * cfg.safe_diameter_m;
     let side_cap = 0.5 * cfg.dynamic_width_max_m;
     let look = cfg.look_ahead_m;
+    let front = cfg.chair_front_m;
     let (sin_t, cos_t) = direction_rad.sin_cos();
     let mut free = cap;
     let mut safe = cap;
@@ -67,11 +72,12 @@ pub fn scan_path(map: &DistanceMap, direction_rad: f32, cfg: &EstimationConfig) 
         if s <= 0.0 {
             continue;
         }
-        if l.abs() <= half && s < free {
-            free = s;
+        let ahead = (s - front).max(0.0);
+        if l.abs() <= half && ahead < free {
+            free = ahead;
         }
-        if l.abs() <= safe_half && s < safe {
-            safe = s;
+        if l.abs() <= safe_half && ahead < safe {
+            safe = ahead;
         }
         if r < look && s <= look {
             if l >= 0.0 {
@@ -160,7 +166,8 @@ pub(crate) mod tests {
         put_point(&mut m, 1.5, 0.1);
         put_point(&mut m, 1.0, 0.9); // beside the corridor
         let p = scan_path(&m, 0.0, &cfg);
-        assert!((p.free_distance_m - 1.5).abs() < 0.02, "{p:?}");
+        // from the chair's front, 0.85 m ahead of the base
+        assert!((p.free_distance_m - 0.65).abs() < 0.02, "{p:?}");
         // the person in the path bounds the left side; the right side is open
         assert!((p.width_m - 1.6).abs() < 0.02, "{p:?}");
     }
@@ -180,7 +187,7 @@ pub(crate) mod tests {
         put_gap_wall(&mut m, 2.0, -0.38, 0.38);
         let p = scan_path(&m, 0.0, &cfg);
         assert!((p.width_m - 0.76).abs() < 0.03, "{p:?}");
-        assert!((p.safe_free_distance_m - 2.0).abs() < 0.02, "{p:?}");
+        assert!((p.safe_free_distance_m - 1.15).abs() < 0.02, "{p:?}");
         assert_eq!(p.free_distance_m, cfg.free_distance_cap_m);
     }
 
@@ -191,7 +198,7 @@ pub(crate) mod tests {
         put_gap_wall(&mut m, 3.5, -0.3, 0.3);
         let p = scan_path(&m, 0.0, &cfg);
         assert!((p.width_m - cfg.dynamic_width_max_m).abs() < 1e-6, "{p:?}");
-        assert!((p.safe_free_distance_m - 3.5).abs() < 0.02);
+        assert!((p.safe_free_distance_m - 2.65).abs() < 0.02);
     }
 
     #[test]
@@ -201,8 +208,31 @@ pub(crate) mod tests {
         put_wall(&mut m, 2.0, -2.0, 2.0);
         let p = scan_path(&m, 0.5, &cfg);
         assert!(
-            (p.free_distance_m - 2.0 / 0.5f32.cos()).abs() < 0.4,
+            (p.free_distance_m - (2.0 / 0.5f32.cos() - 0.85)).abs() < 0.4,
             "{p:?}"
         );
+    }
+
+    #[test]
+    fn free_distance_is_from_the_chair_front_and_never_negative() {
+        let cfg = EstimationConfig::default();
+        let mut m = empty_map();
+        // 1.35 m from the base: 0.5 m (k_s) from the front
+        put_point(&mut m, 1.35, 0.0);
+        let p = scan_path(&m, 0.0, &cfg);
+        assert!((p.free_distance_m - 0.5).abs() < 0.01, "{p:?}");
+        // an obstacle beside the chair's own length is at distance 0, not negative
+        let mut m = empty_map();
+        put_point(&mut m, 0.5, 0.1);
+        let p = scan_path(&m, 0.0, &cfg);
+        assert_eq!(p.free_distance_m, 0.0);
+        assert_eq!(p.safe_free_distance_m, 0.0);
+        // with the front at the base origin the old reading comes back
+        let at_base = EstimationConfig {
+            chair_front_m: 0.0,
+            ..EstimationConfig::default()
+        };
+        let p = scan_path(&m, 0.0, &at_base);
+        assert!((p.free_distance_m - 0.51).abs() < 0.02, "{p:?}");
     }
 }

@@ -1577,14 +1577,7 @@ impl Mapper {
             for b in g.right_bin.min(g.left_bin)..=g.left_bin.max(g.right_bin) {
                 let theta =
                     self.cfg.polar_start_rad() + (b as f32 + 0.5) * self.cfg.polar_bin_rad();
-                let (dx, dy) = (theta.cos(), theta.sin());
-                // s (dx, dy) = left + t (mx, my)
-                let denom = dx * my - dy * mx;
-                let range = if denom.abs() > 1.0e-6 {
-                    (lx * my - ly * mx) / denom
-                } else {
-                    f.distance_m
-                };
+                let range = mouth_range_m(theta, (lx, ly), (mx, my), f.distance_m);
                 if range > 0.0 && range < out.polar_range_m[b] {
                     out.polar_range_m[b] = range;
                 }
@@ -1593,8 +1586,49 @@ impl Mapper {
     }
 }
 
+/// Where the ray at `theta_rad` from the base origin meets a gap's mouth, the segment from
+/// `left` to `left + span` (metres, `base`): its range, metres. A bin's centre ray can miss
+/// the segment when the mouth is seen nearly end-on (its edges at different ranges on
+/// almost the same bearing): the line through the edges then meets the ray anywhere, even
+/// beside the chair, so a miss takes the nearer edge's range instead. `fallback_m` is the
+/// range when the ray runs parallel to the mouth.
+fn mouth_range_m(theta_rad: f32, left: (f32, f32), span: (f32, f32), fallback_m: f32) -> f32 {
+    let (dx, dy) = (theta_rad.cos(), theta_rad.sin());
+    let ((lx, ly), (mx, my)) = (left, span);
+    // s (dx, dy) = left + t (mx, my)
+    let denom = dx * my - dy * mx;
+    if denom.abs() <= 1.0e-6 {
+        return fallback_m;
+    }
+    let s = (lx * my - ly * mx) / denom;
+    let t = (dx * ly - dy * lx) / (mx * dy - my * dx);
+    if s > 0.0 && (0.0..=1.0).contains(&t) {
+        s
+    } else {
+        lx.hypot(ly).min((lx + mx).hypot(ly + my))
+    }
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_mouth_seen_end_on_never_comes_nearer_than_its_nearer_edge() {
+        // across the ray: the ray meets it at x = 2
+        let r = mouth_range_m(0.0, (2.0, 1.0), (0.0, -2.0), 9.0);
+        assert!((r - 2.0).abs() < 1e-5, "{r}");
+        // nearly end-on (edges at 2.9 m and 3.4 m on almost the same bearing): a ray just
+        // beside it meets the line through the edges near the chair, and takes the nearer
+        // edge's range instead
+        let (l, rgt) = ((2.9f32, 1.10f32), (3.4f32, 1.16f32));
+        let span = (rgt.0 - l.0, rgt.1 - l.1);
+        let theta = l.1.atan2(l.0) + 0.004;
+        let r = mouth_range_m(theta, l, span, 9.0);
+        assert!((r - l.0.hypot(l.1)).abs() < 1e-4, "{r}");
+        // parallel: the fallback
+        assert_eq!(mouth_range_m(0.0, (1.0, 1.0), (1.0, 0.0), 7.0), 7.0);
+    }
+
     use super::*;
 
     #[test]

@@ -1,0 +1,153 @@
+//! Every closed-loop scenario of `config/scenarios/` (issue 6): the thesis experiments
+//! (exp4-1 .. exp4-4, exp5-1 .. exp5-3) and the doorway, too-narrow, low-bar, step-down and
+//! head-only runs, each through the launcher exactly as `freespace run --config
+//! config/freespace.toml --scenario NAME` runs it (the default config, full-size frames,
+//! every service its own process). Each run must meet its scenario's `[criteria]`.
+//!
+//! While a run goes on the test records `chair/state` (pose, applied speed, gate) and
+//! `control/drive` (mode, reason), and prints the trace when a scenario fails, so a failure
+//! says what the chair did.
+//!
+//! The runs go one after another (a shared lock): scenario time is real time, and two
+//! closed loops on a 2-core machine would test the scheduler. No test asserts a maximum
+//! runtime; a run lasts at most its scenario's time limit plus start-up and shutdown.
+
+#![allow(clippy::expect_used, clippy::unwrap_used)] // test helpers: a panic is how a test fails
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use capture::scenario::load_scenario;
+use freespace_tests::{kind, leftover_files, observer_node, serial, workspace_root, TestRun};
+use ipc_types::{ChairState, DriveCommand, CHAIR_STATE, CONTROL_DRIVE};
+use service_runtime::open_topic;
+
+/// Start-up (first frame through the pipeline) and shutdown on top of a time limit.
+const SLACK: Duration = Duration::from_secs(40);
+
+/// One chair/state sample: (launcher-relative s, x, y, yaw, applied speed, gate state).
+type Pose = (f64, f64, f64, f64, f32, u32);
+/// One drive command: (s, mode, reason, speed, yaw rate, p_user).
+type Drive = (f64, u32, u32, f32, f32, f32);
+
+struct Outcome {
+    code: Option<i32>,
+    events: Vec<serde_json::Value>,
+    poses: Vec<Pose>,
+    drives: Vec<Drive>,
+}
+
+impl Outcome {
+    /// A readable trace: a line every 0.5 s of the pose and the latest drive decision.
+    fn trace(&self) -> String {
+        let mut out = String::new();
+        let mut next_t = 0.0;
+        let mut d = 0;
+        for &(t, x, y, yaw, v, gate) in &self.poses {
+            while d + 1 < self.drives.len() && self.drives[d + 1].0 <= t {
+                d += 1;
+            }
+            if t < next_t {
+                continue;
+            }
+            next_t = t + 0.5;
+            let drive = self.drives.get(d).map_or(String::new(), |c| {
+                format!(
+                    "mode {} reason {} cmd {:+.2} m/s {:+.2} rad/s p_user {:.2}",
+                    c.1, c.2, c.3, c.4, c.5
+                )
+            });
+            let _ = writeln!(
+                out,
+                "{t:6.1} s  x {x:+.2} y {y:+.2} yaw {:+5.1} deg  v {v:+.2} gate {gate}  {drive}",
+                yaw.to_degrees()
+            );
+        }
+        for e in &self.events {
+            if kind(e) != "actuator_state" {
+                let _ = writeln!(out, "{e}");
+            }
+        }
+        out
+    }
+}
+
+fn scenario_path(name: &str) -> PathBuf {
+    workspace_root()
+        .join("config/scenarios")
+        .join(format!("{name}.toml"))
+}
+
+/// Runs scenario `name` with the default config until the launcher ends it (or its time
+/// limit plus [`SLACK`] passes), recording the chair's trace.
+fn run_scenario(name: &str) -> Outcome {
+    let scenario = load_scenario(&scenario_path(name)).expect("scenario loads");
+    let limit_s = scenario.criteria().map_or(60.0, |c| c.time_limit_s);
+    let config = workspace_root().join("config/freespace.toml");
+    let duration = format!("{:.0}", limit_s + 5.0);
+    let mut run = TestRun::start_with_file(
+        "scen",
+        &config,
+        &["--scenario", name, "--duration", &duration],
+    );
+    let node = observer_node(&run.prefix);
+    let chair = open_topic::<ChairState>(&node, &CHAIR_STATE).expect("open chair/state");
+    let chair_sub = chair
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .expect("subscribe chair/state");
+    let drive = open_topic::<DriveCommand>(&node, &CONTROL_DRIVE).expect("open control/drive");
+    let drive_sub = drive
+        .subscriber_builder()
+        .buffer_size(4)
+        .create()
+        .expect("subscribe control/drive");
+    let start = Instant::now();
+    let deadline = Duration::from_secs_f64(limit_s) + SLACK;
+    let (mut poses, mut drives) = (Vec::new(), Vec::new());
+    let code = loop {
+        let t = start.elapsed().as_secs_f64();
+        while let Ok(Some(s)) = chair_sub.receive() {
+            poses.push((
+                t,
+                s.x_m,
+                s.y_m,
+                s.yaw_rad,
+                s.applied_speed_mps,
+                s.gate_state,
+            ));
+        }
+        while let Ok(Some(c)) = drive_sub.receive() {
+            drives.push((
+                t,
+                c.mode,
+                c.reason,
+                c.speed_mps,
+                c.yaw_rate_radps,
+                c.p_user,
+            ));
+        }
+        if let Some(code) = run.wait_exit(Duration::from_millis(20)) {
+            break Some(code);
+        }
+        if start.elapsed() > deadline {
+            break run.stop(Duration::from_secs(15));
+        }
+    };
+    drop(chair_sub);
+    drop(drive_sub);
+    drop(chair);
+    drop(drive);
+    drop(node);
+    run.poll_events();
+    let left = leftover_files(&run.prefix);
+    assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
+    Outcome {
+        code,
+        events: run.events.clone(),
+        poses,
+        drives,
+    }
+}
