@@ -15,9 +15,10 @@
 //!    Lost), no command (neutral or rejected), or a command toward a direction, whose
 //!    evidence is scaled by the P(pass) of that direction ([`crate::intention`]);
 //! 5. the mode: user when P(u_user) > `user_threshold`, else auto;
-//! 6. auto: the freespace the user's last head command pointed at (the track farthest
-//!    toward the commanded direction, kept while it is live, passable and ahead: the
-//!    semi-autonomous choice of section 8), else the passable track (by the configured
+//! 6. auto: the freespace the user's last head command pointed at (the track ahead
+//!    nearest the commanded bearing, kept in the world frame so a command given before the
+//!    freespace is seen still counts, until a freespace has been passed: the
+//!    semi-autonomous choice of section 8), else the freespace being passed through, else the passable track (by the configured
 //!    decision mode) nearest the goal direction, else the goal direction itself; the dynamic freespace along that path
 //!    ([`crate::dynamic`]); the steering law ([`crate::control`]) with d_f from the scan
 //!    ([`crate::path`]) or, heading through the chosen freespace, its mouth distance plus
@@ -166,8 +167,9 @@ pub struct Estimator {
     last_source_ns: Option<u64>,
     last_pose: Option<(f64, f64, f64)>,
     last_user_direction_rad: Option<f32>,
-    /// the track the user's last head command pointed at
-    user_choice: Option<u32>,
+    /// the world-frame bearing of the user's last head command, until a freespace has been
+    /// passed
+    user_bearing_w: Option<f64>,
     /// the freespace the chair is committed to pass through
     passage: Option<Passage>,
 }
@@ -218,7 +220,7 @@ impl Estimator {
             last_source_ns: None,
             last_pose: None,
             last_user_direction_rad: None,
-            user_choice: None,
+            user_bearing_w: None,
             passage: None,
         })
     }
@@ -231,7 +233,7 @@ impl Estimator {
         self.last_source_ns = None;
         self.last_pose = None;
         self.last_user_direction_rad = None;
-        self.user_choice = None;
+        self.user_bearing_w = None;
         self.passage = None;
     }
 
@@ -250,24 +252,24 @@ impl Estimator {
         &self.tracks
     }
 
-    /// The id of the freespace track the user's last head command pointed at, while it is
-    /// live.
-    pub fn user_choice(&self) -> Option<u32> {
-        self.user_choice
+    /// The world-frame bearing of the user's last head command, radians, until a freespace
+    /// has been passed.
+    pub fn user_bearing_w(&self) -> Option<f64> {
+        self.user_bearing_w
     }
 
-    /// The track a head command toward `direction_rad` (in `base`) points at: of the tracks
-    /// ahead on that side (less than 90 deg from the direction), the one nearest the
-    /// direction. A sideways command (a pure turn, +-90 deg) thus picks the freespace
-    /// farthest that way.
-    fn track_toward(&self, direction_rad: f32) -> Option<u32> {
+    /// The track the user's head command points at, seen from a chair with heading
+    /// `yaw_rad`: of the tracks ahead on the commanded side (less than 90 deg from the
+    /// bearing), the one nearest the bearing. A sideways command (a pure turn, +-90 deg)
+    /// thus picks the freespace farthest that way.
+    fn track_toward(&self, bearing_w: f64, yaw_rad: f64) -> Option<TrackEstimate> {
         self.tracks
             .estimates()
             .filter(|e| e.centre_x_m > 0.0)
-            .map(|e| (e.id, wrap_angle_rad(f64::from(e.heading_rad - direction_rad)).abs()))
+            .map(|e| (e, wrap_angle_rad(f64::from(e.heading_rad) + yaw_rad - bearing_w).abs()))
             .filter(|&(_, off)| off < core::f64::consts::FRAC_PI_2)
             .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|(id, _)| id)
+            .map(|(e, _)| *e)
     }
 
     /// P(u_user).
@@ -392,7 +394,7 @@ impl Estimator {
                 if forward >= 0.0 || turn.abs() > forward.abs() {
                     let dir = turn.atan2(forward.max(0.0));
                     self.last_user_direction_rad = Some(dir);
-                    self.user_choice = self.track_toward(dir);
+                    self.user_bearing_w = Some(chair.yaw_rad + f64::from(dir));
                 }
                 HeadObservation::Command {
                     direction_p_pass: self.direction_p_pass(map, forward, turn),
@@ -429,18 +431,18 @@ impl Estimator {
         let live = |id: Option<u32>| {
             id.and_then(|id| self.tracks.estimates().find(|e| e.id == id).copied())
         };
-        let user_pick = live(self.user_choice);
-        if user_pick.is_none_or(|e| e.centre_x_m <= 0.0) {
-            // retired or passed: the choice is spent
-            self.user_choice = None;
-        }
         if self
             .passage
             .is_some_and(|p| p.progress_m(pose) > f64::from(cfg.passage_clear_m))
         {
-            // through: the next freespace is chosen freely again
+            // through: the next freespace is chosen freely again, and the user's choice,
+            // which led here or was not followed, is spent
             self.passage = None;
+            self.user_bearing_w = None;
         }
+        let user_pick = self
+            .user_bearing_w
+            .and_then(|b| self.track_toward(b, chair.yaw_rad));
         // the passage's track: its own, or (once that is lost) a new track of the same
         // freespace, whose centre lies within the association gate of the passage's
         let passage_track = self.passage.and_then(|p| {
@@ -508,6 +510,9 @@ impl Estimator {
             0.0
         } else {
             match (&chosen, through_passage) {
+                // past the centre the front is through: on toward the goal, still
+                // committed (no other freespace) until the rear is clear
+                (_, Some(p)) if p.progress_m(pose) >= 0.0 => goal_dir.clamp(-max_steer, max_steer),
                 (_, Some(p)) => {
                     let (ax, ay) = p.aim_in_base(pose, f64::from(cfg.passage_aim_m));
                     (ay.atan2(ax) as f32).clamp(-max_steer, max_steer)
@@ -961,35 +966,38 @@ mod tests {
         est.set_goal(Goal::PointInWorld { x_m: 6.5, y_m: 0.3 });
         let out = run(&mut est, &m, 10, 0, &neutral);
         assert!(out.chosen.unwrap().centre_y_m > 0.0, "{out:?}");
-        assert_eq!(est.user_choice(), None);
+        assert_eq!(est.user_bearing_w(), None);
         // the user turns the head right: user mode, turning right in place
         let right = |now| Some(head(HeadWindow::Command, 0.0, -0.5, now));
         let out = run(&mut est, &m, 6, 10, &right);
         assert_eq!(out.mode, DriveMode::User, "{out:?}");
         assert!(out.yaw_rate_radps < 0.0);
-        let right_id = est.tracks().estimates().find(|e| e.centre_y_m < 0.0).unwrap().id;
-        assert_eq!(est.user_choice(), Some(right_id));
+        let bearing = est.user_bearing_w().unwrap();
+        assert!((bearing + core::f64::consts::FRAC_PI_2).abs() < 1e-6, "{bearing}");
         // head upright again: back to auto, through the user's gap, not the goal's
         let out = run(&mut est, &m, 10, 16, &neutral);
         assert_eq!(out.mode, DriveMode::Auto, "{out:?}");
-        assert_eq!(out.chosen.unwrap().id, right_id, "{out:?}");
+        assert!(out.chosen.unwrap().centre_y_m < 0.0, "{out:?}");
         assert!(out.yaw_rate_radps < 0.0 && out.speed_mps > 0.0, "{out:?}");
         // a left turn picks the left gap back
         let left = |now| Some(head(HeadWindow::Command, 0.0, 0.5, now));
         run(&mut est, &m, 3, 26, &left);
         let out = run(&mut est, &m, 10, 29, &neutral);
         assert!(out.chosen.unwrap().centre_y_m > 0.0, "{out:?}");
-        // once the user's track is gone the choice is spent and the goal decides again
-        run(&mut est, &m, 3, 39, &right);
+        // a choice made before any freespace is seen counts once one appears that way
+        let mut early = estimator();
+        early.set_goal(Goal::PointInWorld { x_m: 6.5, y_m: 0.3 });
+        run(&mut early, &open_map(), 5, 0, &neutral);
+        run(&mut early, &open_map(), 3, 5, &right);
+        let out = run(&mut early, &m, 10, 8, &neutral);
+        assert!(out.chosen.unwrap().centre_y_m < 0.0, "{out:?}");
+        // with no freespace on the commanded side the goal decides
         let only_left = gap_map(3.0, 0.7, 1.0, f32::MAX);
-        let out = run(&mut est, &only_left, 12, 42, &neutral);
-        assert_eq!(est.user_choice(), None);
-        assert!(out.chosen.unwrap().centre_y_m > 0.0, "{out:?}");
-        // a command toward a side with no freespace picks none
         let mut est = estimator();
         run(&mut est, &only_left, 5, 0, &neutral);
         run(&mut est, &only_left, 3, 5, &right);
-        assert_eq!(est.user_choice(), None);
+        let out = run(&mut est, &only_left, 10, 8, &neutral);
+        assert!(out.chosen.unwrap().centre_y_m > 0.0, "{out:?}");
     }
 
     /// Drives the estimator's own commands with a unicycle for `frames` frames from `pose`;

@@ -174,7 +174,7 @@ fn main() -> anyhow::Result<()> {
             ..ChairState::default()
         };
         let out = est.step(&map, &chair, Some(&head_msg), now)?;
-        if cli.debug && matches!(out.reason, ipc_types::DriveReason::ObstacleTooClose) {
+        if cli.debug && (matches!(out.reason, ipc_types::DriveReason::ObstacleTooClose) || out.speed_mps < 0.05) {
             for (i, &r) in map.polar_range_m.iter().enumerate() {
                 if r.is_finite() && r < 1.5 {
                     let a = map.polar_start_rad + (i as f32 + 0.5) * map.polar_bin_rad;
