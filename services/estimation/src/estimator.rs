@@ -38,6 +38,7 @@ use ipc_types::{
 
 use crate::config::{ConfigError, EstimationConfig};
 use crate::control::{speed_limit_mps, steer_toward_angle};
+use crate::drops::DropMemory;
 use crate::dynamic::{DynamicEstimate, DynamicFreespace};
 use crate::histogram::FilterError;
 use crate::intention::{HeadObservation, IntentionFilter};
@@ -91,6 +92,11 @@ pub enum Goal {
     /// the direction of the user's last head command (semi-autonomous), straight ahead
     /// before the first
     UserDirection,
+}
+
+/// Remembered drop-off points at most (one per polar bin and frame, merged within 5 cm).
+fn cfg_drop_capacity() -> usize {
+    2048
 }
 
 /// The world-frame point of `(x_m, y_m)` in the `base` of `pose` (x, y, yaw).
@@ -172,6 +178,8 @@ pub struct Estimator {
     user_bearing_w: Option<f64>,
     /// the freespace the chair is committed to pass through
     passage: Option<Passage>,
+    /// drop-offs seen, for when their edge is out of view
+    drops: DropMemory,
 }
 
 /// A freespace the chair has come within `commit_distance_m` of while steering to it: kept
@@ -222,6 +230,7 @@ impl Estimator {
             last_user_direction_rad: None,
             user_bearing_w: None,
             passage: None,
+            drops: DropMemory::new(cfg_drop_capacity()),
         })
     }
 
@@ -235,6 +244,7 @@ impl Estimator {
         self.last_user_direction_rad = None;
         self.user_bearing_w = None;
         self.passage = None;
+        self.drops.clear();
     }
 
     /// The configuration.
@@ -383,6 +393,13 @@ impl Estimator {
         self.tracks.step(&motion, &map.freespaces[..count], cfg)?;
         self.last_source_ns = Some(src);
         self.last_pose = Some(pose);
+        // the scan every decision below reads: this frame's, with the drop-offs remembered
+        // in the blind zone near the chair
+        self.drops.observe(map, pose);
+        let mut scan_map = *map;
+        self.drops
+            .apply(&mut scan_map, pose, self.cfg.drop_memory_range_m);
+        let map = &scan_map;
         let cfg = &self.cfg;
 
         // user intention
@@ -460,6 +477,11 @@ impl Estimator {
         let chosen = if user_mode {
             None
         } else if let Some(u) = user_pick.filter(usable) {
+            if u.distance_m <= cfg.commit_distance_m {
+                // the user's freespace becomes the committed passage: the choice is
+                // consumed (a freespace farther that way seen later does not take over)
+                self.user_bearing_w = None;
+            }
             Some(u)
         } else if self.passage.is_some() {
             // committed: no other freespace until this one is passed

@@ -27,6 +27,7 @@
 pub mod binary;
 pub mod config;
 pub mod control;
+pub mod drops;
 pub mod dynamic;
 pub mod estimator;
 pub mod eval;

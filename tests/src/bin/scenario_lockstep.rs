@@ -217,6 +217,7 @@ fn main() -> anyhow::Result<()> {
                 z_bottom_m: 0.0,
                 texture_seed: 0,
                 kind: capture::scenario::ObstacleKind::Box,
+                index: 0,
             };
             let poly = corners(b.centre_xy_m, 0.0, b.half_size_m[0], b.half_size_m[0], b.half_size_m[1]);
             let d = poly_dist(&fp, &poly);
