@@ -362,7 +362,7 @@ pub struct SnapshotFrame {
     pub geometry: StereoGeometry,
     /// the top of the disparity colour scale (the end of the searched range), pixels
     pub max_disparity_px: f32,
-    /// what the frame shows, for titles and the summary ("scenario one-gap")
+    /// what the frame shows, for titles and the summary ("scenario exp4-1")
     pub source: String,
     /// the chair pose in the world the frame was taken from, when known
     pub pose: Option<ChairPose>,

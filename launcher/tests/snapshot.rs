@@ -40,22 +40,22 @@ fn png_size(path: &Path) -> (u32, u32) {
     (img.width(), img.height())
 }
 
-/// One gap 3 m ahead: `config/scenarios/one-gap.toml` puts the partition's boxes at
+/// One gap 3 m ahead: `config/scenarios/exp4-1.toml` puts the partition's boxes at
 /// y = 0.75..1.5 and y = -1.5..-0.15, x = 2.85..3.15: a 0.90 m gap centred at y = 0.30.
 #[test]
 fn one_gap_snapshot_writes_every_file_and_finds_the_gap() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out_dir = dir.path().join("one-gap");
+    let out_dir = dir.path().join("exp4-1");
     let out = freespace(&[
         "snapshot",
         "--scenario",
-        "one-gap",
+        "exp4-1",
         "--out",
         out_dir.to_str().expect("utf-8 path"),
     ]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("scenario one-gap"), "{stdout}");
+    assert!(stdout.contains("scenario exp4-1"), "{stdout}");
     assert!(stdout.contains("w1 = "), "{stdout}");
     assert!(
         stdout.contains(out_dir.to_str().expect("utf-8")),
@@ -146,7 +146,7 @@ fn a_pose_moves_the_view() {
     let out = freespace(&[
         "snapshot",
         "--scenario",
-        "config/scenarios/one-gap.toml",
+        "config/scenarios/exp4-1.toml",
         "--x-m",
         "1.0",
         "--y-m",
@@ -255,7 +255,7 @@ fn an_unknown_scenario_is_a_config_error_naming_it() {
     assert_eq!(out.status.code(), Some(78), "{}", text(&out));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains("no-such-room") && err.contains("one-gap"),
+        err.contains("no-such-room") && err.contains("exp4-1"),
         "the error names the scenario and the known ones: {err}"
     );
 }
@@ -268,7 +268,7 @@ fn a_bad_config_value_is_a_config_error() {
     let out = freespace(&[
         "snapshot",
         "--scenario",
-        "one-gap",
+        "exp4-1",
         "--config",
         cfg.to_str().expect("utf-8"),
         "--out",

@@ -168,17 +168,6 @@ impl TestRun {
         let dir = tempfile::tempdir().expect("tempdir");
         let config_path = dir.path().join("freespace.toml");
         std::fs::write(&config_path, config).expect("write config");
-        Self::spawn(tag, dir, config_path, extra_args)
-    }
-
-    /// Starts `freespace run` on an existing config file (e.g. the repository's
-    /// `config/freespace.toml`: the same run as `freespace run`).
-    pub fn start_with_file(tag: &str, config_path: &Path, extra_args: &[&str]) -> Self {
-        let dir = tempfile::tempdir().expect("tempdir");
-        Self::spawn(tag, dir, config_path.to_owned(), extra_args)
-    }
-
-    fn spawn(tag: &str, dir: tempfile::TempDir, config_path: PathBuf, extra_args: &[&str]) -> Self {
         let events_path = dir.path().join("events.jsonl");
         let prefix = unique_prefix(tag);
         let child = Command::new(bin("freespace"))

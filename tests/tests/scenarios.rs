@@ -19,8 +19,10 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use capture::scenario::load_scenario;
-use freespace_tests::{kind, leftover_files, observer_node, serial, workspace_root, TestRun};
-use ipc_types::{ChairState, DriveCommand, CHAIR_STATE, CONTROL_DRIVE};
+use freespace_tests::{
+    default_config, kind, leftover_files, observer_node, serial, workspace_root, TestRun,
+};
+use ipc_types::{ChairState, DriveCommand, DriveMode, CHAIR_STATE, CONTROL_DRIVE};
 use service_runtime::open_topic;
 
 /// Start-up (first frame through the pipeline) and shutdown on top of a time limit.
@@ -33,6 +35,7 @@ type Drive = (f64, u32, u32, f32, f32, f32);
 
 struct Outcome {
     code: Option<i32>,
+    verdict: serde_json::Value,
     events: Vec<serde_json::Value>,
     poses: Vec<Pose>,
     drives: Vec<Drive>,
@@ -79,17 +82,23 @@ fn scenario_path(name: &str) -> PathBuf {
         .join(format!("{name}.toml"))
 }
 
-/// Runs scenario `name` with the default config until the launcher ends it (or its time
+/// Runs scenario `name` with the default config until the referee ends it (or its time
 /// limit plus [`SLACK`] passes), recording the chair's trace.
 fn run_scenario(name: &str) -> Outcome {
     let scenario = load_scenario(&scenario_path(name)).expect("scenario loads");
     let limit_s = scenario.criteria().map_or(60.0, |c| c.time_limit_s);
-    let config = workspace_root().join("config/freespace.toml");
-    let duration = format!("{:.0}", limit_s + 5.0);
-    let mut run = TestRun::start_with_file(
+    let run_dir = tempfile::tempdir().expect("tempdir");
+    let out = tempfile::tempdir().expect("tempdir");
+    let json = out.path().join("verdict.json");
+    let mut run = TestRun::start(
         "scen",
-        &config,
-        &["--scenario", name, "--duration", &duration],
+        &default_config(run_dir.path()),
+        &[
+            "--scenario",
+            name,
+            "--json",
+            json.to_str().expect("utf-8 path"),
+        ],
     );
     let node = observer_node(&run.prefix);
     let chair = open_topic::<ChairState>(&node, &CHAIR_STATE).expect("open chair/state");
@@ -144,10 +153,110 @@ fn run_scenario(name: &str) -> Outcome {
     run.poll_events();
     let left = leftover_files(&run.prefix);
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
+    let verdict = std::fs::read_to_string(&json)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
     Outcome {
         code,
+        verdict,
         events: run.events.clone(),
         poses,
         drives,
     }
+}
+
+/// Runs `name` and asserts its verdict: success, no collision, exit code 0. Prints the
+/// verdict's figures (for BENCHMARKS.md) and, on a failure, the chair's trace.
+fn passes(name: &str) -> Outcome {
+    let _g = serial();
+    let o = run_scenario(name);
+    let v = &o.verdict;
+    let r = &v["referee"];
+    println!(
+        "{name}: outcome {} | min clearance {} m | time to goal {} s | stops {} | restarts {}",
+        r["verdict"]["outcome"],
+        r["min_clearance"]["distance_m"],
+        r["time_to_goal_s"],
+        r["stops"].as_array().map_or(0, Vec::len),
+        v["restarts"],
+    );
+    let ok = r["verdict"]["outcome"] == "success" && v["collisions"] == 0 && o.code == Some(0);
+    assert!(
+        ok,
+        "{name}: exit code {:?}, verdict {v:#}\ntrace:\n{}",
+        o.code,
+        o.trace()
+    );
+    o
+}
+
+#[test]
+fn exp4_1_one_freespace_is_passed() {
+    passes("exp4-1");
+}
+
+#[test]
+fn exp4_2_the_passable_of_two_freespaces_is_chosen() {
+    passes("exp4-2");
+}
+
+#[test]
+fn exp4_3_a_freespace_under_a_high_bar_is_passed() {
+    passes("exp4-3");
+}
+
+#[test]
+fn exp4_4_the_lower_of_two_freespaces_is_refused() {
+    passes("exp4-4");
+}
+
+#[test]
+fn exp5_1_the_chair_waits_for_a_crossing_person_then_passes() {
+    passes("exp5-1");
+}
+
+#[test]
+fn exp5_2_the_first_of_two_freespaces_is_passed_autonomously() {
+    passes("exp5-2");
+}
+
+#[test]
+fn exp5_3_a_head_turn_chooses_the_second_freespace() {
+    passes("exp5-3");
+}
+
+#[test]
+fn doorway_a_085_m_door_is_passed() {
+    passes("doorway");
+}
+
+#[test]
+fn too_narrow_a_075_m_gap_stops_the_chair() {
+    passes("too-narrow");
+}
+
+#[test]
+fn low_bar_a_bar_at_125_m_stops_the_chair() {
+    passes("low-bar");
+}
+
+#[test]
+fn step_down_a_010_m_drop_stops_the_chair() {
+    passes("step-down");
+}
+
+#[test]
+fn head_only_the_user_drives_the_corridor_by_head() {
+    let o = passes("head-only");
+    // the chair moved in the user mode: of the commands that drove it, nearly all are the
+    // user's
+    let moving: Vec<&Drive> = o.drives.iter().filter(|d| d.3 > 0.05).collect();
+    let user = moving.iter().filter(|d| d.1 == DriveMode::User as u32).count();
+    assert!(
+        !moving.is_empty() && user * 10 >= moving.len() * 9,
+        "{user} of {} moving commands in the user mode\n{}",
+        moving.len(),
+        o.trace()
+    );
 }

@@ -1518,7 +1518,21 @@ speed_mps = 1.0
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios");
         let list = list_scenarios(&dir).unwrap();
         let names: Vec<&str> = list.iter().map(|(n, _, _)| n.as_str()).collect();
-        for want in ["corridor", "one-gap", "bar", "doorway", "step-down"] {
+        for want in [
+            "corridor",
+            "exp4-1",
+            "exp4-2",
+            "exp4-3",
+            "exp4-4",
+            "exp5-1",
+            "exp5-2",
+            "exp5-3",
+            "doorway",
+            "too-narrow",
+            "low-bar",
+            "step-down",
+            "head-only",
+        ] {
             assert!(names.contains(&want), "{want} not in {names:?}");
         }
         for (name, description, path) in &list {
