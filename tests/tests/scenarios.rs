@@ -129,14 +129,7 @@ fn run_scenario(name: &str) -> Outcome {
             ));
         }
         while let Ok(Some(c)) = drive_sub.receive() {
-            drives.push((
-                t,
-                c.mode,
-                c.reason,
-                c.speed_mps,
-                c.yaw_rate_radps,
-                c.p_user,
-            ));
+            drives.push((t, c.mode, c.reason, c.speed_mps, c.yaw_rate_radps, c.p_user));
         }
         if let Some(code) = run.wait_exit(Duration::from_millis(20)) {
             break Some(code);
@@ -252,7 +245,10 @@ fn head_only_the_user_drives_the_corridor_by_head() {
     // the chair moved in the user mode: of the commands that drove it, nearly all are the
     // user's
     let moving: Vec<&Drive> = o.drives.iter().filter(|d| d.3 > 0.05).collect();
-    let user = moving.iter().filter(|d| d.1 == DriveMode::User as u32).count();
+    let user = moving
+        .iter()
+        .filter(|d| d.1 == DriveMode::User as u32)
+        .count();
     assert!(
         !moving.is_empty() && user * 10 >= moving.len() * 9,
         "{user} of {} moving commands in the user mode\n{}",

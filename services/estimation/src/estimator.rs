@@ -276,7 +276,12 @@ impl Estimator {
         self.tracks
             .estimates()
             .filter(|e| e.centre_x_m > 0.0)
-            .map(|e| (e, wrap_angle_rad(f64::from(e.heading_rad) + yaw_rad - bearing_w).abs()))
+            .map(|e| {
+                (
+                    e,
+                    wrap_angle_rad(f64::from(e.heading_rad) + yaw_rad - bearing_w).abs(),
+                )
+            })
             .filter(|&(_, off)| off < core::f64::consts::FRAC_PI_2)
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(e, _)| *e)
@@ -995,7 +1000,10 @@ mod tests {
         assert_eq!(out.mode, DriveMode::User, "{out:?}");
         assert!(out.yaw_rate_radps < 0.0);
         let bearing = est.user_bearing_w().unwrap();
-        assert!((bearing + core::f64::consts::FRAC_PI_2).abs() < 1e-6, "{bearing}");
+        assert!(
+            (bearing + core::f64::consts::FRAC_PI_2).abs() < 1e-6,
+            "{bearing}"
+        );
         // head upright again: back to auto, through the user's gap, not the goal's
         let out = run(&mut est, &m, 10, 16, &neutral);
         assert_eq!(out.mode, DriveMode::Auto, "{out:?}");
@@ -1039,7 +1047,12 @@ mod tests {
             m.header = Header::new(k, src + 30_000_000, src);
             let now = src + 31_000_000;
             let o = est
-                .step(&m, &chair_at(pose.0, pose.1, pose.2, now - 1_000_000), None, now)
+                .step(
+                    &m,
+                    &chair_at(pose.0, pose.1, pose.2, now - 1_000_000),
+                    None,
+                    now,
+                )
                 .unwrap();
             pose.2 += f64::from(o.yaw_rate_radps) * dt;
             pose.0 += f64::from(o.speed_mps) * dt * pose.2.cos();
@@ -1078,7 +1091,10 @@ mod tests {
         };
         // the y where the base crosses the wall line, driving 150 frames (10 s)
         let crossing = |est: &mut Estimator| {
-            est.set_goal(Goal::PointInWorld { x_m: 6.0, y_m: -2.0 });
+            est.set_goal(Goal::PointInWorld {
+                x_m: 6.0,
+                y_m: -2.0,
+            });
             let mut pose = (0.0, 0.0, 0.0);
             let mut crossed_at = None;
             for k in 0..150 {
@@ -1105,10 +1121,7 @@ mod tests {
         })
         .unwrap();
         let loose = crossing(&mut loose);
-        assert!(
-            loose.is_none_or(|y| (y - gy).abs() > 0.18),
-            "{loose:?}"
-        );
+        assert!(loose.is_none_or(|y| (y - gy).abs() > 0.18), "{loose:?}");
     }
 
     #[test]

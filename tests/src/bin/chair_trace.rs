@@ -39,8 +39,7 @@ fn main() -> anyhow::Result<()> {
     let drive_sub = drive.subscriber_builder().buffer_size(4).create()?;
     let start = Instant::now();
     let mut next = 0.0;
-    let (mut last_chair, mut last_drive): (Option<ChairState>, Option<DriveCommand>) =
-        (None, None);
+    let (mut last_chair, mut last_drive): (Option<ChairState>, Option<DriveCommand>) = (None, None);
     while start.elapsed().as_secs_f64() < cli.seconds {
         while let Some(s) = chair_sub.receive()? {
             last_chair = Some(*s);

@@ -118,7 +118,11 @@ fn main() -> anyhow::Result<()> {
     }
     let (mut left, mut right, mut q4) = (vec![0u8; n * 3], vec![0u8; n * 3], vec![0u16; n]);
     let (mut disp, mut depth) = (vec![0f32; n], vec![0f32; n]);
-    let mut pose = (scenario.start.x_m, scenario.start.y_m, scenario.start.yaw_rad);
+    let mut pose = (
+        scenario.start.x_m,
+        scenario.start.y_m,
+        scenario.start.yaw_rad,
+    );
     let (mut v, mut wz) = (0.0f64, 0.0f64);
     let dt = 1.0 / cli.fps;
     let frames = (cli.seconds * cli.fps).ceil() as u64;
@@ -174,11 +178,17 @@ fn main() -> anyhow::Result<()> {
             ..ChairState::default()
         };
         let out = est.step(&map, &chair, Some(&head_msg), now)?;
-        if cli.debug && (matches!(out.reason, ipc_types::DriveReason::ObstacleTooClose) || out.speed_mps < 0.05) {
+        if cli.debug
+            && (matches!(out.reason, ipc_types::DriveReason::ObstacleTooClose)
+                || out.speed_mps < 0.05)
+        {
             for (i, &r) in map.polar_range_m.iter().enumerate() {
                 if r.is_finite() && r < 1.5 {
                     let a = map.polar_start_rad + (i as f32 + 0.5) * map.polar_bin_rad;
-                    println!("  t {t:.1} scan bin {i} angle {:+.1} deg range {r:.2}", a.to_degrees());
+                    println!(
+                        "  t {t:.1} scan bin {i} angle {:+.1} deg range {r:.2}",
+                        a.to_degrees()
+                    );
                 }
             }
         }
@@ -213,13 +223,23 @@ fn main() -> anyhow::Result<()> {
             let b = OrientedBox {
                 centre_xy_m: [0.5 * (dr.min[0] + dr.max[0]), 0.5 * (dr.min[1] + dr.max[1])],
                 yaw_rad: 0.0,
-                half_size_m: [0.5 * (dr.max[0] - dr.min[0]), 0.5 * (dr.max[1] - dr.min[1]), 0.0],
+                half_size_m: [
+                    0.5 * (dr.max[0] - dr.min[0]),
+                    0.5 * (dr.max[1] - dr.min[1]),
+                    0.0,
+                ],
                 z_bottom_m: 0.0,
                 texture_seed: 0,
                 kind: capture::scenario::ObstacleKind::Box,
                 index: 0,
             };
-            let poly = corners(b.centre_xy_m, 0.0, b.half_size_m[0], b.half_size_m[0], b.half_size_m[1]);
+            let poly = corners(
+                b.centre_xy_m,
+                0.0,
+                b.half_size_m[0],
+                b.half_size_m[0],
+                b.half_size_m[1],
+            );
             let d = poly_dist(&fp, &poly);
             if d < min_clear.0 {
                 min_clear = (d, t, "drop".to_owned());
