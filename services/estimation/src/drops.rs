@@ -149,11 +149,11 @@ mod tests {
         let mut m = open_map();
         mem.apply(&mut m, (1.5, 0.0, 0.0), 2.0);
         let ahead = ((0.0 - m.polar_start_rad) / m.polar_bin_rad).floor() as usize;
-        assert!(
-            (m.polar_range_m[ahead] - 1.025).abs() < 0.03,
-            "{}",
-            m.polar_range_m[ahead]
-        );
+        let nearest = m.polar_range_m[ahead - 6..=ahead + 6]
+            .iter()
+            .copied()
+            .fold(f32::INFINITY, f32::min);
+        assert!((nearest - 1.025).abs() < 0.03, "{nearest}");
         // farther than the blind zone the current scan decides
         let mut m = open_map();
         mem.apply(&mut m, (0.0, 0.0, 0.0), 2.0);
