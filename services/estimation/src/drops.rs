@@ -104,7 +104,8 @@ impl DropMemory {
             let (dx, dy) = (wx - pose.0, wy - pose.1);
             let (x, y) = ((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32);
             let range = x.hypot(y);
-            if !(range < range_m) {
+            // a NaN range is never nearer
+            if range.is_nan() || range >= range_m {
                 continue;
             }
             if let Some(b) = bin_of(map, y.atan2(x)) {

@@ -161,11 +161,9 @@ fn main() -> anyhow::Result<()> {
         map.header = Header::new(k, now - 1_000_000, src);
         while head_t <= t + 0.04 {
             let stamp = base_ns + (head_t * 1e9) as u64;
-            match head_sim.sample(head_t) {
-                Some(volts) => {
-                    let _ = head_proc.push(stamp, volts);
-                }
-                None => {}
+            // a dropout sends nothing; a rejected reading is the processor's to count
+            if let Some(volts) = head_sim.sample(head_t) {
+                let _ = head_proc.push(stamp, volts);
             }
             head_t += head_step_s;
         }
