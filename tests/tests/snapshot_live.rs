@@ -16,12 +16,12 @@ const WAIT: Duration = Duration::from_secs(60);
 fn live_snapshot_of_a_running_default_run() {
     let _g = serial();
     let run_dir = tempfile::tempdir().expect("tempdir");
-    // one-gap has nothing moving and the chair stays stopped (no drive commands in the
+    // exp4-1 has nothing moving and the chair stays stopped (no drive commands in the
     // default run): every frame of the run is the scene from its start pose
     let mut run = TestRun::start(
         "snap",
         &default_config(run_dir.path()),
-        &["--scenario", "one-gap"],
+        &["--scenario", "exp4-1"],
     );
     for service in ["capture", "stereo", "mapping"] {
         run.wait_event(0, WAIT, |e| {
@@ -123,7 +123,7 @@ fn live_snapshot_of_a_running_default_run() {
     // the offline snapshot of the same scene with the same config sees the same
     let offline_dir = tempfile::tempdir().expect("tempdir");
     let out = Command::new(bin("freespace"))
-        .args(["snapshot", "--scenario", "one-gap", "--config"])
+        .args(["snapshot", "--scenario", "exp4-1", "--config"])
         .arg(&run.config_path)
         .arg("--out")
         .arg(offline_dir.path())
@@ -157,7 +157,7 @@ fn live_snapshot_of_a_running_default_run() {
     );
     assert!(
         live_w.iter().any(|w| (w - 0.90).abs() <= 0.05),
-        "the 0.90 m gap of one-gap: {live_w:?}"
+        "the 0.90 m gap of exp4-1: {live_w:?}"
     );
 }
 

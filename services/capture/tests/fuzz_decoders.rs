@@ -26,9 +26,9 @@ const DEFAULT_CASES: u32 = 400;
 const SCENARIOS: &[&str] = &[
     include_str!("../../../config/scenarios/corridor.toml"),
     include_str!("../../../config/scenarios/doorway.toml"),
-    include_str!("../../../config/scenarios/one-gap.toml"),
-    include_str!("../../../config/scenarios/two-gaps.toml"),
-    include_str!("../../../config/scenarios/bar.toml"),
+    include_str!("../../../config/scenarios/exp4-1.toml"),
+    include_str!("../../../config/scenarios/exp4-2.toml"),
+    include_str!("../../../config/scenarios/low-bar.toml"),
     include_str!("../../../config/scenarios/step-down.toml"),
 ];
 const ROS_YAML: &str = include_str!("../../../config/calibration/example_stereo.yaml");

@@ -53,9 +53,9 @@ const SCENARIOS: &[&str] = &[
     concat!(include_str!("../../../config/scenarios/doorway.toml"), "\n[head]\nnoise_v = 0.0\n[[head.segment]]\nstart_s = 0.5\nduration_s = 1.0\nroll_deg = 15.0\n"),
     include_str!("../../../config/scenarios/corridor.toml"),
     include_str!("../../../config/scenarios/doorway.toml"),
-    include_str!("../../../config/scenarios/one-gap.toml"),
-    include_str!("../../../config/scenarios/two-gaps.toml"),
-    include_str!("../../../config/scenarios/bar.toml"),
+    include_str!("../../../config/scenarios/exp4-1.toml"),
+    include_str!("../../../config/scenarios/exp4-2.toml"),
+    include_str!("../../../config/scenarios/low-bar.toml"),
     include_str!("../../../config/scenarios/step-down.toml"),
 ];
 const CSV: &str = "t_s,voltage_pitch_v,voltage_roll_v\n0.0,2.5,2.5\n# a comment\n0.02, 2.61 ,2.4\n\n0.04,3.1,1.9\n";
