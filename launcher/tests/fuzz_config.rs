@@ -63,11 +63,11 @@ static LAUNCHER_READ_SEEDS: LazyLock<Vec<&'static str>> = LazyLock::new(|| {
         .collect()
 });
 
+/// Both loads of one config text: the run config and the snapshot config.
+type BothLoads = (Result<RunConfig, String>, Result<SnapshotConfig, String>);
+
 /// Writes the text as the config file and loads it both ways.
-fn load_both(
-    text: &str,
-    dir: &Path,
-) -> Result<(Result<RunConfig, String>, Result<SnapshotConfig, String>), TestCaseError> {
+fn load_both(text: &str, dir: &Path) -> Result<BothLoads, TestCaseError> {
     let path = dir.join("fuzz-run.toml");
     std::fs::write(&path, text).unwrap();
     let run = no_panic("RunConfig::load", || {
@@ -97,7 +97,7 @@ proptest! {
     fn fuzz_run_config_wrong_types((text, key, value) in wrong_type_field(&LAUNCHER_READ_SEEDS)) {
         let dir = tempfile::tempdir().unwrap();
         let (run, _) = load_both(&text, dir.path())?;
-        let e = run.err().expect("a number field holding another type was accepted");
+        let e = run.expect_err("a number field holding another type was accepted");
         check_message(&e, &["fuzz-run.toml"])?;
         check_message(&e, &[&key])?;
         check_message(&e, &[value])?;

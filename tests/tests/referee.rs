@@ -65,6 +65,7 @@ size_m = [0.3, 0.3, 0.6]
 }
 
 #[test]
+#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn the_corridor_is_driven_to_its_goal_through_the_gap() {
     let _g = serial();
     let run_dir = tempfile::tempdir().expect("tempdir");

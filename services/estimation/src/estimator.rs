@@ -537,9 +537,13 @@ impl Estimator {
             0.0
         } else {
             match (&chosen, through_passage) {
-                // past the centre the front is through: on toward the goal, still
-                // committed (no other freespace) until the rear is clear
-                (_, Some(p)) if p.progress_m(pose) >= 0.0 => goal_dir.clamp(-max_steer, max_steer),
+                // passed (the base `passage_clear_m` beyond the mouth's centre, so the
+                // chair's sides are out of the passage): on toward the goal. Until then
+                // straight along the passage: turning while the sides are still between
+                // its edges sweeps them into an edge
+                (_, Some(p)) if p.progress_m(pose) >= f64::from(cfg.passage_clear_m) => {
+                    goal_dir.clamp(-max_steer, max_steer)
+                }
                 (_, Some(p)) => {
                     let (ax, ay) = p.aim_in_base(pose, f64::from(cfg.passage_aim_m));
                     (ay.atan2(ax) as f32).clamp(-max_steer, max_steer)
