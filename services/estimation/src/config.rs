@@ -102,6 +102,15 @@ pub struct EstimationConfig {
     /// (atan(c_y / f_y) - pitch = atan(240 / 493) - 10 = 15.96); 90 makes an open reading
     /// always mean "at least `height_max_m`"
     pub camera_top_elevation_deg: f32,
+    /// camera pitch below the horizontal, degrees
+    pub camera_pitch_down_deg: f32,
+    /// nearest depth the stereo matcher measures, metres (`f B / num_disparities` =
+    /// 493 * 0.12 / 64): nearer than it a bar gives no point and the mapping reads open
+    pub camera_min_depth_m: f32,
+    /// how far before a gap's reported mouth the mapping looks for what bounds its height
+    /// (mapping's `corridor_before_m`), metres: an open reading vouches only for heights
+    /// measurable there too
+    pub open_near_margin_m: f32,
 
     // --- decision (section 5) ---
     /// which decision drives the chair
@@ -219,6 +228,9 @@ impl Default for EstimationConfig {
             camera_height_m: 1.0,
             camera_forward_m: 0.30,
             camera_top_elevation_deg: 15.96,
+            camera_pitch_down_deg: 10.0,
+            camera_min_depth_m: 0.924,
+            open_near_margin_m: 0.40,
             decision_mode: DecisionMode::Histogram,
             pass_threshold: 0.9,
             keep_threshold: 0.7,
@@ -384,6 +396,14 @@ impl EstimationConfig {
                 90.0,
             ),
             ("open_outlier_prob", self.open_outlier_prob, 0.0, 1.0),
+            (
+                "camera_pitch_down_deg",
+                self.camera_pitch_down_deg,
+                -80.0,
+                80.0,
+            ),
+            ("camera_min_depth_m", self.camera_min_depth_m, 0.0, 10.0),
+            ("open_near_margin_m", self.open_near_margin_m, 0.0, 5.0),
             ("dynamic_jump_prob", self.dynamic_jump_prob, 0.0, 0.5),
             ("slow_down_factor", self.slow_down_factor, 0.0, 1.0),
             ("corridor_margin_m", self.corridor_margin_m, 0.0, 2.0),
@@ -542,7 +562,9 @@ impl EstimationConfig {
     /// The highest height an "open" reading at mouth distance `distance_m` vouches for:
     /// the lower of the height grid's top and the top of the camera's view over the mouth
     /// (`camera_height_m + (distance_m - camera_forward_m) tan(camera_top_elevation_deg)`,
-    /// never below the camera itself).
+    /// never below the camera itself), and no higher than the matcher measures
+    /// `open_near_margin_m` before the mouth: there a point above the camera at depth
+    /// below `camera_min_depth_m` gives no disparity, so a bar there reads open too.
     pub fn open_height_bound_m(&self, distance_m: f32) -> f32 {
         let elevation = self.camera_top_elevation_deg.to_radians();
         if elevation >= core::f32::consts::FRAC_PI_2 - 1.0e-4 {
@@ -550,7 +572,19 @@ impl EstimationConfig {
         }
         let ahead = (distance_m - self.camera_forward_m).max(0.0);
         let top = self.camera_height_m + ahead * elevation.tan();
-        top.max(self.camera_height_m).min(self.height_max_m)
+        // depth of a point `dz` above the camera `a` ahead: a cos(p) - dz sin(p)
+        let near = (distance_m - self.open_near_margin_m - self.camera_forward_m).max(0.0);
+        let (sin_p, cos_p) = self.camera_pitch_down_deg.to_radians().sin_cos();
+        let measurable = if sin_p > 1.0e-4 {
+            self.camera_height_m + (near * cos_p - self.camera_min_depth_m) / sin_p
+        } else if near * cos_p >= self.camera_min_depth_m {
+            f32::INFINITY
+        } else {
+            self.camera_height_m
+        };
+        top.min(measurable)
+            .max(self.camera_height_m)
+            .min(self.height_max_m)
     }
 }
 
@@ -640,5 +674,20 @@ mod tests {
             ..EstimationConfig::default()
         };
         assert_eq!(straight_up.open_height_bound_m(0.5), 3.0);
+    }
+
+    #[test]
+    fn open_height_bound_stops_where_the_matcher_cannot_measure() {
+        let cfg = EstimationConfig::default();
+        // rendered approach to a 0.905 m gap under a bar at 1.23 m: at 1.1 m the mapping
+        // put the mouth at 1.35 m and read open; the bar (0.9 m deep) was too near to match
+        assert!(
+            cfg.open_height_bound_m(1.35) < 1.23,
+            "{}",
+            cfg.open_height_bound_m(1.35)
+        );
+        assert_eq!(cfg.open_height_bound_m(1.0), cfg.camera_height_m);
+        // far away the view's top edge bounds it, as before
+        assert!((cfg.open_height_bound_m(3.0) - 1.772).abs() < 0.01);
     }
 }

@@ -1179,11 +1179,11 @@ mod tests {
         assert_eq!(passes, [false, true], "{report:#?}");
     }
 
-    /// Known failure (BENCHMARKS.md, "Estimation: freespace decisions"): under a bar lower
-    /// than h across a gap narrower than 1 m the mapper reports the gap's height as open,
-    /// and the estimator drives through.
+    /// Under a bar lower than h across a narrow gap the mapper measures the bar from 3 m
+    /// to about 1.6 m; closer the bar is nearer than the matcher's disparity range and the
+    /// gap reads open. That open reading must not vouch for heights the camera could not
+    /// measure ([`EstimationConfig::open_height_bound_m`]), or it erases the bar.
     #[test]
-    #[ignore = "known failure: the mapper reads a low bar over a narrow gap as open"]
     fn rendered_approach_refuses_a_low_bar() {
         let sim = RenderedSim {
             fps: 5.0,
@@ -1192,6 +1192,23 @@ mod tests {
         let specs = [rendered_gap(0.905, 1.23, 0.07, 12)];
         let report =
             run_rendered_gaps(&sim, &EstimationConfig::default(), &specs, |_, _| {}).unwrap();
+        assert!(!report.gaps[0].drives_through[0], "{report:#?}");
+        assert!(!report.gaps[0].decisions[0], "{report:#?}");
+        // `estimation-eval --rendered`, seed 1, approach 19, at 15 Hz: four open readings
+        // from 1.1 m on drove the histogram through before
+        let specs = [rendered_gap(
+            0.904_607_7,
+            1.230_462_7,
+            0.071_366_48,
+            5_386_247_075_675_450_454,
+        )];
+        let report = run_rendered_gaps(
+            &RenderedSim::default(),
+            &EstimationConfig::default(),
+            &specs,
+            |_, _| {},
+        )
+        .unwrap();
         assert!(!report.gaps[0].drives_through[0], "{report:#?}");
         assert!(!report.gaps[0].decisions[0], "{report:#?}");
     }

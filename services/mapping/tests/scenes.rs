@@ -399,3 +399,98 @@ fn no_freespace_where_a_box_meets_the_corridor_wall() {
         );
     }
 }
+
+/// Two 2 m pillars (0.3 m deep, faces at x 3.0 m) leave a `width_m` gap centred at
+/// `centre_y_m`; a bar across the whole corridor 0.15 m behind the faces, its underside
+/// at `bar_m` (the estimation harness's rendered gap).
+fn low_bar_scenario(width_m: f64, centre_y_m: f64, bar_m: f64) -> capture::scenario::Scenario {
+    let (half, face, depth) = (1.3f64, 3.0f64, 0.3f64);
+    let (li, ri) = (centre_y_m + 0.5 * width_m, centre_y_m - 0.5 * width_m);
+    let text = format!(
+        r#"
+[scenario]
+name = "low-bar"
+description = "a narrow gap under a low bar"
+
+[world]
+floor_texture_seed = 12
+
+[[world.boxes]]
+centre = [{xp}, {lc}]
+size_m = [{depth}, {ll}, 2.0]
+texture_seed = 13
+
+[[world.boxes]]
+centre = [{xp}, {rc}]
+size_m = [{depth}, {rl}, 2.0]
+texture_seed = 14
+
+[[world.bars]]
+from = [{xb}, {half}]
+to = [{xb}, {nh}]
+height_m = {bar_m}
+texture_seed = 15
+
+[[world.walls]]
+from = [-2.0, {w}]
+to = [12.0, {w}]
+
+[[world.walls]]
+from = [-2.0, {nw}]
+to = [12.0, {nw}]
+
+[[world.walls]]
+from = [12.05, {nw}]
+to = [12.05, {w}]
+"#,
+        xp = face + 0.5 * depth,
+        lc = 0.5 * (li + half),
+        ll = half - li,
+        rc = 0.5 * (ri - half),
+        rl = ri + half,
+        xb = face + 0.15,
+        nh = -half,
+        w = half + 0.05,
+        nw = -half - 0.05,
+    );
+    capture::scenario::parse_scenario(&text, "scenes::low_bar_scenario").unwrap()
+}
+
+#[test]
+fn a_low_bar_over_a_narrow_gap_is_low_on_the_approach() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let h = m.config().chair_height_m;
+    let mut failures = Vec::new();
+    for (width_m, centre_y_m, bar_m) in [
+        (0.85, 0.0, 1.25),
+        (0.905, 0.07, 1.23),
+        (0.95, -0.05, 1.25),
+        (0.90, 0.0, 1.30),
+        (1.0, 0.0, 1.25),
+    ] {
+        let scenario = low_bar_scenario(width_m, centre_y_m, bar_m);
+        for k in 0..=6 {
+            let dist_m = 3.0 - 0.25 * f64::from(k);
+            let pose = ChairPose {
+                x_m: 3.0 - dist_m,
+                y_m: 0.0,
+                yaw_rad: 0.0,
+            };
+            let (map, _) = scene.map_at(&mut m, &scenario, pose, 0.0);
+            let gap: Vec<&Freespace> = freespaces(&map)
+                .iter()
+                .filter(|f| (f.centre_y_m - centre_y_m as f32).abs() < 0.3)
+                .collect();
+            for f in &gap {
+                report(&format!("gap {width_m} bar {bar_m} at {dist_m} m"), f);
+            }
+            if gap.iter().any(|f| f.height_m >= h) {
+                failures.push(format!(
+                    "gap {width_m} m at y {centre_y_m} under a bar at {bar_m} m, {dist_m} m away: {gap:?}"
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
