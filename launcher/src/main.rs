@@ -60,11 +60,11 @@ enum Cmd {
     /// yaw rate, P(pass) of the chosen freespace, P(user), disparity maps per second, end
     /// to end latency, restarts) and at the end a verdict table.
     ///
-    /// Exit codes: 0 success (or no criteria and no collision); 1 a runtime error or a
-    /// service that ended failed; 2 the referee's verdict is a failure (a collision, a
-    /// clearance below the minimum, the time limit, the wrong way); 3 the run ended (Ctrl-C,
-    /// --duration, `freespace stop`) before the outcome was decided; 78 a bad config or
-    /// scenario.
+    /// Exit codes: 0 success (or no criteria and no collision, or the run was stopped on
+    /// request — Ctrl-C, --duration, `freespace stop` — before the outcome was decided:
+    /// the verdict table then says "undecided"); 1 a runtime error or a service that ended
+    /// failed; 2 the referee's verdict is a failure (a collision, a clearance below the
+    /// minimum, the time limit, the wrong way); 78 a bad config or scenario.
     Run {
         /// The run's config file.
         #[arg(long, default_value = "config/freespace.toml")]

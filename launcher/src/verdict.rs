@@ -14,9 +14,6 @@ use crate::referee::{Pose, Referee, RefereeReport, Verdict};
 
 /// Exit code of `freespace run` when the referee's verdict is a failure.
 pub const EXIT_VERDICT_FAILURE: i32 = 2;
-/// Exit code when the scenario has criteria but the run ended before they were decided
-/// (Ctrl-C, `--duration`, `freespace stop`).
-pub const EXIT_UNDECIDED: i32 = 3;
 
 /// Everything the verdict table shows, as written by `--json`.
 #[derive(Debug, Clone, Serialize)]
@@ -67,14 +64,14 @@ impl RunVerdict {
         }
     }
 
-    /// The process exit code for this verdict: 0 on success (and for a run without
-    /// criteria that touched nothing), [`EXIT_VERDICT_FAILURE`], or [`EXIT_UNDECIDED`].
+    /// The process exit code for this verdict: 0 on success, and for a run stopped on
+    /// request (Ctrl-C, `--duration`, `freespace stop`) before its criteria were decided
+    /// (the launcher did what it was asked; the table says "undecided"), or
+    /// [`EXIT_VERDICT_FAILURE`].
     pub fn exit_code(&self) -> i32 {
         match &self.referee.verdict {
-            Verdict::Success => 0,
+            Verdict::Success | Verdict::Undecided => 0,
             Verdict::Failure(_) => EXIT_VERDICT_FAILURE,
-            Verdict::Undecided if self.criterion.is_none() => 0,
-            Verdict::Undecided => EXIT_UNDECIDED,
         }
     }
 
