@@ -24,7 +24,7 @@ pub use topics::*;
 
 /// Wire protocol version. Bump it whenever a layout in this crate changes; the `type_name`s
 /// carry it too, so mismatched binaries fail at service open.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// A message failed validation. Every variant names the field and the offending value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -144,7 +144,7 @@ macro_rules! assert_layout {
 
 /// The common header of every message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.Header")]
+#[type_name("freespace.v2.Header")]
 #[repr(C)]
 pub struct Header {
     /// [`PROTOCOL_VERSION`] of the writer.
@@ -238,7 +238,7 @@ pub fn decode_name<'a>(field: &'static str, raw: &'a [u8]) -> Result<&'a str, Me
 
 /// Pinhole intrinsics of the rectified left camera and the stereo baseline.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.StereoGeometry")]
+#[type_name("freespace.v2.StereoGeometry")]
 #[repr(C)]
 pub struct StereoGeometry {
     /// focal length along x, pixels
@@ -276,7 +276,7 @@ pub const MAX_IMAGE_SIDE_PX: u32 = 4096;
 /// User header of `stereo/frame`. The payload is one `[u8]` slice: the left image's rows,
 /// then the right image's rows, each `width_px * 3` bytes of RGB8.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.StereoFrameHeader")]
+#[type_name("freespace.v2.StereoFrameHeader")]
 #[repr(C)]
 pub struct StereoFrameHeader {
     /// common header; `source_stamp_ns == stamp_ns` = the capture time
@@ -354,7 +354,7 @@ pub const DISPARITY_INVALID: u16 = u16::MAX;
 
 /// User header of `stereo/disparity`; the payload is `width_px * height_px` u16 values.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.DisparityFrameHeader")]
+#[type_name("freespace.v2.DisparityFrameHeader")]
 #[repr(C)]
 pub struct DisparityFrameHeader {
     /// common header; `source_stamp_ns` = the stereo frame's capture stamp
@@ -431,7 +431,7 @@ pub mod cell {
 
 /// One freespace (a gap the chair might pass through), in the `base` frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.Freespace")]
+#[type_name("freespace.v2.Freespace")]
 #[repr(C)]
 pub struct Freespace {
     /// gap width, metres
@@ -470,7 +470,7 @@ impl Freespace {
 
 /// `map/distance`: the 2D distance map (polar scan and top-down grid) with its freespaces.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("freespace.v1.DistanceMap")]
+#[type_name("freespace.v2.DistanceMap")]
 #[repr(C)]
 pub struct DistanceMap {
     /// common header; `source_stamp_ns` = the capture stamp of the frame
@@ -582,7 +582,7 @@ pub enum HeadQuality {
 
 /// `input/head`: one head-movement sensor reading and the command it gives.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.HeadCommand")]
+#[type_name("freespace.v2.HeadCommand")]
 #[repr(C)]
 pub struct HeadCommand {
     /// common header (`source_stamp_ns` 0: not derived from a frame)
@@ -661,7 +661,7 @@ pub const MAX_YAW_RATE_RADPS: f32 = 3.0;
 
 /// `control/drive`: what estimation wants the chair to do.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.DriveCommand")]
+#[type_name("freespace.v2.DriveCommand")]
 #[repr(C)]
 pub struct DriveCommand {
     /// common header; `source_stamp_ns` = capture stamp of the newest frame it used
@@ -678,8 +678,17 @@ pub struct DriveCommand {
     pub p_pass: f32,
     /// why this command (a [`DriveReason`] code)
     pub reason: u32,
+    /// the chosen freespace's filtered width (posterior mean of its track), m; 0 when no
+    /// freespace is chosen
+    pub chosen_width_m: f32,
+    /// the chosen freespace's filtered height (posterior mean), m; 0 when none is chosen
+    pub chosen_height_m: f32,
+    /// the chosen freespace's centre in `base` at the map's stamp, x forward, m (0: none)
+    pub chosen_centre_x_m: f32,
+    /// the same, y left, m (0: none)
+    pub chosen_centre_y_m: f32,
 }
-assert_layout!(DriveCommand, size = 56, align = 8);
+assert_layout!(DriveCommand, size = 72, align = 8);
 
 /// Why estimation chose a command (the `reason` of [`DriveCommand`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -722,7 +731,11 @@ impl DriveCommand {
         )?;
         in_range("p_user", self.p_user, 0.0, 1.0)?;
         in_range("p_pass", self.p_pass, 0.0, 1.0)?;
-        in_range_u32("reason", self.reason, 0, DriveReason::GoalReached as u32)
+        in_range_u32("reason", self.reason, 0, DriveReason::GoalReached as u32)?;
+        in_range("chosen_width_m", self.chosen_width_m, 0.0, 100.0)?;
+        in_range("chosen_height_m", self.chosen_height_m, 0.0, 100.0)?;
+        in_range("chosen_centre_x_m", self.chosen_centre_x_m, -1000.0, 1000.0)?;
+        in_range("chosen_centre_y_m", self.chosen_centre_y_m, -1000.0, 1000.0)
     }
 }
 
@@ -828,7 +841,7 @@ impl StopReason {
 
 /// `chair/state`: what the actuator applied, why it stops, and the odometry pose.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.ChairState")]
+#[type_name("freespace.v2.ChairState")]
 #[repr(C)]
 pub struct ChairState {
     /// common header; `source_stamp_ns` = source stamp of the command last applied
@@ -947,7 +960,7 @@ impl ServiceState {
 
 /// Health of one service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.ServiceHealth")]
+#[type_name("freespace.v2.ServiceHealth")]
 #[repr(C)]
 pub struct ServiceHealth {
     /// service name, NUL padded
@@ -969,7 +982,7 @@ assert_layout!(ServiceHealth, size = 64, align = 8);
 
 /// `system/health`: the launcher's view of every service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.SystemHealth")]
+#[type_name("freespace.v2.SystemHealth")]
 #[repr(C)]
 pub struct SystemHealth {
     /// common header (`source_stamp_ns` 0)
@@ -1017,7 +1030,7 @@ impl SystemHealth {
 
 /// `system/heartbeat`: one per service cycle, at least 20 Hz.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.Heartbeat")]
+#[type_name("freespace.v2.Heartbeat")]
 #[repr(C)]
 pub struct Heartbeat {
     /// common header; `seq` must advance by one per heartbeat
@@ -1149,7 +1162,7 @@ impl FaultKind {
 /// `fault/request`: the launcher asks one service process to start (or end) a
 /// service-assisted fault. Only published in a run with fault injection on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v1.FaultRequest")]
+#[type_name("freespace.v2.FaultRequest")]
 #[repr(C)]
 pub struct FaultRequest {
     /// common header (no source frame)
@@ -1181,7 +1194,7 @@ impl FaultRequest {
 
 /// A request to the running launcher.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("freespace.v1.ControlRequest")]
+#[type_name("freespace.v2.ControlRequest")]
 #[repr(C)]
 pub struct ControlRequest {
     /// [`ControlKind`]
@@ -1201,7 +1214,7 @@ assert_layout!(
 
 /// The launcher's answer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("freespace.v1.ControlResponse")]
+#[type_name("freespace.v2.ControlResponse")]
 #[repr(C)]
 pub struct ControlResponse {
     /// 1 when the request was carried out
@@ -1349,8 +1362,30 @@ mod tests {
             p_user: 0.1,
             p_pass: 0.9,
             reason: DriveReason::Freespace as u32,
+            chosen_width_m: 0.95,
+            chosen_height_m: 2.0,
+            chosen_centre_x_m: 2.4,
+            chosen_centre_y_m: -0.1,
         };
         assert!(ok.validate().is_ok());
+        let mut bad = ok;
+        bad.chosen_width_m = f32::NAN;
+        assert!(matches!(
+            bad.validate(),
+            Err(MessageError::NotFinite {
+                field: "chosen_width_m",
+                ..
+            })
+        ));
+        let mut bad = ok;
+        bad.chosen_height_m = -1.0;
+        assert!(matches!(
+            bad.validate(),
+            Err(MessageError::OutOfRange {
+                field: "chosen_height_m",
+                ..
+            })
+        ));
         let mut bad = ok;
         bad.speed_mps = f32::NAN;
         assert!(matches!(

@@ -132,6 +132,10 @@ fn drive_command() -> DriveCommand {
         p_user: 0.2,
         p_pass: 0.9,
         reason: DriveReason::Freespace as u32,
+        chosen_width_m: 0.9,
+        chosen_height_m: 2.0,
+        chosen_centre_x_m: 2.0,
+        chosen_centre_y_m: 0.1,
     }
 }
 

@@ -233,6 +233,11 @@ pub struct SeriesPoint {
     pub p_user: f64,
     /// the width mapping measured for the freespace at the named passage, m (NaN: not seen)
     pub width_m: f64,
+    /// the filtered width (posterior mean) of the freespace estimation steers to, when it is
+    /// the one at the named passage (or any, without a passage), m (NaN: none)
+    pub estimated_width_m: f64,
+    /// the same freespace's filtered height, m (NaN: none)
+    pub estimated_height_m: f64,
 }
 
 /// The time series of a run, one row per drive command.
@@ -241,6 +246,7 @@ pub struct Series {
     passage: Option<Passage>,
     rows: Vec<SeriesPoint>,
     chair: SeriesPoint,
+    chair_yaw_rad: f64,
     width_m: f64,
 }
 
@@ -251,6 +257,7 @@ impl Series {
             passage,
             rows: Vec::new(),
             chair: SeriesPoint::default(),
+            chair_yaw_rad: 0.0,
             width_m: f64::NAN,
         }
     }
@@ -267,13 +274,22 @@ impl Series {
         self.chair.y_m = s.y_m;
         self.chair.speed_mps = f64::from(s.applied_speed_mps);
         self.chair.yaw_rate_radps = f64::from(s.applied_yaw_rate_radps);
+        self.chair_yaw_rad = s.yaw_rad;
+    }
+
+    /// The passage's midpoint in the world, if there is a passage.
+    fn passage_mid(&self) -> Option<[f64; 2]> {
+        self.passage
+            .as_ref()
+            .map(|p| [0.5 * (p.from[0] + p.to[0]), 0.5 * (p.from[1] + p.to[1])])
     }
 
     /// A map: the width of its freespace whose centre (in the world, by the chair's pose)
     /// is nearest the passage's midpoint, within half a metre; NaN when none is.
     pub fn map(&mut self, _t_s: f64, map: &DistanceMap, pose: Pose) {
-        let Some(p) = &self.passage else { return };
-        let mid = [0.5 * (p.from[0] + p.to[0]), 0.5 * (p.from[1] + p.to[1])];
+        let Some(mid) = self.passage_mid() else {
+            return;
+        };
         let (s, c) = pose.yaw_rad.sin_cos();
         let n = (map.freespace_count as usize).min(map.freespaces.len());
         self.width_m = map.freespaces[..n]
@@ -290,13 +306,38 @@ impl Series {
     }
 
     /// A drive command: one row.
+    ///
+    /// The command carries the filtered width and height of the freespace estimation steers
+    /// to, and its centre in `base`; with a named passage they count only when that centre
+    /// lies (by the chair's latest pose) within half a metre of the passage's midpoint.
     pub fn drive(&mut self, t_s: f64, d: &DriveCommand) {
+        let chosen = d.chosen_width_m > 0.0;
+        let at_passage = match self.passage_mid() {
+            None => chosen,
+            Some(mid) => {
+                let (s, c) = self.chair_yaw_rad.sin_cos();
+                let (bx, by) = (
+                    f64::from(d.chosen_centre_x_m),
+                    f64::from(d.chosen_centre_y_m),
+                );
+                let wx = self.chair.x_m + c * bx - s * by;
+                let wy = self.chair.y_m + s * bx + c * by;
+                chosen && (wx - mid[0]).hypot(wy - mid[1]) <= 0.5
+            }
+        };
+        let (estimated_width_m, estimated_height_m) = if at_passage {
+            (f64::from(d.chosen_width_m), f64::from(d.chosen_height_m))
+        } else {
+            (f64::NAN, f64::NAN)
+        };
         self.rows.push(SeriesPoint {
             t_s,
             mode: d.mode,
             p_pass: f64::from(d.p_pass),
             p_user: f64::from(d.p_user),
             width_m: self.width_m,
+            estimated_width_m,
+            estimated_height_m,
             ..self.chair
         });
     }
@@ -308,19 +349,31 @@ impl Series {
             .as_ref()
             .map_or(String::new(), |p| format!("{:.3}", p.width_m()));
         let mut out = String::from(
-            "t_s,x_m,y_m,speed_mps,yaw_rate_radps,mode,p_pass,p_user,measured_width_m,true_width_m\n",
+            "t_s,x_m,y_m,speed_mps,yaw_rate_radps,mode,p_pass,p_user,measured_width_m,\
+             estimated_width_m,estimated_height_m,true_width_m\n",
         );
-        for r in &self.rows {
-            let mode = DriveMode::from_code(r.mode).map_or("?", DriveMode::as_str);
-            let w = if r.width_m.is_finite() {
-                format!("{:.3}", r.width_m)
+        let cell = |v: f64| {
+            if v.is_finite() {
+                format!("{v:.3}")
             } else {
                 String::new()
-            };
+            }
+        };
+        for r in &self.rows {
+            let mode = DriveMode::from_code(r.mode).map_or("?", DriveMode::as_str);
             let _ = writeln!(
                 out,
-                "{:.3},{:.3},{:.3},{:.3},{:.3},{mode},{:.3},{:.3},{w},{true_w}",
-                r.t_s, r.x_m, r.y_m, r.speed_mps, r.yaw_rate_radps, r.p_pass, r.p_user
+                "{:.3},{:.3},{:.3},{:.3},{:.3},{mode},{:.3},{:.3},{},{},{},{true_w}",
+                r.t_s,
+                r.x_m,
+                r.y_m,
+                r.speed_mps,
+                r.yaw_rate_radps,
+                r.p_pass,
+                r.p_user,
+                cell(r.width_m),
+                cell(r.estimated_width_m),
+                cell(r.estimated_height_m)
             );
         }
         out
@@ -335,8 +388,8 @@ impl Series {
             .map_err(std::io::Error::other)
     }
 
-    /// The plot over scenario time: P(pass) (0..1), the measured width and the passage's
-    /// true width (0..2.5 m, right scale).
+    /// The plot over scenario time: P(pass) (0..1), the measured width, the filtered
+    /// (estimated) width and the passage's true width (0..2.5 m, right scale).
     pub fn plot(&self) -> RgbImage {
         const W: u32 = 900;
         const H: u32 = 420;
@@ -418,11 +471,12 @@ impl Series {
             palette::INK,
         );
         const PASS: Rgb<u8> = Rgb([0, 110, 200]);
-        const MEASURED: Rgb<u8> = Rgb([0, 140, 0]);
+        const MEASURED: Rgb<u8> = Rgb([120, 190, 120]);
+        const ESTIMATED: Rgb<u8> = Rgb([0, 110, 0]);
         const TRUE: Rgb<u8> = Rgb([215, 40, 40]);
         let title = match &self.passage {
             Some(p) => format!(
-                "P(pass) (left) and width of '{}' (right): measured, true",
+                "P(pass) (left) and width of '{}' (right): measured, estimated, true",
                 p.name
             ),
             None => "P(pass) of the chosen freespace (no named passage)".to_string(),
@@ -432,25 +486,31 @@ impl Series {
             let y = py(p.width_m() / MAX_WIDTH_M);
             line(&mut img, (L as f64, y), ((L + pw) as f64, y), TRUE);
         }
-        let mut prev: Option<(f64, f64, f64)> = None;
+        let mut prev: Option<(f64, &SeriesPoint)> = None;
         for r in &self.rows {
             let x = px(r.t_s);
-            if let Some((x0, p0, w0)) = prev {
-                line(&mut img, (x0, py(p0)), (x, py(r.p_pass)), PASS);
-                if w0.is_finite() && r.width_m.is_finite() {
-                    line(
-                        &mut img,
-                        (x0, py(w0 / MAX_WIDTH_M)),
-                        (x, py(r.width_m / MAX_WIDTH_M)),
-                        MEASURED,
-                    );
+            if let Some((x0, r0)) = prev {
+                line(&mut img, (x0, py(r0.p_pass)), (x, py(r.p_pass)), PASS);
+                for (w0, w1, colour) in [
+                    (r0.width_m, r.width_m, MEASURED),
+                    (r0.estimated_width_m, r.estimated_width_m, ESTIMATED),
+                ] {
+                    if w0.is_finite() && w1.is_finite() {
+                        line(
+                            &mut img,
+                            (x0, py(w0 / MAX_WIDTH_M)),
+                            (x, py(w1 / MAX_WIDTH_M)),
+                            colour,
+                        );
+                    }
                 }
             }
-            prev = Some((x, r.p_pass, r.width_m));
+            prev = Some((x, r));
         }
         for (i, (c, label)) in [
             (PASS, "P(pass)"),
             (MEASURED, "measured width"),
+            (ESTIMATED, "estimated width"),
             (TRUE, "true width"),
         ]
         .iter()
@@ -581,13 +641,32 @@ mod tests {
                 yaw_rad: 0.0,
             },
         );
+        // the chair stands at x = 0.75 (a chair state), estimation steers to a freespace
+        // whose centre is 2.0 m ahead: at the passage
+        s.chair(
+            1.0,
+            &ChairState {
+                x_m: 0.75,
+                ..Default::default()
+            },
+        );
         let d = DriveCommand {
             mode: DriveMode::Auto as u32,
             p_pass: 0.9,
+            chosen_width_m: 0.95,
+            chosen_height_m: 1.6,
+            chosen_centre_x_m: 2.0,
             ..Default::default()
         };
         s.drive(1.0, &d);
-        // far from the passage: no width
+        // far from the passage: no width, measured or estimated
+        s.chair(
+            2.0,
+            &ChairState {
+                x_m: 5.0,
+                ..Default::default()
+            },
+        );
         s.map(
             0.0,
             &map,
@@ -602,14 +681,23 @@ mod tests {
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines.len(), 3, "{csv}");
         assert!(
-            lines[1].starts_with("1.000,") && lines[1].ends_with(",auto,0.900,0.000,0.970,1.000"),
+            lines[1].starts_with("1.000,")
+                && lines[1].ends_with(",auto,0.900,0.000,0.970,0.950,1.600,1.000"),
             "{csv}"
         );
-        assert!(lines[2].ends_with(",auto,0.900,0.000,,1.000"), "{csv}");
+        assert!(lines[2].ends_with(",auto,0.900,0.000,,,,1.000"), "{csv}");
         let img = s.plot();
         assert_eq!(img.dimensions(), (900, 420));
         // the true width (1.0 of 2.5 m) is drawn in red across the plot
         let y = (420 - 50) as f64 - 0.4 * (420 - 40 - 50) as f64;
         assert_eq!(img.get_pixel(400, y as u32), &Rgb([215, 40, 40]));
+        // no command says "no freespace chosen": nothing estimated
+        let mut none = Series::new(None);
+        none.drive(0.0, &DriveCommand::default());
+        assert!(
+            none.csv().lines().nth(1).unwrap().ends_with(",,,"),
+            "{}",
+            none.csv()
+        );
     }
 }

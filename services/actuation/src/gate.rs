@@ -445,6 +445,7 @@ mod tests {
                 p_user: 0.0,
                 p_pass: 1.0,
                 reason: 0,
+                ..Default::default()
             },
         }
     }

@@ -149,6 +149,18 @@ impl EstimatorOutput {
             p_user: self.p_user,
             p_pass: self.p_pass,
             reason: self.reason as u32,
+            chosen_width_m: self
+                .chosen
+                .map_or(0.0, |t| t.width_mean_m.clamp(0.0, 100.0)),
+            chosen_height_m: self
+                .chosen
+                .map_or(0.0, |t| t.height_mean_m.clamp(0.0, 100.0)),
+            chosen_centre_x_m: self
+                .chosen
+                .map_or(0.0, |t| t.centre_x_m.clamp(-1000.0, 1000.0)),
+            chosen_centre_y_m: self
+                .chosen
+                .map_or(0.0, |t| t.centre_y_m.clamp(-1000.0, 1000.0)),
         }
     }
 }
@@ -766,7 +778,13 @@ mod tests {
         assert!((out.yaw_rate_radps - 1.5 * theta).abs() < 0.02);
         assert!(out.chosen.is_some_and(|e| e.histogram_pass));
         assert!(out.p_pass > 0.9);
-        assert!(out.to_drive_command(1, 2).validate().is_ok());
+        let cmd = out.to_drive_command(1, 2);
+        assert!(cmd.validate().is_ok());
+        // the command carries the chosen track's filtered width and where it is
+        assert!((cmd.chosen_width_m - 1.0).abs() < 0.05, "{cmd:?}");
+        assert!(cmd.chosen_height_m > 1.35, "{cmd:?}");
+        assert!((cmd.chosen_centre_y_m - 0.3).abs() < 0.05, "{cmd:?}");
+        assert!(cmd.chosen_centre_x_m > 2.0, "{cmd:?}");
     }
 
     #[test]

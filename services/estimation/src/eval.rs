@@ -926,18 +926,49 @@ fn run_head(
     Ok(())
 }
 
-/// The result of [`run_tilts`].
+/// One deliberate-tilt trial: watches P(u_user) frame by frame for the first frame at or
+/// after the tilt's onset above the threshold (a crossing before the onset is "early").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TiltTrial {
+    onset_s: f64,
+    threshold: f32,
+    first_s: Option<f64>,
+    early: bool,
+}
+
+impl TiltTrial {
+    /// A trial whose tilt begins at `onset_s`, handing over when P(u_user) > `threshold`.
+    pub fn new(onset_s: f64, threshold: f32) -> Self {
+        Self {
+            onset_s,
+            threshold,
+            first_s: None,
+            early: false,
+        }
+    }
+
+    /// One estimator frame at `t_s` with its P(u_user).
+    pub fn frame(&mut self, t_s: f64, p_user: f32) {
+        if p_user > self.threshold {
+            if t_s < self.onset_s {
+                self.early = true;
+            } else if self.first_s.is_none() {
+                self.first_s = Some(t_s - self.onset_s);
+            }
+        }
+    }
+}
+
+/// The figures of a set of tilt trials.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct TiltReport {
-    /// the simulation's parameters
-    pub sim: HeadSim,
+pub struct TiltStats {
     /// trials
     pub trials: u32,
     /// trials with P(u_user) > threshold within the deadline of the tilt's onset
     pub within_deadline: u32,
     /// share of them
     pub within_deadline_share: f64,
-    /// trials where it never happened (within 1.5 s)
+    /// trials where it never happened
     pub never: u32,
     /// trials that were already in user mode before the tilt began
     pub early: u32,
@@ -951,6 +982,82 @@ pub struct TiltReport {
     pub max_latency_s: f64,
 }
 
+/// Adds up [`TiltTrial`]s against a deadline.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TiltTally {
+    deadline_s: f64,
+    trials: u32,
+    within: u32,
+    never: u32,
+    early: u32,
+    latencies_s: Vec<f64>,
+}
+
+impl TiltTally {
+    /// An empty tally; a trial counts when it handed over within `deadline_s` of the onset.
+    pub fn new(deadline_s: f64) -> Self {
+        Self {
+            deadline_s,
+            trials: 0,
+            within: 0,
+            never: 0,
+            early: 0,
+            latencies_s: Vec::new(),
+        }
+    }
+
+    /// Adds a finished trial.
+    pub fn add(&mut self, trial: &TiltTrial) {
+        self.trials += 1;
+        self.early += u32::from(trial.early);
+        match trial.first_s {
+            Some(l) => {
+                self.within += u32::from(l <= self.deadline_s + 1.0e-9);
+                self.latencies_s.push(l);
+            }
+            None => self.never += 1,
+        }
+    }
+
+    /// The figures so far.
+    pub fn stats(&self) -> TiltStats {
+        let mut l = self.latencies_s.clone();
+        l.sort_by(f64::total_cmp);
+        let pick = |q: f64| {
+            if l.is_empty() {
+                0.0
+            } else {
+                l[((l.len() as f64 - 1.0) * q).round() as usize]
+            }
+        };
+        TiltStats {
+            trials: self.trials,
+            within_deadline: self.within,
+            within_deadline_share: f64::from(self.within) / f64::from(self.trials.max(1)),
+            never: self.never,
+            early: self.early,
+            mean_latency_s: if l.is_empty() {
+                0.0
+            } else {
+                l.iter().sum::<f64>() / l.len() as f64
+            },
+            median_latency_s: pick(0.5),
+            p95_latency_s: pick(0.95),
+            max_latency_s: pick(1.0),
+        }
+    }
+}
+
+/// The result of [`run_tilts`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TiltReport {
+    /// the simulation's parameters
+    pub sim: HeadSim,
+    /// the figures
+    #[serde(flatten)]
+    pub stats: TiltStats,
+}
+
 /// Deliberate tilts of `sim.tilt_deg` (forward, left or right, at random) after 3 s of
 /// neutral head, at a random phase to the frame clock.
 pub fn run_tilts(
@@ -959,9 +1066,7 @@ pub fn run_tilts(
     cfg: &EstimationConfig,
 ) -> Result<TiltReport, EstimationError> {
     let mut est = Estimator::new(cfg.clone())?;
-    let threshold = cfg.user_threshold;
-    let (mut within, mut never, mut early) = (0u32, 0u32, 0u32);
-    let mut latencies = Vec::with_capacity(trials as usize);
+    let mut tally = TiltTally::new(f64::from(sim.deadline_s));
     for trial in 0..trials {
         let mut rng = trial_rng(sim.seed, 2, u64::from(trial));
         let mut head = HeadModel::new(sim, &mut rng);
@@ -984,8 +1089,7 @@ pub fn run_tilts(
                 _ => [0.0, -a],
             }
         };
-        let mut first: Option<f64> = None;
-        let mut was_early = false;
+        let mut score = TiltTrial::new(onset, cfg.user_threshold);
         run_head(
             &mut est,
             &mut head,
@@ -994,48 +1098,13 @@ pub fn run_tilts(
             0.0,
             onset + 1.5,
             &profile,
-            &mut |t, p, _| {
-                if p > threshold {
-                    if t < onset {
-                        was_early = true;
-                    } else if first.is_none() {
-                        first = Some(t - onset);
-                    }
-                }
-            },
+            &mut |t, p, _| score.frame(t, p),
         )?;
-        early += u32::from(was_early);
-        match first {
-            Some(l) => {
-                latencies.push(l);
-                within += u32::from(l <= f64::from(sim.deadline_s) + 1.0e-9);
-            }
-            None => never += 1,
-        }
+        tally.add(&score);
     }
-    latencies.sort_by(f64::total_cmp);
-    let pick = |q: f64| {
-        if latencies.is_empty() {
-            0.0
-        } else {
-            latencies[((latencies.len() as f64 - 1.0) * q).round() as usize]
-        }
-    };
     Ok(TiltReport {
         sim: sim.clone(),
-        trials,
-        within_deadline: within,
-        within_deadline_share: f64::from(within) / f64::from(trials.max(1)),
-        never,
-        early,
-        mean_latency_s: if latencies.is_empty() {
-            0.0
-        } else {
-            latencies.iter().sum::<f64>() / latencies.len() as f64
-        },
-        median_latency_s: pick(0.5),
-        p95_latency_s: pick(0.95),
-        max_latency_s: latencies.last().copied().unwrap_or(0.0),
+        stats: tally.stats(),
     })
 }
 
@@ -1142,7 +1211,7 @@ mod tests {
         let sim = HeadSim::default();
         let cfg = EstimationConfig::default();
         let tilts = run_tilts(&sim, 30, &cfg).unwrap();
-        assert!(tilts.within_deadline >= 28, "{tilts:#?}");
+        assert!(tilts.stats.within_deadline >= 28, "{tilts:#?}");
         let neutral = run_neutral(&sim, 2.0, &cfg).unwrap();
         assert!(neutral.frames > 1700);
         assert_eq!(neutral.false_switches, 0, "{neutral:#?}");

@@ -267,6 +267,7 @@ fn plain_stop(seq: u64, stamp_ns: u64) -> DriveCommand {
         p_user: 0.0,
         p_pass: 0.0,
         reason: DriveReason::StaleInputs as u32,
+        ..DriveCommand::default()
     }
 }
 

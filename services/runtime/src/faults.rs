@@ -382,6 +382,7 @@ mod tests {
             p_user: 0.1,
             p_pass: 0.9,
             reason: 0,
+            ..Default::default()
         }
     }
 

@@ -75,6 +75,7 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
                 p_user: 0.0,
                 p_pass: 1.0,
                 reason: DriveReason::Scripted as u32,
+                ..DriveCommand::default()
             };
             ctx.tamper(&mut cmd);
             publisher

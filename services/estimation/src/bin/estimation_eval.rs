@@ -269,15 +269,15 @@ fn print_tables(r: &Report) {
         println!(
             "| {} | {:.1} % ({}/{}) | {} | {} | {:.3} / {:.3} / {:.3} / {:.3} |",
             scenario(&t.sim),
-            100.0 * t.within_deadline_share,
-            t.within_deadline,
-            t.trials,
-            t.never,
-            t.early,
-            t.mean_latency_s,
-            t.median_latency_s,
-            t.p95_latency_s,
-            t.max_latency_s
+            100.0 * t.stats.within_deadline_share,
+            t.stats.within_deadline,
+            t.stats.trials,
+            t.stats.never,
+            t.stats.early,
+            t.stats.mean_latency_s,
+            t.stats.median_latency_s,
+            t.stats.p95_latency_s,
+            t.stats.max_latency_s
         );
     }
     println!();
