@@ -123,6 +123,11 @@ pub struct EstimationConfig {
     pub pass_threshold: f32,
     /// once passing, keep going while P(pass) exceeds it (hysteresis)
     pub keep_threshold: f32,
+    /// the histogram decision passes a track only after this many frames with a
+    /// measurement: a track born close to a gap (its first track lost where the gap leaves
+    /// the view, a bar read at the edge of the matcher's range) must not pass on one or two
+    /// readings against all the evidence its predecessor had gathered
+    pub min_pass_hits: u32,
     /// thesis parity: p(frame says passable | passable)
     pub binary_p_pass_given_passable: f32,
     /// thesis parity: p(frame says passable | not passable)
@@ -252,6 +257,7 @@ impl Default for EstimationConfig {
             decision_mode: DecisionMode::Histogram,
             pass_threshold: 0.9,
             keep_threshold: 0.7,
+            min_pass_hits: 8,
             binary_p_pass_given_passable: 0.8,
             binary_p_pass_given_blocked: 0.2,
             binary_threshold: 0.9,
@@ -496,6 +502,12 @@ impl EstimationConfig {
         );
         if self.max_tracks == 0 || self.max_tracks > 64 {
             p.push(format!("max_tracks: {} must be in 1..=64", self.max_tracks));
+        }
+        if self.min_pass_hits > 1000 {
+            p.push(format!(
+                "min_pass_hits: {} must be at most 1000",
+                self.min_pass_hits
+            ));
         }
         if self.max_missed_frames > 1000 {
             p.push(format!(

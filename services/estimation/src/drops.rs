@@ -8,19 +8,41 @@
 //! and put back into the scan wherever they lie nearer than `drop_memory_range_m` (the blind
 //! zone); farther out the current scan is authoritative. Obstacles that can move (people)
 //! are not remembered.
+//!
+//! A point is put back only once it has been seen in [`CONFIRM_FRAMES`] frames (within
+//! 5 cm in the world): a real step is seen in every frame of the approach (about 20 frames
+//! from 3 m to 1.7 m at 0.6 m/s), but the matcher's holes in a floor make a "missing floor"
+//! cell now and then for one frame, and remembered for good such a cell became a wall in
+//! the middle of a free corridor that stopped the chair at k_s for ever.
 
 use ipc_types::{cell, DistanceMap, GRID_COLS, GRID_ROWS, POLAR_BINS};
 
-/// Remembered drop-off points, world frame, with a fixed capacity (the oldest go first).
+/// Remembered drop-off points, world frame, with a fixed capacity (when it is full an
+/// unconfirmed point goes first, else the oldest).
 #[derive(Debug, Clone)]
 pub struct DropMemory {
-    points: Vec<(f64, f64)>,
+    points: Vec<DropPoint>,
     next: usize,
     capacity: usize,
+    /// frames observed so far
+    frame: u64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct DropPoint {
+    x_m: f64,
+    y_m: f64,
+    /// frames it was seen in, capped at [`CONFIRM_FRAMES`]
+    frames: u32,
+    /// the last frame it was counted in
+    last_frame: u64,
 }
 
 /// Two remembered points closer than this are one, metres.
 const MERGE_M: f64 = 0.05;
+
+/// A remembered point counts once it was seen in this many frames.
+pub const CONFIRM_FRAMES: u32 = 3;
 
 impl DropMemory {
     /// An empty memory for at most `capacity` points (allocated here, once).
@@ -29,6 +51,7 @@ impl DropMemory {
             points: Vec::with_capacity(capacity),
             next: 0,
             capacity: capacity.max(1),
+            frame: 0,
         }
     }
 
@@ -36,11 +59,20 @@ impl DropMemory {
     pub fn clear(&mut self) {
         self.points.clear();
         self.next = 0;
+        self.frame = 0;
     }
 
-    /// Points remembered.
+    /// Points remembered, confirmed or not.
     pub fn len(&self) -> usize {
         self.points.len()
+    }
+
+    /// Points seen in at least [`CONFIRM_FRAMES`] frames (the ones [`Self::apply`] uses).
+    pub fn confirmed(&self) -> usize {
+        self.points
+            .iter()
+            .filter(|p| p.frames >= CONFIRM_FRAMES)
+            .count()
     }
 
     /// Whether nothing is remembered.
@@ -48,19 +80,38 @@ impl DropMemory {
         self.points.is_empty()
     }
 
-    fn remember(&mut self, p: (f64, f64)) {
-        if self
+    /// One frame's sighting of a point: counts (once per frame) for a point already
+    /// remembered within [`MERGE_M`], else remembers a new one.
+    fn remember(&mut self, x_m: f64, y_m: f64) {
+        let frame = self.frame;
+        if let Some(q) = self
             .points
-            .iter()
-            .any(|q| (q.0 - p.0).hypot(q.1 - p.1) < MERGE_M)
+            .iter_mut()
+            .find(|q| (q.x_m - x_m).hypot(q.y_m - y_m) < MERGE_M)
         {
+            if q.last_frame != frame {
+                q.last_frame = frame;
+                q.frames = (q.frames + 1).min(CONFIRM_FRAMES);
+            }
             return;
         }
+        let new = DropPoint {
+            x_m,
+            y_m,
+            frames: 1,
+            last_frame: frame,
+        };
         if self.points.len() < self.capacity {
-            self.points.push(p);
-        } else {
-            self.points[self.next] = p;
-            self.next = (self.next + 1) % self.capacity;
+            self.points.push(new);
+            return;
+        }
+        // full: an unconfirmed point (noise seen once or twice) goes before a confirmed one
+        match self.points.iter().position(|q| q.frames < CONFIRM_FRAMES) {
+            Some(i) => self.points[i] = new,
+            None => {
+                self.points[self.next] = new;
+                self.next = (self.next + 1) % self.capacity;
+            }
         }
     }
 
@@ -88,10 +139,11 @@ impl DropMemory {
             }
         }
         let (s, co) = pose.2.sin_cos();
+        self.frame += 1;
         for &(range, x, y) in &nearest {
             if range.is_finite() {
                 let (x, y) = (f64::from(x), f64::from(y));
-                self.remember((pose.0 + co * x - s * y, pose.1 + s * x + co * y));
+                self.remember(pose.0 + co * x - s * y, pose.1 + s * x + co * y);
             }
         }
     }
@@ -100,8 +152,11 @@ impl DropMemory {
     /// of `map` (the nearer range wins).
     pub fn apply(&self, map: &mut DistanceMap, pose: (f64, f64, f64), range_m: f32) {
         let (s, c) = pose.2.sin_cos();
-        for &(wx, wy) in &self.points {
-            let (dx, dy) = (wx - pose.0, wy - pose.1);
+        for p in &self.points {
+            if p.frames < CONFIRM_FRAMES {
+                continue;
+            }
+            let (dx, dy) = (p.x_m - pose.0, p.y_m - pose.1);
             let (x, y) = ((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32);
             let range = x.hypot(y);
             // a NaN range is never nearer
@@ -143,9 +198,12 @@ mod tests {
     #[test]
     fn a_drop_seen_far_stays_in_the_scan_once_out_of_view() {
         let mut mem = DropMemory::new(256);
-        // seen 2.5 m ahead from the start
-        mem.observe(&drop_at(2.5), (0.0, 0.0, 0.0));
+        // seen 2.5 m ahead from the start, in three frames
+        for _ in 0..CONFIRM_FRAMES {
+            mem.observe(&drop_at(2.5), (0.0, 0.0, 0.0));
+        }
         assert!(!mem.is_empty());
+        assert_eq!(mem.confirmed(), mem.len());
         // 1.5 m later the camera no longer sees it: the scan is empty, the memory is not
         let mut m = open_map();
         mem.apply(&mut m, (1.5, 0.0, 0.0), 2.0);
@@ -163,6 +221,41 @@ mod tests {
         let n = mem.len();
         mem.observe(&drop_at(2.5), (0.0, 0.0, 0.0));
         assert_eq!(mem.len(), n);
+    }
+
+    /// One frame's "missing floor" (a hole in the matcher's floor) is not a step: it is
+    /// never put back into the scan, however near the chair comes.
+    #[test]
+    fn a_drop_seen_in_one_frame_only_is_not_put_back() {
+        let mut mem = DropMemory::new(256);
+        mem.observe(&drop_at(2.5), (0.0, 0.0, 0.0));
+        mem.observe(&open_map(), (0.0, 0.0, 0.0));
+        mem.observe(&drop_at(2.5), (0.0, 0.0, 0.0)); // the same frame's point, seen twice
+        assert_eq!(mem.confirmed(), 0);
+        let mut m = open_map();
+        mem.apply(&mut m, (1.5, 0.0, 0.0), 2.0);
+        assert!(m.polar_range_m.iter().all(|r| r.is_infinite()));
+        // a third sighting confirms it
+        mem.observe(&drop_at(2.5), (0.0, 0.0, 0.0));
+        assert!(mem.confirmed() > 0);
+        mem.apply(&mut m, (1.5, 0.0, 0.0), 2.0);
+        assert!(m.polar_range_m.iter().any(|r| r.is_finite()));
+    }
+
+    /// When the memory is full, noise seen once goes before a confirmed step.
+    #[test]
+    fn a_full_memory_drops_unconfirmed_points_first() {
+        let mut mem = DropMemory::new(64);
+        for _ in 0..CONFIRM_FRAMES {
+            mem.observe(&drop_at(2.5), (0.0, 0.0, 0.0));
+        }
+        let confirmed = mem.confirmed();
+        assert!(confirmed > 0 && confirmed < 64, "{confirmed}");
+        for i in 0..40 {
+            mem.observe(&drop_at(2.5), (10.0 + f64::from(i), 0.0, 0.0));
+        }
+        assert_eq!(mem.len(), 64);
+        assert_eq!(mem.confirmed(), confirmed);
     }
 
     #[test]

@@ -423,11 +423,14 @@ impl TrackTable {
         let p_height = t.height.prob_at_least(f64::from(cfg.chair_height_m));
         let p_pass = (p_width * p_height) as f32;
         let e = &mut t.est;
-        e.histogram_pass = if e.histogram_pass {
-            p_pass > cfg.keep_threshold
-        } else {
-            p_pass > cfg.pass_threshold
-        };
+        // this measurement counts (`hits` is incremented below)
+        let evidence = e.hits.saturating_add(1) >= cfg.min_pass_hits;
+        e.histogram_pass = evidence
+            && if e.histogram_pass {
+                p_pass > cfg.keep_threshold
+            } else {
+                p_pass > cfg.pass_threshold
+            };
         e.centre_x_m = f.centre_x_m;
         e.centre_y_m = f.centre_y_m;
         e.heading_rad = f.centre_y_m.atan2(f.centre_x_m);

@@ -176,12 +176,24 @@ fn main() -> anyhow::Result<()> {
             ..ChairState::default()
         };
         let out = est.step(&map, &chair, Some(&head_msg), now)?;
+        if cli.debug {
+            let c = map.grid_cell_m;
+            for r in 0..ipc_types::GRID_ROWS {
+                for k in 0..ipc_types::GRID_COLS {
+                    if map.grid[r * ipc_types::GRID_COLS + k] == ipc_types::cell::DROP_OFF {
+                        let x = map.grid_origin_x_m + (r as f32 + 0.5) * c;
+                        let y = map.grid_origin_y_m - (k as f32 + 0.5) * c;
+                        println!("  t {t:.1} drop-off cell at base ({x:.2}, {y:+.2})");
+                    }
+                }
+            }
+        }
         if cli.debug
             && (matches!(out.reason, ipc_types::DriveReason::ObstacleTooClose)
                 || out.speed_mps < 0.05)
         {
             for (i, &r) in map.polar_range_m.iter().enumerate() {
-                if r.is_finite() && r < 1.5 {
+                if r.is_finite() && r < 2.5 {
                     let a = map.polar_start_rad + (i as f32 + 0.5) * map.polar_bin_rad;
                     println!(
                         "  t {t:.1} scan bin {i} angle {:+.1} deg range {r:.2}",
@@ -251,7 +263,7 @@ fn main() -> anyhow::Result<()> {
         if t - last_print >= 0.5 {
             last_print = t;
             println!(
-                "{t:5.1} x {:+.2} y {:+.2} yaw {:+6.1} v {v:+.2} | mode {:?} {:?} cmd {:+.2} {:+.2} p_user {:.2} p_pass {:.2} theta {:+.1} d_f {:.2} W_d {:.2} tracks {} chosen {}",
+                "{t:5.1} x {:+.2} y {:+.2} yaw {:+6.1} v {v:+.2} | mode {:?} {:?} cmd {:+.2} {:+.2} p_user {:.2} p_pass {:.2} theta {:+.1} d_f {:.2} (path {:.2} safe {:.2}) W_d {:.2}{} tracks {} chosen {}",
                 pose.0,
                 pose.1,
                 pose.2.to_degrees(),
@@ -263,7 +275,10 @@ fn main() -> anyhow::Result<()> {
                 out.p_pass,
                 out.steering_rad.to_degrees(),
                 out.free_distance_m,
+                out.path.free_distance_m,
+                out.path.safe_free_distance_m,
                 out.dynamic.width_mean_m,
+                if out.dynamic.passing { " passing" } else { "" },
                 out.live_tracks,
                 out.chosen.map_or("-".to_owned(), |e| format!(
                     "#{} ({:.2},{:+.2}) w {:.2} h {:.2} p {:.2}",
