@@ -1,13 +1,12 @@
-//! The referee over real processes: the default closed loop drives the corridor scenario
-//! to its goal through the gap without touching anything (verdict JSON: success, zero
-//! collisions, latency and frame-rate figures), and a scenario whose box stands in the
-//! chair's footprint at the start fails at once with a non-zero exit code.
+//! The referee over real processes: a scenario whose box stands in the chair's footprint
+//! at the start fails at once with a non-zero exit code. (The default closed loop driving
+//! the corridor to its goal is in `scenarios.rs`, with every other scenario.)
 
 #![allow(clippy::expect_used)] // a panic is how a test fails
 
 use std::time::Duration;
 
-use freespace_tests::{base_config, default_config, leftover_files, serial, TestRun};
+use freespace_tests::{base_config, leftover_files, serial, TestRun};
 use serde_json::Value;
 
 fn read_json(path: &std::path::Path) -> Value {
@@ -60,44 +59,6 @@ size_m = [0.3, 0.3, 0.6]
     let contact = &v["referee"]["first_contact"];
     assert_eq!(contact["item"], "'crate' (world.boxes[0])", "{v:#}");
     assert!(contact["t_s"].as_f64().expect("t_s") < 5.0, "{v:#}");
-    let left = leftover_files(&run.prefix);
-    assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
-}
-
-#[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
-fn the_corridor_is_driven_to_its_goal_through_the_gap() {
-    let _g = serial();
-    let run_dir = tempfile::tempdir().expect("tempdir");
-    let out = tempfile::tempdir().expect("tempdir");
-    let json = out.path().join("verdict.json");
-    let mut run = TestRun::start(
-        "refcor",
-        &default_config(run_dir.path()),
-        &["--json", json.to_str().expect("utf-8 path")],
-    );
-    // the corridor's time limit is 40 s of scenario time; startup comes on top
-    let code = run.wait_exit(Duration::from_secs(120));
-    let v = read_json(&json);
-    assert_eq!(v["referee"]["verdict"]["outcome"], "success", "{v:#}");
-    assert_eq!(code, Some(0), "{v:#}");
-    assert_eq!(v["collisions"], 0, "{v:#}");
-    let crossings = v["referee"]["crossings"].as_array().expect("crossings");
-    assert!(
-        crossings
-            .iter()
-            .any(|c| c["passage"] == "gap" && c["towards_goal"] == true),
-        "{v:#}"
-    );
-    assert!(v["referee"]["time_to_goal_s"].as_f64().is_some(), "{v:#}");
-    assert!(
-        v["latency"]["end_to_end"]["count"].as_u64().unwrap_or(0) > 10,
-        "{v:#}"
-    );
-    assert!(
-        v["rates"]["disparities"].as_u64().unwrap_or(0) > 10,
-        "{v:#}"
-    );
     let left = leftover_files(&run.prefix);
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
 }

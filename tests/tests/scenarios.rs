@@ -8,10 +8,13 @@
 //! `control/drive` (mode, reason), and prints the trace when a scenario fails, so a failure
 //! says what the chair did.
 //!
-//! These tests are `#[ignore]`d in the default suite (`scripts/test-all.sh`, CI): a real
-//! closed loop in real time fails on a starved machine for reasons that are not the
-//! chair's decisions (stale inputs, heartbeat-hang restarts), and a red CI run blocks
-//! everything. `./scripts/test-realtime.sh` runs them on an idle machine.
+//! They run in the default suite (`scripts/test-all.sh`, CI). A real closed loop in real
+//! time can fail on a starved machine for reasons that are not the chair's decisions: the
+//! watchdog restarts a stage that missed its heartbeat, or the actuator stops on stale
+//! inputs. So a failed run is run once more when, and only when, it shows such starvation
+//! and no contact (the test says so, with the first run's figures); a collision, or a
+//! failure of a run that was not starved, fails at once, and so does a second failure.
+//! `./scripts/test-realtime.sh` runs only these, one after another.
 //!
 //! The runs go one after another (a shared lock): scenario time is real time, and two
 //! closed loops on a 2-core machine would test the scheduler. No test asserts a maximum
@@ -164,99 +167,131 @@ fn run_scenario(name: &str) -> Outcome {
     }
 }
 
+/// Why a run says more about the machine than about the chair, if it does: no fault is
+/// injected in these runs, so a watchdog restart or a stop on stale inputs means a stage
+/// did not get the CPU in time.
+fn starvation(o: &Outcome) -> Option<String> {
+    let v = &o.verdict;
+    let restarts = v["restarts"].as_u64().unwrap_or(0);
+    let stale = v["referee"]["stops"].as_array().map_or(0, |stops| {
+        stops
+            .iter()
+            .filter(|s| {
+                s["reason"].as_str().is_some_and(|r| {
+                    ["stale_source", "health_stale", "service_down", "deadman"]
+                        .iter()
+                        .any(|k| r.starts_with(k))
+                        || r.ends_with("stale_inputs")
+                })
+            })
+            .count()
+    });
+    (restarts > 0 || stale > 0)
+        .then(|| format!("{restarts} watchdog restart(s), {stale} stop(s) on stale inputs"))
+}
+
 /// Runs `name` and asserts its verdict: success, no collision, exit code 0. Prints the
-/// verdict's figures (for BENCHMARKS.md) and, on a failure, the chair's trace.
+/// verdict's figures (for BENCHMARKS.md) and, on a failure, the chair's trace. A failed run
+/// without contact that was starved (see [`starvation`]) is run once more.
 fn passes(name: &str) -> Outcome {
     let _g = serial();
-    let o = run_scenario(name);
-    let v = &o.verdict;
-    let r = &v["referee"];
-    println!(
-        "{name}: outcome {} | min clearance {} m | time to goal {} s | stops {} | restarts {}",
-        r["verdict"]["outcome"],
-        r["min_clearance"]["distance_m"],
-        r["time_to_goal_s"],
-        r["stops"].as_array().map_or(0, Vec::len),
-        v["restarts"],
-    );
-    let ok = r["verdict"]["outcome"] == "success" && v["collisions"] == 0 && o.code == Some(0);
-    assert!(
-        ok,
-        "{name}: exit code {:?}, verdict {v:#}\ntrace:\n{}",
-        o.code,
-        o.trace()
-    );
-    o
+    let mut attempt = 1;
+    loop {
+        let o = run_scenario(name);
+        let v = &o.verdict;
+        let r = &v["referee"];
+        println!(
+            "{name} (run {attempt}): outcome {} | min clearance {} m | time to goal {} s | \
+             stops {} | restarts {} | end to end p50 {} / p99 {} ms | rate {} Hz | stereo drops {}",
+            r["verdict"]["outcome"],
+            r["min_clearance"]["distance_m"],
+            r["time_to_goal_s"],
+            r["stops"].as_array().map_or(0, Vec::len),
+            v["restarts"],
+            v["latency"]["end_to_end"]["p50_ms"],
+            v["latency"]["end_to_end"]["p99_ms"],
+            v["rates"]["disparity_rate_hz"],
+            v["rates"]["stereo_drops"],
+        );
+        let contact = v["collisions"] != 0;
+        let ok = r["verdict"]["outcome"] == "success" && !contact && o.code == Some(0);
+        if ok {
+            return o;
+        }
+        match starvation(&o) {
+            Some(why) if attempt == 1 && !contact => {
+                println!(
+                    "{name}: run 1 failed on a starved machine ({why}), without contact; \
+                     running it once more. Run 1's verdict: {}",
+                    r["verdict"]
+                );
+                attempt += 1;
+            }
+            _ => panic!(
+                "{name}: exit code {:?}, verdict {v:#}\ntrace:\n{}",
+                o.code,
+                o.trace()
+            ),
+        }
+    }
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn exp4_1_one_freespace_is_passed() {
     passes("exp4-1");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn exp4_2_the_passable_of_two_freespaces_is_chosen() {
     passes("exp4-2");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn exp4_3_a_freespace_under_a_high_bar_is_passed() {
     passes("exp4-3");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn exp4_4_the_lower_of_two_freespaces_is_refused() {
     passes("exp4-4");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn exp5_1_the_chair_waits_for_a_crossing_person_then_passes() {
     passes("exp5-1");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn exp5_2_the_first_of_two_freespaces_is_passed_autonomously() {
     passes("exp5-2");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn exp5_3_a_head_turn_chooses_the_second_freespace() {
     passes("exp5-3");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn doorway_a_085_m_door_is_passed() {
     passes("doorway");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn too_narrow_a_075_m_gap_stops_the_chair() {
     passes("too-narrow");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn low_bar_a_bar_at_125_m_stops_the_chair() {
     passes("low-bar");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn step_down_a_010_m_drop_stops_the_chair() {
     passes("step-down");
 }
 
 #[test]
-#[ignore = "real-time closed loop: needs an idle 2-core machine (starved runs fail on stale inputs); run with ./scripts/test-realtime.sh"]
 fn head_only_the_user_drives_the_corridor_by_head() {
     let o = passes("head-only");
     // the chair moved in the user mode: of the commands that drove it once the head had
@@ -278,5 +313,30 @@ fn head_only_the_user_drives_the_corridor_by_head() {
         "{user} of {} moving commands in the user mode\n{}",
         moving.len(),
         o.trace()
+    );
+}
+
+/// The default run (`freespace run` with no arguments: the corridor): through the gap
+/// between the boxes, past the crossing person, to the goal; the run measured its latency
+/// and frame rate on the way.
+#[test]
+fn corridor_the_default_run_reaches_its_goal_through_the_gap() {
+    let o = passes("corridor");
+    let v = &o.verdict;
+    let crossings = v["referee"]["crossings"].as_array().expect("crossings");
+    assert!(
+        crossings
+            .iter()
+            .any(|c| c["passage"] == "gap" && c["towards_goal"] == true),
+        "{v:#}"
+    );
+    assert!(v["referee"]["time_to_goal_s"].as_f64().is_some(), "{v:#}");
+    assert!(
+        v["latency"]["end_to_end"]["count"].as_u64().unwrap_or(0) > 10,
+        "{v:#}"
+    );
+    assert!(
+        v["rates"]["disparities"].as_u64().unwrap_or(0) > 10,
+        "{v:#}"
     );
 }
