@@ -1,9 +1,13 @@
 //! Topic names, service sizes and the safety deadlines every process agrees on.
 //!
 //! Shared memory is reserved for the worst case: a publisher preallocates
-//! `max_subscribers * (buffer + borrowed) + history + loaned` samples. The frame topics are
-//! sized deliberately small (a 640x480 stereo frame is 1.84 MB: 4 subscribers x (2 + 1) + 0 + 2
-//! = 14 samples, 26 MB per frame publisher).
+//! `max_subscribers * (buffer + borrowed) + history + loaned` samples, so the frame topics
+//! are sized deliberately. A 640x480 stereo frame is 1,843,200 B of payload; `stereo/frame`
+//! queues 8 per subscriber (the stereo service catches up on a backlog of young frames after
+//! a scheduling gap: 8 frames are 267 ms of a 30 Hz camera, past the 250 ms frame-age limit,
+//! so a deeper queue would only hold frames that are skipped anyway): 4 subscribers x (8 + 1)
+//! + 0 + 2 = 38 samples, 70,041,600 B (70.0 MB) per frame publisher, 140 MB with two
+//! publishers during a hot-swap. `stereo/disparity` (0.6 MB) keeps 2: 14 samples, 8.6 MB.
 
 /// Sizing of one publish-subscribe service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -29,7 +33,7 @@ pub const STEREO_FRAME: TopicQos = TopicQos {
     name: "freespace/stereo/frame",
     max_publishers: 2,
     max_subscribers: 4,
-    subscriber_buffer: 2,
+    subscriber_buffer: 8,
     subscriber_borrowed: 1,
     history: 0,
     publisher_loaned: 2,
@@ -193,5 +197,17 @@ mod tests {
         const { assert!(HEARTBEAT_PERIOD_NS * 3 <= HEARTBEAT_DEADLINE_NS + HEARTBEAT_PERIOD_NS) };
         const { assert!(DEADMAN_NS < STALENESS_NS) };
         const { assert!(HEALTH_PERIOD_NS * 2 < HEALTH_FRESH_NS) };
+    }
+
+    /// The shared memory a `stereo/frame` publisher reserves at 640x480, as documented at
+    /// the top of this module (and in ARCHITECTURE.md).
+    #[test]
+    fn stereo_frame_reservation_is_the_documented_one() {
+        let q = STEREO_FRAME;
+        let samples = q.max_subscribers * (q.subscriber_buffer + q.subscriber_borrowed)
+            + q.history
+            + q.publisher_loaned;
+        assert_eq!(samples, 38);
+        assert_eq!(samples * 640 * 480 * 3 * 2, 70_041_600);
     }
 }
