@@ -406,6 +406,7 @@ impl Workspace {
             texture: cfg.texture.then(|| cfg.texture_limit()),
             subpixel: cfg.subpixel,
             baseline: cfg.border == BorderMode::Baseline,
+            plane_max: cfg.channel_max(),
             lw: if self.fused.is_some() {
                 1
             } else {
@@ -613,6 +614,8 @@ pub(crate) struct Ctx<'a> {
     /// weight of the luminance plane (C = 4) in the generic kernel (the fused one reads the
     /// plane pre-scaled)
     lw: u16,
+    /// largest value of a prefiltered plane
+    plane_max: u32,
 }
 
 /// The fused AVX-512 band kernel for `(NV, C, wide)`; only called when [`fused_kind`]

@@ -155,6 +155,29 @@ fn grey_all_on_fast_equals_reference() {
     assert_fast_equals_reference(&cfg, 40, 26, &l, &r);
 }
 
+/// The wide disparity ranges of the fused AVX-512 kernel: one full vector pair (64, the
+/// shared pairs' range), a partial second vector (40), four vectors (100) and eight (256);
+/// grey (whose column update takes the rows' difference in bytes) and colour, every
+/// refinement on, so the right view's running winner (kept in registers, shifted a lane per
+/// pixel) and the subpixel neighbours are checked against the reference at every range.
+#[test]
+fn wide_disparity_ranges_fast_equal_reference() {
+    let (w, h) = (300usize, 24usize);
+    let (l, r) = blobby_pair(9, w, h, 23);
+    for num_disparities in [64, 40, 100, 256] {
+        for mode in [CostMode::Grey, CostMode::Color] {
+            let cfg = MatcherConfig {
+                mode,
+                num_disparities,
+                texture_threshold: 1.0,
+                speckle_window_px: 8,
+                ..all_on()
+            };
+            assert_fast_equals_reference(&cfg, w as u32, h as u32, &l, &r);
+        }
+    }
+}
+
 #[test]
 fn block_sizes_3_9_21_fast_equal_reference() {
     let (l, r) = blobby_pair(4, 45, 31, 3);

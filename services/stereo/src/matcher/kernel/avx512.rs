@@ -28,12 +28,19 @@ fn first_lanes(n: isize) -> u32 {
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,sse4.1")]
 fn hmin(v: __m512i) -> u16 {
+    (_mm_cvtsi128_si32(hmin_pos(v)) & 0xFFFF) as u16
+}
+
+/// The `phminposuw` of the 32 lanes: the lowest u16 in lane 0 (and its position among the
+/// last 8 in lane 1).
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,sse4.1")]
+fn hmin_pos(v: __m512i) -> __m128i {
     let lo = _mm512_castsi512_si256(v);
     let hi = _mm512_extracti64x4_epi64::<1>(v);
     let a = _mm256_min_epu16(lo, hi);
     let b = _mm_min_epu16(_mm256_castsi256_si128(a), _mm256_extracti128_si256::<1>(a));
-    let p = _mm_minpos_epu16(b);
-    (_mm_cvtsi128_si32(p) & 0xFFFF) as u16
+    _mm_minpos_epu16(b)
 }
 
 /// One output row for `u16` costs with `NV` vectors per pixel. Only called when AVX-512
@@ -326,6 +333,44 @@ unsafe fn pixel_cost<const NV: usize, const C: usize>(
     }
 }
 
+/// The change of the pixel cost of left pixel `x` from row `rsub` to row `ra` for every
+/// lane, `NV` i16 vectors, for one plane (`C = 1`) whose values are at most 127: both
+/// absolute differences are <= 127, so their difference is exact in an i8 and only it is
+/// widened (sign-extended), once instead of both costs.
+///
+/// # Safety
+/// As [`pixel_cost`] for both rows, with one plane.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2")]
+unsafe fn pixel_delta1<const NV: usize>(
+    p: &Planes,
+    m64: &[u64; 4],
+    ra: usize,
+    rsub: usize,
+    x: usize,
+    o: &mut [__m512i; NV],
+) {
+    let k = p.w - 1 - x + p.dmin;
+    for q in 0..NV.div_ceil(2) {
+        // SAFETY: by the caller's contract
+        let (a, b, c, d) = unsafe {
+            (
+                _mm512_set1_epi8(*p.fl.add(ra * p.w + x) as i8),
+                _mm512_maskz_loadu_epi8(m64[q], p.fr.add(ra * p.rs + k + 64 * q).cast()),
+                _mm512_set1_epi8(*p.fl.add(rsub * p.w + x) as i8),
+                _mm512_maskz_loadu_epi8(m64[q], p.fr.add(rsub * p.rs + k + 64 * q).cast()),
+            )
+        };
+        let add = _mm512_or_si512(_mm512_subs_epu8(a, b), _mm512_subs_epu8(b, a));
+        let sub = _mm512_or_si512(_mm512_subs_epu8(c, d), _mm512_subs_epu8(d, c));
+        let delta = _mm512_sub_epi8(add, sub);
+        o[2 * q] = _mm512_cvtepi8_epi16(_mm512_castsi512_si256(delta));
+        if 2 * q + 1 < NV {
+            o[2 * q + 1] = _mm512_cvtepi8_epi16(_mm512_extracti64x4_epi64::<1>(delta));
+        }
+    }
+}
+
 /// The whole band with the column-sum update fused into the row step: column `x + m` of
 /// the new row is updated (`+ cost(row y + m) - cost(row y - m - 1)`) right before the
 /// window sum takes it in, so every column is loaded and stored once per row and the
@@ -367,6 +412,7 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
         out.fill(f32::INFINITY);
         return;
     }
+    let delta8 = C == 1 && ctx.plane_max <= 127;
     let planes = Planes {
         fl: ctx.fl.as_ptr(),
         fr: ctx.fr.as_ptr(),
@@ -384,7 +430,6 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
     }
     let Band {
         colsum,
-        right_cost,
         right_disp,
         dint,
         gcol,
@@ -419,6 +464,12 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
         *d = unsafe { _mm512_maskz_loadu_epi16(nd_mask[j], ctx.dvals.as_ptr().add(j * L).cast()) };
     }
     let all = _mm512_set1_epi16(-1);
+    // two-source lane shift by one: lane 0 from lane 31 of the lower vector, lane i from
+    // lane i - 1 of this one
+    let shift_up = _mm512_set_epi16(
+        62, 61, 60, 59, 58, 57, 56, 55, 54, 53, 52, 51, 50, 49, 48, 47, 46, 45, 44, 43, 42, 41, 40,
+        39, 38, 37, 36, 35, 34, 33, 32, 31,
+    );
     let clamp_row = |y: isize| y.clamp(0, h as isize - 1) as usize;
     let mi = m as isize;
     // initial column sums for row y0
@@ -470,13 +521,21 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
                     let mut v = [_mm512_setzero_si512(); NV];
                     while next <= xc {
                         v = load_col!(next);
-                        // SAFETY: ra, rsub < h, next < w
-                        unsafe {
-                            pixel_cost::<NV, C>(&planes, &m64, ra, next, &mut pa);
-                            pixel_cost::<NV, C>(&planes, &m64, rsub, next, &mut ps);
-                        }
-                        for ((vj, a), s) in v.iter_mut().zip(&pa).zip(&ps) {
-                            *vj = _mm512_sub_epi16(_mm512_add_epi16(*vj, *a), *s);
+                        if delta8 {
+                            // SAFETY: ra, rsub < h, next < w; one plane <= 127 (delta8)
+                            unsafe { pixel_delta1::<NV>(&planes, &m64, ra, rsub, next, &mut pa) };
+                            for (vj, a) in v.iter_mut().zip(&pa) {
+                                *vj = _mm512_add_epi16(*vj, *a);
+                            }
+                        } else {
+                            // SAFETY: ra, rsub < h, next < w
+                            unsafe {
+                                pixel_cost::<NV, C>(&planes, &m64, ra, next, &mut pa);
+                                pixel_cost::<NV, C>(&planes, &m64, rsub, next, &mut ps);
+                            }
+                            for ((vj, a), s) in v.iter_mut().zip(&pa).zip(&ps) {
+                                *vj = _mm512_sub_epi16(_mm512_add_epi16(*vj, *a), *s);
+                            }
                         }
                         store_col!(next, v);
                         next += 1;
@@ -487,8 +546,11 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
                 }
             }};
         }
-        right_cost.fill(u16::MAX);
         right_disp.fill(u16::MAX);
+        // the right view's running winner in registers: lane l holds the best cost (and
+        // its disparity) so far of right pixel x_r = x - dmin - l
+        let mut rb = [all; NV];
+        let mut rd = [all; NV];
         let mut bx: [__m512i; NV] = [_mm512_setzero_si512(); NV];
         let mut bw: [[__m512i; 2]; NV] = [[_mm512_setzero_si512(); 2]; NV];
         let mut tsum: u32 = 0;
@@ -558,24 +620,41 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
                     *mk = first_lanes(nvalid as isize - (j * L) as isize);
                 }
             }
-            let mut v = [all; NV];
-            for j in 0..NV {
-                v[j] = _mm512_mask_mov_epi16(all, vm[j], bx[j]);
+            let mut v = bx;
+            if nvalid < NV * L {
+                // lanes past nvalid (and past nd) read as u16::MAX
+                for j in 0..NV {
+                    v[j] = _mm512_mask_mov_epi16(all, vm[j], bx[j]);
+                }
             }
             if ctx.lr.is_some() {
+                // one lane up: lane l now stands for x_r = x - dmin - l (lane 0 is new, the
+                // lane shifted out was final and is in right_disp already). Registers, not
+                // memory: a load of the running minimum one element below the previous
+                // pixel's store cannot be forwarded and would serialise the pixels.
+                for j in (0..NV).rev() {
+                    let (pb, pd) = if j == 0 {
+                        (all, all)
+                    } else {
+                        (rb[j - 1], rd[j - 1])
+                    };
+                    rb[j] = _mm512_permutex2var_epi16(pb, shift_up, rb[j]);
+                    rd[j] = _mm512_permutex2var_epi16(pd, shift_up, rd[j]);
+                }
                 let k = w - 1 - x + dmin;
                 for j in 0..NV {
-                    if vm[j] == 0 {
-                        break;
-                    }
-                    // SAFETY: k + j * L + lanes < k + nvalid <= rs (checked above)
+                    let better = _mm512_mask_cmplt_epu16_mask(vm[j], v[j], rb[j]);
+                    rb[j] = _mm512_mask_mov_epi16(rb[j], better, v[j]);
+                    rd[j] = _mm512_mask_mov_epi16(rd[j], better, dv[j]);
+                    // every lane < nd: the last pixel to store an x_r stores its final
+                    // winner (lanes of x_r < m were never updated and hold u16::MAX, the
+                    // fill); SAFETY: k + j * L + lanes < k + nd <= rs (checked above)
                     unsafe {
-                        let pcst = right_cost.as_mut_ptr().add(k + j * L);
-                        let pd = right_disp.as_mut_ptr().add(k + j * L);
-                        let rc = _mm512_maskz_loadu_epi16(vm[j], pcst.cast());
-                        let better = _mm512_mask_cmplt_epu16_mask(vm[j], v[j], rc);
-                        _mm512_mask_storeu_epi16(pcst.cast(), better, v[j]);
-                        _mm512_mask_storeu_epi16(pd.cast(), better, dv[j]);
+                        _mm512_mask_storeu_epi16(
+                            right_disp.as_mut_ptr().add(k + j * L).cast(),
+                            nd_mask[j],
+                            rd[j],
+                        );
                     }
                 }
             }
@@ -589,8 +668,9 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
             for vj in v.iter().skip(1) {
                 mn = _mm512_min_epu16(mn, *vj);
             }
-            let cbest = hmin(mn);
-            let bc = _mm512_set1_epi16(cbest as i16);
+            let pmin = hmin_pos(mn);
+            let cbest = (_mm_cvtsi128_si32(pmin) & 0xFFFF) as u16;
+            let bc = _mm512_broadcastw_epi16(pmin);
             let mut eq = [0u32; NV];
             for (e, vj) in eq.iter_mut().zip(&v) {
                 *e = _mm512_cmpeq_epu16_mask(*vj, bc);
@@ -640,7 +720,15 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
                         _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) & 0xFFFF
                     }};
                 }
-                let (cm, cp) = (pick!(ls - 1), pick!(ls + 1));
+                let (cm, cp) = if NV <= 2 {
+                    // both neighbours with one two-source permute (lanes ls -/+ 1 < 64)
+                    let idx = _mm512_set1_epi32((ls as i32 - 1) | ((ls as i32 + 1) << 16));
+                    let p = _mm512_permutex2var_epi16(v[0], idx, v[NV - 1]);
+                    let both = _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) as u32;
+                    ((both & 0xFFFF) as i32, (both >> 16) as i32)
+                } else {
+                    (pick!(ls - 1), pick!(ls + 1))
+                };
                 num = cm - cp;
                 den = 2 * (cm + cp - 2 * i32::from(cbest));
             }
