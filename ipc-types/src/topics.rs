@@ -5,9 +5,9 @@
 //! are sized deliberately. A 640x480 stereo frame is 1,843,200 B of payload; `stereo/frame`
 //! queues 8 per subscriber (the stereo service catches up on a backlog of young frames after
 //! a scheduling gap: 8 frames are 267 ms of a 30 Hz camera, past the 250 ms frame-age limit,
-//! so a deeper queue would only hold frames that are skipped anyway): 4 subscribers x (8 + 1)
-//! + 0 + 2 = 38 samples, 70,041,600 B (70.0 MB) per frame publisher, 140 MB with two
-//! publishers during a hot-swap. `stereo/disparity` (0.6 MB) keeps 2: 14 samples, 8.6 MB.
+//! so a deeper queue would only hold frames that are skipped anyway): 4 subscribers x
+//! (8 + 1), no history and 2 loaned = 38 samples, 70,041,600 B (70.0 MB) per frame
+//! publisher, 140 MB with two publishers during a hot-swap. `stereo/disparity` (0.6 MB) keeps 2: 14 samples, 8.6 MB.
 
 /// Sizing of one publish-subscribe service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
