@@ -35,6 +35,11 @@ struct EdgePoint {
     y_m: f32,
     depth_m: f32,
     sigma_z_m: f32,
+    /// the point is one of the outermost measured pixels of its image row (within
+    /// `CUT_PX` of the first or last pixel with a depth): the field of view, or the
+    /// matcher's unmeasurable border, cuts its surface there, which may go on unseen. As a
+    /// cell's representative ([`Extremes::points`]): some point of the cell is such a cut
+    cut: bool,
 }
 
 impl EdgePoint {
@@ -64,6 +69,8 @@ struct Extremes {
     right_key: f32,
     left: EdgePoint,
     left_key: f32,
+    /// some point of the set is a cut of the view ([`EdgePoint::cut`])
+    cut: bool,
 }
 
 impl Default for Extremes {
@@ -75,6 +82,7 @@ impl Default for Extremes {
             right_key: f32::INFINITY,
             left: EdgePoint::default(),
             left_key: f32::NEG_INFINITY,
+            cut: false,
         }
     }
 }
@@ -83,6 +91,13 @@ impl Extremes {
     /// `key` grows with the angle (left positive) within the cell.
     fn add(&mut self, p: EdgePoint, key: f32) {
         let r2 = p.x_m * p.x_m + p.y_m * p.y_m;
+        self.add_r2(p, key, r2);
+    }
+
+    /// [`Extremes::add`] with the point's squared range `r2` already worked out.
+    #[inline(always)]
+    fn add_r2(&mut self, p: EdgePoint, key: f32, r2: f32) {
+        self.cut |= p.cut;
         if r2 < self.near_r2 {
             self.near_r2 = r2;
             self.near = p;
@@ -97,8 +112,10 @@ impl Extremes {
         }
     }
 
+    /// The three points, each marked cut where the cell holds a cut of the view: the
+    /// surface in the cell goes on out of view there, whichever point stands for it.
     fn points(&self) -> [EdgePoint; 3] {
-        [self.near, self.right, self.left]
+        [self.near, self.right, self.left].map(|p| EdgePoint { cut: self.cut, ..p })
     }
 }
 
@@ -106,6 +123,14 @@ impl Extremes {
 /// grid cells nearer than it (a cell's nearest point lies up to about a cell from the
 /// surface).
 const MOUTH_HIDDEN_CELLS: f32 = 2.0;
+
+/// Pixels within this many columns of a row's outermost measured pixel are cuts of the
+/// field of view ([`EdgePoint::cut`]).
+const CUT_PX: usize = 2;
+
+/// A gap with an edge the view cuts is no gap where its mouth runs within this angle of
+/// the line of sight to that edge, degrees ([`Mapper::mouth_along_a_cut`]).
+const CUT_MOUTH_MAX_DEG: f32 = 30.0;
 
 /// A cell's height over a gap is its `HEIGHT_RANK`-th lowest point above the standing
 /// height: one or two stray points (mismatches) do not set it.
@@ -249,6 +274,19 @@ impl Cells {
         }
         self.touched.clear();
         self.counts.fill(CellCounts::default());
+    }
+
+    /// The counts and the detail (marked as written) of cell `idx`.
+    #[inline(always)]
+    fn detail_only_mut(&mut self, idx: usize) -> Option<(&mut CellCounts, &mut CellDetail)> {
+        let c = self.counts.get_mut(idx)?;
+        let d = self.detail.get_mut(idx)?;
+        if !c.touched {
+            c.touched = true;
+            // each cell at most once: never beyond the capacity of `CELLS`
+            self.touched.push(idx as u32);
+        }
+        Some((c, d))
     }
 
     /// The counts, the detail (marked as written) and the centre of cell `idx`.
@@ -409,6 +447,7 @@ impl GridGeom {
                     y_m: y,
                     depth_m: s,
                     sigma_z_m: s * s * sigma_k,
+                    cut: false,
                 },
                 key,
             );
@@ -564,6 +603,10 @@ struct RowScratch {
     /// half-width of the floor band at the point, metres
     band_m: Vec<f32>,
     cell: Vec<u32>,
+    /// [`angle_key`] within the point's cell, NaN where there is none
+    key: Vec<f32>,
+    /// squared horizontal range from the base origin, m^2
+    r2_m2: Vec<f32>,
 }
 
 /// The per-pixel outputs of [`project_row`], separate slices (so that the compiler knows
@@ -576,6 +619,8 @@ struct ProjectedRow<'a> {
     sigma_z_m: &'a mut [f32],
     band_m: &'a mut [f32],
     cell: &'a mut [u32],
+    key: &'a mut [f32],
+    r2_m2: &'a mut [f32],
 }
 
 impl RowScratch {
@@ -594,6 +639,8 @@ impl RowScratch {
             sigma_z_m: vec![0.0; width_px],
             band_m: vec![0.0; width_px],
             cell: vec![NO_CELL; width_px],
+            key: vec![0.0; width_px],
+            r2_m2: vec![0.0; width_px],
         }
     }
 
@@ -615,6 +662,8 @@ impl RowScratch {
                 sigma_z_m: &mut self.sigma_z_m,
                 band_m: &mut self.band_m,
                 cell: &mut self.cell,
+                key: &mut self.key,
+                r2_m2: &mut self.r2_m2,
             },
         );
     }
@@ -639,6 +688,7 @@ fn project_row(
     let (x, y, zz) = (&mut out.x_m[..n], &mut out.y_m[..n], &mut out.z_m[..n]);
     let (h, cell) = (&mut out.height_m[..n], &mut out.cell[..n]);
     let (sigma, band) = (&mut out.sigma_z_m[..n], &mut out.band_m[..n]);
+    let (key, r2) = (&mut out.key[..n], &mut out.r2_m2[..n]);
     let (c0, c1, c2) = (
         &col_each_m[0][..n],
         &col_each_m[1][..n],
@@ -661,7 +711,18 @@ fn project_row(
         sigma[i] = sigma_z;
         // the floor band widens with the height error a disparity error makes here: the
         // depth error times the ray's vertical share per metre of depth
-        band[i] = max_plain(p.floor_band_m, p.floor_band_sigmas * sigma_z * ray[2].abs());
+        let b = max_plain(p.floor_band_m, p.floor_band_sigmas * sigma_z * ray[2].abs());
+        band[i] = b;
+        // the centre of the point's cell as `GridGeom::cell_centre` works it out (for a
+        // point inside the grid), then `angle_key` there, operation for operation
+        let cell_row = floor_small((q[0] - geo.origin_x_m) * geo.per_cell) as i32 as f32;
+        let cell_col = floor_small((geo.origin_y_m - q[1]) * geo.per_cell) as i32 as f32;
+        let cx = geo.origin_x_m + (cell_row + 0.5) * geo.cell_m;
+        let cy = geo.origin_y_m - (cell_col + 0.5) * geo.cell_m;
+        let dot = cx * q[0] + cy * q[1];
+        let k = (cx * q[1] - cy * q[0]) / dot;
+        key[i] = if dot > 1.0e-6 { k } else { f32::NAN };
+        r2[i] = q[0] * q[0] + q[1] * q[1];
     }
 }
 
@@ -925,6 +986,12 @@ fn map_points_body<T: RawDisparity>(
         let (zs, xs, ys, zzs) = (&s.depth_m[..n], &s.x_m[..n], &s.y_m[..n], &s.z_m[..n]);
         let (hs, cs) = (&s.height_m[..n], &s.cell[..n]);
         let (sigmas, bands) = (&s.sigma_z_m[..n], &s.band_m[..n]);
+        let (keys, r2s) = (&s.key[..n], &s.r2_m2[..n]);
+        // the row's outermost measured pixels (NaN: invalid or fringe); beyond them the
+        // surfaces go on unseen
+        let first = zs.iter().position(|z| !z.is_nan()).unwrap_or(n);
+        let last = zs.iter().rposition(|z| !z.is_nan()).unwrap_or(0);
+        let (cut_lo, cut_hi) = (first + CUT_PX, last.saturating_sub(CUT_PX));
         for u in 0..n {
             let z = zs[u];
             // NaN (invalid) fails this test too
@@ -970,7 +1037,13 @@ fn map_points_body<T: RawDisparity>(
                 };
             }
             counts.points += 1;
-            add_point(cells, p, q, z, sigma_z, height, class, cs[u]);
+            let fine = BinnedPoint {
+                key: keys[u],
+                r2_m2: r2s[u],
+                u_px: u,
+                cut_px: (cut_lo, cut_hi),
+            };
+            add_point(cells, p, q, z, sigma_z, height, class, cs[u], fine);
         }
     }
     let far = far_rays.get(..counts.too_far_px as usize).unwrap_or(&[]);
@@ -978,6 +1051,18 @@ fn map_points_body<T: RawDisparity>(
         p.geo.vote_missing_floor(cells, &p.plane, ray, p.sigma_k);
     }
     counts
+}
+
+/// What the row pass worked out for a point's binning besides its coordinates.
+#[derive(Debug, Clone, Copy)]
+struct BinnedPoint {
+    /// [`angle_key`] within its cell, NaN where there is none
+    key: f32,
+    /// squared horizontal range from the base origin, m^2
+    r2_m2: f32,
+    /// image column, and the columns up to and from which [`EdgePoint::cut`] holds
+    u_px: usize,
+    cut_px: (usize, usize),
 }
 
 /// One classified point into the cell statistics.
@@ -992,6 +1077,7 @@ fn add_point(
     height_m: f32,
     class: PointClass,
     cell: u32,
+    fine: BinnedPoint,
 ) {
     let geo = &p.geo;
     let t = geo.translation_m;
@@ -1014,7 +1100,7 @@ fn add_point(
         }
         return;
     }
-    let Some((c, d, centre)) = cells.detail_mut(idx) else {
+    let Some((c, d)) = cells.detail_only_mut(idx) else {
         return;
     };
     let ep = || EdgePoint {
@@ -1022,17 +1108,21 @@ fn add_point(
         y_m: q[1],
         depth_m,
         sigma_z_m,
+        cut: fine.u_px <= fine.cut_px.0 || fine.u_px >= fine.cut_px.1,
     };
+    // NaN: the cell holds the base origin, no angle key
+    let key = fine.key;
+    let has_key = !key.is_nan();
     match class {
         PointClass::Floor => c.floor += 1,
         PointClass::Obstacle => {
             c.obstacle += 1;
             c.obstacle_min_height_m = c.obstacle_min_height_m.min(height_m);
-            if let Some(key) = angle_key(centre, q[0], q[1]) {
+            if has_key {
                 if high {
-                    d.obstacle_high_ext.add(ep(), key);
+                    d.obstacle_high_ext.add_r2(ep(), key, fine.r2_m2);
                 } else {
-                    d.obstacle_ext.add(ep(), key);
+                    d.obstacle_ext.add_r2(ep(), key, fine.r2_m2);
                 }
             }
             if !high {
@@ -1042,8 +1132,8 @@ fn add_point(
         PointClass::Overhead => c.overhead += 1,
         PointClass::DropOff => {
             c.drop += 1;
-            if let Some(key) = angle_key(centre, q[0], q[1]) {
-                d.drop_ext.add(ep(), key);
+            if has_key {
+                d.drop_ext.add_r2(ep(), key, fine.r2_m2);
             }
         }
     }
@@ -1625,6 +1715,9 @@ impl Mapper {
                 if self.mouth_hidden(edge_left, edge_right) {
                     continue;
                 }
+                if self.mouth_along_a_cut(&edge_left, &edge_right) {
+                    continue;
+                }
                 let mut heights = std::mem::take(&mut self.gap_heights);
                 let f = self.measure_gap(edge_left, edge_right, fx_px, &mut heights);
                 self.gap_heights = heights;
@@ -1712,6 +1805,25 @@ impl Mapper {
             hidden += u32::from(self.gap_range_m[b] < mouth_m - tol_m);
         }
         hidden > 0 && 2 * hidden > between
+    }
+
+    /// Whether a gap's mouth runs along the edge of the view from one of its edge points
+    /// that the view cuts ([`EdgePoint::cut`]): within `CUT_MOUTH_MAX_DEG` of the
+    /// camera's line of sight to that point. The cut surface goes on out of view, and a
+    /// mouth seen end-on at the view's edge (a box's back corner and the wall's first point
+    /// at the edge of the view, the wall between them out of view; a box top's corner the
+    /// view cuts and the wall beyond) has nothing seen through it. The mouth of a real gap
+    /// whose sides the view cuts runs across the view.
+    fn mouth_along_a_cut(&self, left: &EdgePoint, right: &EdgePoint) -> bool {
+        let [tx, ty, _] = self.translation_m;
+        let along = |cut: &EdgePoint, other: &EdgePoint| {
+            let (rx, ry) = (cut.x_m - tx, cut.y_m - ty);
+            let (mx, my) = (other.x_m - cut.x_m, other.y_m - cut.y_m);
+            let norms = (rx * rx + ry * ry).sqrt() * (mx * mx + my * my).sqrt();
+            // |sin| of the angle between the line of sight and the mouth
+            norms > 0.0 && (rx * my - ry * mx).abs() < CUT_MOUTH_MAX_DEG.to_radians().sin() * norms
+        };
+        (left.cut && along(left, right)) || (right.cut && along(right, left))
     }
 
     /// Range along the centre ray of bin `b` to the segment from `a` to `c` (the line

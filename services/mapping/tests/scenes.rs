@@ -369,19 +369,16 @@ fn map_is_valid(map: &DistanceMap) {
     m.validate().unwrap();
 }
 
-#[test]
-fn no_freespace_where_a_box_meets_the_corridor_wall() {
-    // config/scenarios/corridor.toml: boxes against both walls (x 2.5..3.0 m) leave the
-    // one 1.0 m gap between them on the axis. Close to them the box hides where it meets
-    // the wall behind it, and the wall's first visible point and the box's far corner made
-    // a gap (0.56-0.81 m wide, one "open" and passable) whose mouth the box itself hides
-    // in the scan
+/// Maps config/scenarios/corridor.toml with the chair on the axis at each of `xs_m` and
+/// checks that no freespace lies off the axis (the one real gap is between the boxes, on
+/// it), and that the real 1.0 m gap is found at each of `real_gap_at_m`.
+fn corridor_has_no_gap_off_the_axis(xs_m: &[f64], real_gap_at_m: &[f64]) {
     let path =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/corridor.toml");
     let scenario = load_scenario(&path).unwrap();
     let mut scene = Scene::new();
     let mut m = mapper();
-    for x_m in [1.4, 1.6, 1.7, 1.8] {
+    for &x_m in xs_m {
         let pose = ChairPose {
             x_m,
             y_m: 0.0,
@@ -389,15 +386,30 @@ fn no_freespace_where_a_box_meets_the_corridor_wall() {
         };
         let (map, _) = scene.map_at(&mut m, &scenario, pose, 0.0);
         let found = freespaces(&map);
+        for f in found {
+            report(&format!("corridor at x {x_m} m"), f);
+        }
         assert!(
             found.iter().all(|f| f.centre_y_m.abs() < 0.3),
             "chair at x {x_m} m: {found:?}"
         );
         assert!(
-            found.iter().any(|f| (f.width_m - 1.0).abs() <= WIDTH_TOL_M),
+            !real_gap_at_m.contains(&x_m)
+                || found.iter().any(|f| (f.width_m - 1.0).abs() <= WIDTH_TOL_M),
             "chair at x {x_m} m: the 1.0 m gap is lost: {found:?}"
         );
     }
+}
+
+#[test]
+fn no_freespace_where_a_box_meets_the_corridor_wall() {
+    // config/scenarios/corridor.toml: boxes against both walls (x 2.5..3.0 m) leave the
+    // one 1.0 m gap between them on the axis. Close to them the box hides where it meets
+    // the wall behind it, and the wall's first visible point and the box's far corner made
+    // a gap (0.56-0.81 m wide, one "open" and passable) whose mouth the box itself hides
+    // in the scan
+    let xs_m = [1.4, 1.6, 1.7, 1.8];
+    corridor_has_no_gap_off_the_axis(&xs_m, &xs_m);
 }
 
 /// Two 2 m pillars (0.3 m deep, faces at x 3.0 m) leave a `width_m` gap centred at
@@ -493,4 +505,14 @@ fn a_low_bar_over_a_narrow_gap_is_low_on_the_approach() {
         }
     }
     assert!(failures.is_empty(), "{failures:#?}");
+}
+
+#[test]
+fn no_freespace_where_the_view_cuts_a_box_or_the_corridor_wall() {
+    // config/scenarios/corridor.toml again. At x 1.5 m the edge of the view cuts the box
+    // top, and that cut and the wall made a 0.48 m gap on either side; at x 1.9-2.0 m the
+    // box's back corner and the wall's first point at the edge of the view made an "open"
+    // gap of 0.86-0.92 m (the wall between them is out of view). Neither is a way through;
+    // the real gap between the boxes is still found where its faces are in view
+    corridor_has_no_gap_off_the_axis(&[1.5, 1.9, 1.95, 2.0], &[1.5]);
 }
