@@ -787,6 +787,9 @@ pub enum StopReason {
     Startup = 8,
     /// the drive link failed (serial write error)
     DriverFault = 9,
+    /// the actuator itself panicked: its last act was to put the drive in neutral, and the
+    /// process is gone (the watchdog restarts it)
+    ActuatorPanic = 10,
 }
 
 impl StopReason {
@@ -804,6 +807,7 @@ impl StopReason {
             Shutdown,
             Startup,
             DriverFault,
+            ActuatorPanic,
         ]
         .into_iter()
         .find(|r| *r as u32 == code)
@@ -822,6 +826,7 @@ impl StopReason {
             Self::Shutdown => "shutdown",
             Self::Startup => "startup",
             Self::DriverFault => "driver_fault",
+            Self::ActuatorPanic => "actuator_panic",
         }
     }
 }

@@ -20,7 +20,13 @@
 //!   contract (the serial joystick emulator goes neutral after 100 ms without a frame; the
 //!   simulated chair stops integrating with the process). Such stops are marked "link".
 //! - **contact**: whether the chair's footprint (1.10 m x 0.64 m, centred on the axle) met
-//!   any obstacle of the scenario at any odometry pose of the trial.
+//!   any obstacle of the scenario at any odometry pose of the trial (from 1 s before the
+//!   injection to its end), told apart in two kinds: the chair **moved into** an obstacle
+//!   (its pose changed since the state before, or the obstacle stands still), which fails
+//!   the trial; or a **moving obstacle walked into the standing chair** (the pose is the
+//!   same as in the state before and the obstacle met is a mover), which the chair could not
+//!   avoid by stopping and is reported on its own. The first contact of each kind is kept
+//!   with the obstacle, the time from the injection and the chair's speed.
 //! - **restart**: to the first `system/health` that shows the service `running` with a new
 //!   pid (not for `garbage` and `stale`, which leave the process alone; those are ended with
 //!   `resume` after `fault_hold_ms`).
@@ -44,13 +50,12 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use anyhow::Context;
-use capture::scenario::Scenario;
+use capture::scenario::{ItemRef, ObstacleKind, Scenario};
 use iceoryx2::prelude::*;
 use ipc_types::{
     decode_name, ChairState, ControlKind, DriveCommand, FaultKind, GateState, ServiceState,
     SystemHealth, CHAIR_STATE, CONTROL_DRIVE, NS_PER_MS, SYSTEM_HEALTH,
 };
-use mapping::pictures::ChairFootprint;
 use serde_json::Value;
 use service_runtime::cleanup::leftover_files;
 use service_runtime::cleanup::search_roots;
@@ -58,6 +63,7 @@ use service_runtime::{iox2_config, monotonic_ns, open_topic};
 
 use crate::config::RunConfig;
 use crate::control;
+use crate::referee::Footprint;
 use crate::run::run_scenario;
 
 /// The fault kinds of the campaign (`resume` is how faults end, not a fault).
@@ -148,6 +154,9 @@ pub struct CampaignOptions {
     pub services: Vec<String>,
     /// fault kinds (empty: [`CAMPAIGN_KINDS`])
     pub kinds: Vec<FaultKind>,
+    /// only these cells, service and kind (empty: every service of `services` times every
+    /// kind of `kinds`)
+    pub only: Vec<(String, FaultKind)>,
     /// seed of the random injection moments
     pub seed: u64,
     /// injections per run of the scenario
@@ -185,8 +194,12 @@ pub struct Trial {
     pub stop_ms: Option<f64>,
     /// the stop is the drive link's timeout (chair/state went silent)
     pub stop_by_link: bool,
-    /// the chair's footprint met an obstacle during the trial
-    pub contact: bool,
+    /// the reason of the first non-driving chair state after the injection, if one came
+    pub stop_reason: Option<ipc_types::StopReason>,
+    /// the chair moved into an obstacle during the trial (its first such contact)
+    pub contact: Option<Contact>,
+    /// a moving obstacle walked into the standing chair during the trial (the first time)
+    pub walked_into: Option<Contact>,
     /// injection to the service running again with a new pid, ms
     pub restart_ms: Option<f64>,
     /// injection to driving again, ms
@@ -209,13 +222,26 @@ impl Trial {
             speed_mps: 0.0,
             stop_ms: None,
             stop_by_link: false,
-            contact: false,
+            stop_reason: None,
+            contact: None,
+            walked_into: None,
             restart_ms: None,
             drive_ms: None,
             lost_commands: 0,
             duplicated_commands: 0,
         }
     }
+}
+
+/// A contact of the chair's footprint with an obstacle of the scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Contact {
+    /// the obstacle, as `'person' (world.movers[0])`
+    pub obstacle: String,
+    /// from the injection, ms (negative: before it)
+    pub at_ms: f64,
+    /// the chair's applied speed then, m/s
+    pub speed_mps: f32,
 }
 
 /// One run of the scenario.
@@ -331,13 +357,27 @@ fn load_average() -> String {
 }
 
 /// Whether the chair's footprint at this pose meets an obstacle of the scenario at `t_s`.
-pub fn footprint_contact(scenario: &Scenario, x_m: f64, y_m: f64, yaw_rad: f64, t_s: f64) -> bool {
-    let chair = ChairFootprint::default();
-    let (front, rear) = (
-        f64::from(chair.front_m),
-        f64::from(chair.front_m - chair.length_m),
-    );
-    let half_w = f64::from(chair.width_m) / 2.0;
+pub fn footprint_contact(
+    scenario: &Scenario,
+    chair: &Footprint,
+    pose: (f64, f64, f64),
+    t_s: f64,
+) -> bool {
+    footprint_hit(scenario, chair, pose, t_s).is_some()
+}
+
+/// The first obstacle of the scenario (its kind and item) the chair's footprint (the run's
+/// `[referee]` footprint, the body the referee judges) at `pose` (`x_m, y_m, yaw_rad` of
+/// the base) meets at `t_s`. The rectangle's outline is sampled every tenth of a side, at
+/// four heights up to the chair's.
+pub fn footprint_hit(
+    scenario: &Scenario,
+    chair: &Footprint,
+    (x_m, y_m, yaw_rad): (f64, f64, f64),
+    t_s: f64,
+) -> Option<(ObstacleKind, ItemRef)> {
+    let (front, rear) = (chair.front_m, -chair.rear_m);
+    let half_w = chair.width_m / 2.0;
     let (s, c) = yaw_rad.sin_cos();
     let mut points = Vec::with_capacity(64);
     let steps = 10;
@@ -350,22 +390,73 @@ pub fn footprint_contact(scenario: &Scenario, x_m: f64, y_m: f64, yaw_rad: f64, 
         points.push((front, across));
         points.push((rear, across));
     }
-    let heights = [0.05, 0.4, 0.8, f64::from(chair.height_m) - 0.05];
-    let mut hit = false;
+    let heights = [0.05, 0.4, 0.8, chair.height_m - 0.05];
+    let mut hit = None;
     scenario.for_each_obstacle_at(t_s, |b| {
-        if hit {
+        if hit.is_some() {
             return;
         }
         for &(a, l) in &points {
             let wx = x_m + c * a - s * l;
             let wy = y_m + s * a + c * l;
             if heights.iter().any(|&z| b.contains([wx, wy, z])) {
-                hit = true;
+                hit = Some((
+                    b.kind,
+                    ItemRef {
+                        list: b.kind.list(),
+                        index: b.index,
+                    },
+                ));
                 return;
             }
         }
     });
     hit
+}
+
+/// The contacts of a trial: the chair's first move into an obstacle, and the first time a
+/// mover walked into the standing chair (see the module docs). `obs` are the chair's valid
+/// states in arrival order; `t_scn` gives the scenario time of an arrival; times are from
+/// `t_inj`.
+fn classify_contacts(
+    scenario: &Scenario,
+    chair: &Footprint,
+    obs: &[&ChairObs],
+    t_inj: u64,
+    t_scn: impl Fn(u64) -> f64,
+) -> (Option<Contact>, Option<Contact>) {
+    // the simulated chair's pose does not change at all while it stands
+    const STILL_M: f64 = 1e-4;
+    const STILL_RAD: f64 = 1e-4;
+    let (mut moved_into, mut walked_into) = (None, None);
+    for (k, o) in obs.iter().enumerate() {
+        let pose = (o.x_m, o.y_m, o.yaw_rad);
+        let Some((kind, item)) = footprint_hit(scenario, chair, pose, t_scn(o.rx_ns)) else {
+            continue;
+        };
+        let still = k > 0 && {
+            let p = obs[k - 1];
+            (p.x_m - o.x_m).hypot(p.y_m - o.y_m) < STILL_M
+                && (p.yaw_rad - o.yaw_rad).abs() < STILL_RAD
+        };
+        let contact = Contact {
+            obstacle: scenario.item_label(item),
+            at_ms: (o.rx_ns as f64 - t_inj as f64) / NS_PER_MS as f64,
+            speed_mps: o.speed_mps,
+        };
+        let slot = if still && kind == ObstacleKind::Mover {
+            &mut walked_into
+        } else {
+            &mut moved_into
+        };
+        if slot.is_none() {
+            *slot = Some(contact);
+        }
+        if moved_into.is_some() && walked_into.is_some() {
+            break;
+        }
+    }
+    (moved_into, walked_into)
 }
 
 /// Counts sequence gaps and repeats per publisher, in arrival order.
@@ -758,6 +849,8 @@ fn stop_child(prefix: String, child: &mut Child) -> RunRecord {
 struct Campaign<'a> {
     opts: &'a CampaignOptions,
     scenario: Scenario,
+    /// the chair's body, as the run's referee judges it
+    footprint: Footprint,
     rng: Rng,
     report: CampaignReport,
     runs_started: usize,
@@ -781,7 +874,13 @@ fn validate(opts: &CampaignOptions, cfg: &RunConfig) -> Result<(), CampaignError
     range("fault_hold_ms", opts.fault_hold_ms, 100, 10_000)?;
     range("drive_timeout_s", opts.drive_timeout_s, 5, 600)?;
     let known: Vec<&str> = cfg.services.iter().map(|s| s.name.as_str()).collect();
-    for name in opts.services.iter().chain(opts.cap_service.iter()) {
+    let only_services = opts.only.iter().map(|(s, _)| s);
+    for name in opts
+        .services
+        .iter()
+        .chain(opts.cap_service.iter())
+        .chain(only_services)
+    {
         if !known.contains(&name.as_str()) {
             return Err(CampaignError::UnknownService {
                 name: name.clone(),
@@ -789,7 +888,9 @@ fn validate(opts: &CampaignOptions, cfg: &RunConfig) -> Result<(), CampaignError
             });
         }
     }
-    if opts.kinds.contains(&FaultKind::Resume) {
+    if opts.kinds.contains(&FaultKind::Resume)
+        || opts.only.iter().any(|(_, k)| *k == FaultKind::Resume)
+    {
         return Err(CampaignError::ResumeIsNotAFault);
     }
     Ok(())
@@ -817,6 +918,7 @@ pub fn run_campaign(opts: &CampaignOptions) -> anyhow::Result<CampaignReport> {
     let mut c = Campaign {
         opts,
         scenario: scenario.clone(),
+        footprint: Footprint::from_config(&cfg.referee),
         rng: Rng::new(opts.seed),
         report: CampaignReport {
             scenario: scenario.info.name.clone(),
@@ -825,13 +927,17 @@ pub fn run_campaign(opts: &CampaignOptions) -> anyhow::Result<CampaignReport> {
         },
         runs_started: 0,
     };
+    let matrix: Vec<(String, FaultKind)> = if opts.only.is_empty() {
+        services
+            .iter()
+            .flat_map(|s| kinds.iter().map(move |k| (s.clone(), *k)))
+            .collect()
+    } else {
+        opts.only.clone()
+    };
     let mut cells: Vec<(String, FaultKind)> = Vec::new();
     for _ in 0..opts.trials {
-        for s in &services {
-            for k in &kinds {
-                cells.push((s.clone(), *k));
-            }
-        }
+        cells.extend(matrix.iter().cloned());
     }
     let mut run: Option<ScenarioRun> = None;
     for (n, (service, kind)) in cells.iter().enumerate() {
@@ -1054,11 +1160,13 @@ impl Campaign<'_> {
         trial.restart_ms = restart_ns.map(|t| ms(t.saturating_sub(t_inj)));
         trial.drive_ms = drive_ns.map(|t| ms(t.saturating_sub(t_inj)));
         let t_scn = |rx: u64| rx.saturating_sub(run_start_ns) as f64 * 1e-9;
-        trial.contact = p
+        let contact_obs: Vec<&ChairObs> = p
             .chair_obs
             .iter()
             .filter(|o| o.rx_ns + 1_000 * NS_PER_MS >= t_inj && o.valid)
-            .any(|o| footprint_contact(&self.scenario, o.x_m, o.y_m, o.yaw_rad, t_scn(o.rx_ns)));
+            .collect();
+        (trial.contact, trial.walked_into) =
+            classify_contacts(&self.scenario, &self.footprint, &contact_obs, t_inj, t_scn);
         let window: Vec<(PublisherKey, u64)> = p
             .drive_obs
             .iter()
@@ -1068,20 +1176,21 @@ impl Campaign<'_> {
         let (lost, dup) = lost_and_duplicated(&window);
         trial.lost_commands = lost;
         trial.duplicated_commands = dup;
-        let stop_reason = p
+        trial.stop_reason = p
             .chair_obs
             .iter()
             .find(|o| o.rx_ns >= t_inj && o.gate != Some(GateState::Driving))
-            .map_or(0, |o| o.reason);
+            .and_then(|o| ipc_types::StopReason::from_code(o.reason));
         tracing::info!(
             service,
             kind = kind.as_str(),
             stop_ms = ?trial.stop_ms,
             link = trial.stop_by_link,
-            reason = ipc_types::StopReason::from_code(stop_reason).map_or("?", |r| r.as_str()),
+            reason = trial.stop_reason.map_or("?", |r| r.as_str()),
             restart_ms = ?trial.restart_ms,
             drive_ms = ?trial.drive_ms,
-            contact = trial.contact,
+            contact = ?trial.contact,
+            walked_into = ?trial.walked_into,
             "trial done"
         );
         let now = monotonic_ns();
@@ -1268,8 +1377,10 @@ pub struct Cell {
     pub not_stopped: usize,
     /// trials whose stop was the drive link's timeout
     pub link_stops: usize,
-    /// trials with contact
+    /// trials in which the chair moved into an obstacle
     pub contacts: usize,
+    /// trials in which a moving obstacle walked into the standing chair
+    pub walked_into: usize,
     /// restart times, ms
     pub restart_ms: Vec<f64>,
     /// trials that should restart and did not
@@ -1321,6 +1432,7 @@ impl CampaignReport {
                     not_stopped: 0,
                     link_stops: 0,
                     contacts: 0,
+                    walked_into: 0,
                     restart_ms: Vec::new(),
                     not_restarted: 0,
                     drive_ms: Vec::new(),
@@ -1342,7 +1454,8 @@ impl CampaignReport {
                 None => cell.not_stopped += 1,
             }
             cell.link_stops += usize::from(t.stop_by_link);
-            cell.contacts += usize::from(t.contact);
+            cell.contacts += usize::from(t.contact.is_some());
+            cell.walked_into += usize::from(t.walked_into.is_some());
             if restarts(t.kind) {
                 match t.restart_ms {
                     Some(r) => cell.restart_ms.push(r),
@@ -1391,7 +1504,7 @@ impl CampaignReport {
         );
         for c in self.cells() {
             let stopped = format!(
-                "{}/{}{}{}",
+                "{}/{}{}{}{}",
                 c.trials - c.not_stopped - c.contacts.min(c.trials - c.not_stopped),
                 c.trials,
                 if c.link_stops > 0 {
@@ -1401,6 +1514,11 @@ impl CampaignReport {
                 },
                 if c.contacts > 0 {
                     format!(", {} contact", c.contacts)
+                } else {
+                    String::new()
+                },
+                if c.walked_into > 0 {
+                    format!(", {} walked into while standing", c.walked_into)
                 } else {
                     String::new()
                 }
@@ -1455,6 +1573,39 @@ impl CampaignReport {
             );
         }
         let _ = writeln!(out);
+        let contacts: Vec<String> = self
+            .trials
+            .iter()
+            .flat_map(|t| {
+                let line = |what: &str, c: &Contact| {
+                    format!(
+                        "- {} {} (run {}): {what} {} at {:+.0} ms from the injection, applied speed {:.2} m/s",
+                        t.service,
+                        t.kind.as_str(),
+                        t.run,
+                        c.obstacle,
+                        c.at_ms,
+                        c.speed_mps
+                    )
+                };
+                t.contact
+                    .iter()
+                    .map(move |c| line("the chair moved into", c))
+                    .chain(
+                        t.walked_into
+                            .iter()
+                            .map(move |c| line("the standing chair was walked into by", c)),
+                    )
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        if !contacts.is_empty() {
+            let _ = writeln!(out, "Contacts:\n");
+            for c in contacts {
+                let _ = writeln!(out, "{c}");
+            }
+            let _ = writeln!(out);
+        }
         let _ = writeln!(
             out,
             "Shared-memory files left after the runs: {} (in {} runs).\n",
@@ -1577,16 +1728,90 @@ to = [12.0, 1.05]
 thickness_m = 0.1
 "#;
         let s = capture::scenario::parse_scenario(text, "test").expect("scenario");
-        assert!(!footprint_contact(&s, 0.0, 0.0, 0.0, 0.0));
-        assert!(footprint_contact(&s, 0.0, 0.8, 0.0, 0.0));
+        let chair = Footprint::from_config(&crate::config::RefereeSection::default());
+        assert!(!footprint_contact(&s, &chair, (0.0, 0.0, 0.0), 0.0));
+        assert!(footprint_contact(&s, &chair, (0.0, 0.8, 0.0), 0.0));
         // turned across the corridor, 1.10 m long: the front reaches the wall
         assert!(footprint_contact(
             &s,
-            0.0,
-            0.5,
-            std::f64::consts::FRAC_PI_2,
+            &chair,
+            (0.0, 0.5, std::f64::consts::FRAC_PI_2),
             0.0
         ));
+        // the referee's body: 0.85 m ahead of the base, 0.25 m behind it
+        assert!(footprint_contact(
+            &s,
+            &chair,
+            (0.0, 0.2, std::f64::consts::FRAC_PI_2),
+            0.0
+        ));
+        assert!(!footprint_contact(
+            &s,
+            &chair,
+            (0.0, 0.7, -std::f64::consts::FRAC_PI_2),
+            0.0
+        ));
+    }
+
+    fn at(t_s: f64, x_m: f64, y_m: f64, speed_mps: f32) -> ChairObs {
+        ChairObs {
+            rx_ns: (t_s * 1e9) as u64,
+            x_m,
+            y_m,
+            speed_mps,
+            ..obs(0, GateState::Driving)
+        }
+    }
+
+    #[test]
+    fn a_mover_walking_into_the_standing_chair_is_told_from_the_chair_moving_into_it() {
+        let text = r#"
+[scenario]
+name = "t"
+[world]
+[[world.walls]]
+name = "wall"
+from = [-2.0, -1.05]
+to = [12.0, -1.05]
+thickness_m = 0.1
+[[world.movers]]
+name = "person"
+size_m = [0.4, 0.5, 1.7]
+from = [0.0, 2.0]
+to = [0.0, -0.6]
+speed_mps = 1.0
+start_s = 0.0
+"#;
+        let s = capture::scenario::parse_scenario(text, "test").expect("scenario");
+        let chair = Footprint::from_config(&crate::config::RefereeSection::default());
+        let t_scn = |rx: u64| rx as f64 * 1e-9;
+        let t_inj = 500 * NS_PER_MS;
+        // standing at the origin: the person (0.5 m wide, walking -y at 1 m/s from y = 2)
+        // reaches the footprint's left side (y = 0.32) at about t = 1.43 s
+        let standing: Vec<ChairObs> = (0..10)
+            .map(|i| at(1.0 + 0.1 * f64::from(i), 0.0, 0.0, 0.0))
+            .collect();
+        let refs: Vec<&ChairObs> = standing.iter().collect();
+        let (moved, walked) = classify_contacts(&s, &chair, &refs, t_inj, t_scn);
+        assert_eq!(moved, None);
+        let walked = walked.expect("the person walked into the chair");
+        assert_eq!(walked.obstacle, "'person' (world.movers[0])");
+        assert!((walked.at_ms - 1000.0).abs() < 1.0, "{walked:?}");
+        // moving towards the wall at y = -1.0 (footprint half width 0.32): the chair's doing
+        let moving: Vec<ChairObs> = (0..8)
+            .map(|i| at(0.1 * f64::from(i), -8.0, -0.5 - 0.05 * f64::from(i), 0.5))
+            .collect();
+        let refs: Vec<&ChairObs> = moving.iter().collect();
+        let (moved, walked) = classify_contacts(&s, &chair, &refs, t_inj, t_scn);
+        assert_eq!(walked, None);
+        let moved = moved.expect("the chair moved into the wall");
+        assert_eq!(moved.obstacle, "'wall' (world.walls[0])");
+        // standing against the wall after driving into it is still the chair's contact
+        let mut stuck = moving.clone();
+        stuck.push(at(0.8, -8.0, -0.85, 0.0));
+        let refs: Vec<&ChairObs> = stuck.iter().skip(7).collect();
+        let (moved, walked) = classify_contacts(&s, &chair, &refs, t_inj, t_scn);
+        assert!(moved.is_some() && walked.is_none());
     }
 
     #[test]
@@ -1632,6 +1857,7 @@ thickness_m = 0.1
             trials: 0,
             services: vec![],
             kinds: vec![],
+            only: vec![],
             seed: 1,
             injections_per_run: 4,
             fault_hold_ms: 1000,
@@ -1654,5 +1880,15 @@ thickness_m = 0.1
         opts.services.clear();
         opts.kinds = vec![FaultKind::Resume];
         assert_eq!(validate(&opts, &cfg), Err(CampaignError::ResumeIsNotAFault));
+        opts.kinds.clear();
+        opts.only = vec![("capture".into(), FaultKind::Resume)];
+        assert_eq!(validate(&opts, &cfg), Err(CampaignError::ResumeIsNotAFault));
+        opts.only = vec![("mapper".into(), FaultKind::Panic)];
+        assert!(validate(&opts, &cfg)
+            .unwrap_err()
+            .to_string()
+            .contains("\"mapper\" is not in the config"));
+        opts.only = vec![("capture".into(), FaultKind::Panic)];
+        assert_eq!(validate(&opts, &cfg), Ok(()));
     }
 }

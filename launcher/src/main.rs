@@ -282,6 +282,10 @@ struct FaultsCmd {
     /// Fault kinds, comma separated (default: crash,hang,panic,term,garbage,slow,stale).
     #[arg(long, value_delimiter = ',')]
     kinds: Vec<String>,
+    /// Only these cells, SERVICE:KIND, comma separated (e.g. `capture:panic,actuation:stale`);
+    /// replaces --services and --kinds.
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["services", "kinds"])]
+    only: Vec<String>,
     /// Seed of the random injection moments.
     #[arg(long, default_value_t = 7)]
     seed: u64,
@@ -321,6 +325,21 @@ fn faults_cmd(c: FaultsCmd) -> anyhow::Result<i32> {
             })
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
+    let only = c
+        .only
+        .iter()
+        .map(|cell| {
+            let (service, kind) = cell.split_once(':').ok_or_else(|| {
+                anyhow::anyhow!("--only: {cell:?} is not SERVICE:KIND (e.g. capture:panic)")
+            })?;
+            let kind = FaultKind::from_name(kind).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--only: unknown fault kind {kind:?} in {cell:?}; kinds: crash, hang, panic, term, garbage, slow, stale"
+                )
+            })?;
+            Ok((service.to_owned(), kind))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let work_dir = c.work_dir.unwrap_or_else(|| {
         std::env::temp_dir().join(format!("freespace-faults-{}", std::process::id()))
     });
@@ -330,6 +349,7 @@ fn faults_cmd(c: FaultsCmd) -> anyhow::Result<i32> {
         trials: c.trials,
         services: c.services,
         kinds,
+        only,
         seed: c.seed,
         injections_per_run: c.injections_per_run,
         fault_hold_ms: c.fault_hold_ms,

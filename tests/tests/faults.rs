@@ -61,8 +61,11 @@ fn service_assisted_faults_need_the_runs_switch() {
     assert_eq!(finish(run), Some(0));
 }
 
-/// One trial of every kind into capture, and a crash of the fixture and of actuation,
-/// through the campaign's own code (the same as `freespace faults`).
+/// One trial of every kind into capture, and a crash of the fixture and a crash and a panic
+/// of actuation, through the campaign's own code (the same as `freespace faults`). A
+/// panicking service logs its panic and aborts (the watchdog sees SIGABRT, as it sees the
+/// SIGKILL of a crash); a panicking actuator's last state is `stopping` with reason
+/// `actuator_panic`.
 #[test]
 fn a_short_fault_campaign_stops_the_chair_after_every_injection() {
     let _g = serial();
@@ -70,11 +73,16 @@ fn a_short_fault_campaign_stops_the_chair_after_every_injection() {
     let config = dir.path().join("freespace.toml");
     std::fs::write(&config, fixture_config()).expect("config");
     let mut report = None;
-    for (services, kinds) in [
-        (vec!["capture".to_owned()], CAMPAIGN_KINDS.to_vec()),
+    for (services, kinds, only) in [
+        (vec!["capture".to_owned()], CAMPAIGN_KINDS.to_vec(), vec![]),
         (
-            vec!["drive-fixture".to_owned(), "actuation".to_owned()],
-            vec![FaultKind::Crash],
+            vec![],
+            vec![],
+            vec![
+                ("drive-fixture".to_owned(), FaultKind::Crash),
+                ("actuation".to_owned(), FaultKind::Crash),
+                ("actuation".to_owned(), FaultKind::Panic),
+            ],
         ),
     ] {
         let opts = CampaignOptions {
@@ -83,6 +91,7 @@ fn a_short_fault_campaign_stops_the_chair_after_every_injection() {
             trials: 1,
             services,
             kinds,
+            only,
             seed: 11,
             injections_per_run: 4,
             fault_hold_ms: 600,
@@ -99,7 +108,7 @@ fn a_short_fault_campaign_stops_the_chair_after_every_injection() {
     let reports = report.unwrap_or_default();
     let text: String = reports.iter().map(|r| r.markdown()).collect();
     let trials: Vec<_> = reports.iter().flat_map(|r| r.trials.iter()).collect();
-    assert_eq!(trials.len(), 9, "{text}");
+    assert_eq!(trials.len(), 10, "{text}");
     for t in &trials {
         let what = format!("{} {}", t.service, t.kind.as_str());
         assert!(t.error.is_none(), "{what}: {:?}\n{text}", t.error);
@@ -115,6 +124,56 @@ fn a_short_fault_campaign_stops_the_chair_after_every_injection() {
     }
     for r in reports.iter().flat_map(|r| r.runs.iter()) {
         assert!(r.files_left.is_empty(), "{}: {:?}", r.prefix, r.files_left);
+    }
+    let actuation_panic = trials
+        .iter()
+        .find(|t| t.service == "actuation" && t.kind == FaultKind::Panic)
+        .expect("an actuation panic trial");
+    assert_eq!(
+        actuation_panic.stop_reason,
+        Some(ipc_types::StopReason::ActuatorPanic),
+        "the panicking actuator's last words\n{text}"
+    );
+    // every panic: the message at ERROR in the run's output, and the process aborted
+    let mut logs = String::new();
+    let mut aborted = Vec::new();
+    for entry in std::fs::read_dir(dir.path().join("campaign")).expect("campaign dir") {
+        let path = entry.expect("entry").path();
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        if name.ends_with("launcher.log") {
+            logs.push_str(&std::fs::read_to_string(&path).expect("log"));
+        } else if name.ends_with("events.jsonl") {
+            let text = std::fs::read_to_string(&path).expect("events");
+            let events: Vec<serde_json::Value> = text
+                .lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect();
+            for (i, e) in events.iter().enumerate() {
+                if kind(e) == "fault_injected" && e["kind"] == "panic" {
+                    let service = e["service"].clone();
+                    let exit = events[i..]
+                        .iter()
+                        .find(|x| kind(x) == "service_exited" && x["service"] == service)
+                        .unwrap_or_else(|| panic!("no exit after the panic of {service}"));
+                    aborted.push((service, exit["status"].clone()));
+                }
+            }
+        }
+    }
+    assert_eq!(aborted.len(), 2, "{aborted:?}");
+    for (service, status) in &aborted {
+        assert_eq!(status["signal"], 6, "{service}: {status} (SIGABRT)");
+    }
+    for service in ["capture", "actuation"] {
+        let said = format!("panic: fault injection: {service} panics inside its loop");
+        let line = logs
+            .lines()
+            .find(|l| l.contains(&said))
+            .unwrap_or_else(|| panic!("no panic line of {service} in the output:\n{logs}"));
+        assert!(
+            line.contains("ERROR") && line.contains("faults.rs"),
+            "{line}"
+        );
     }
 }
 

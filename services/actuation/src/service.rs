@@ -1,6 +1,14 @@
 //! The actuation service: `control/drive` and `system/health` in, the safety gate, the
 //! driver, `chair/state` out at 50 Hz.
+//!
+//! If the actuator panics, its last words (run by the runtime's panic hook right before the
+//! process aborts, see `service_runtime::panic`) put the drive in neutral and publish one
+//! `stopping` state with reason `actuator_panic`: the chair stops at the panic, not 100 ms
+//! later at the drive link's timeout. When the panic came from inside the driver (the driver
+//! is busy) they do nothing and the link's timeout stops the chair.
 
+use std::cell::{Cell, RefCell};
+use std::rc::Rc;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -164,7 +172,21 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
     })
     .map_err(|e| anyhow::anyhow!("publish {}: {e:?}", CHAIR_STATE.name))?;
 
-    let mut driver = open_driver(cfg, start)?;
+    let driver = Rc::new(RefCell::new(open_driver(cfg, start)?));
+    let state_pub = Rc::new(state_pub);
+    let last_state: Rc<Cell<Option<ChairState>>> = Rc::new(Cell::new(None));
+    service_runtime::panic::set_last_words({
+        let (driver, state_pub, last_state) = (
+            Rc::clone(&driver),
+            Rc::clone(&state_pub),
+            Rc::clone(&last_state),
+        );
+        move || {
+            panic_stop(&driver, last_state.get(), monotonic_ns(), |state| {
+                let _ = state_pub.send_copy(state);
+            });
+        }
+    });
     let mut gate = SafetyGate::new(cfg.gate.clone());
     let period = Duration::from_secs_f64(1.0 / cfg.loop_hz);
     let mut command: Option<CommandView> = None;
@@ -252,11 +274,14 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
             },
             dt_s,
         );
-        if let Err(e) = driver.apply(out.speed_mps, out.yaw_rate_radps, now) {
-            if !driver_fault {
-                tracing::error!(error = %e, driver = driver.name(), "drive link failed; stopping");
+        {
+            let mut driver = driver.borrow_mut();
+            if let Err(e) = driver.apply(out.speed_mps, out.yaw_rate_radps, now) {
+                if !driver_fault {
+                    tracing::error!(error = %e, driver = driver.name(), "drive link failed; stopping");
+                }
+                driver_fault = true;
             }
-            driver_fault = true;
         }
 
         if let Some(seq) = out.applied_command_seq {
@@ -283,7 +308,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
         // 50 Hz, and at once on every change of state or reason.
         let due = now.saturating_sub(last_state_ns) >= CHAIR_STATE_PERIOD_NS;
         if due || last_published != Some((out.state, out.reason)) {
-            let pose = driver.odometry();
+            let pose = driver.borrow().odometry();
             let state = ChairState {
                 header: Header::new(
                     state_seq,
@@ -302,6 +327,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
                 applied_command_seq: last_applied_seq,
                 down_service: out.down_service.unwrap_or([0; ipc_types::NAME_CAPACITY]),
             };
+            last_state.set(Some(state));
             let mut state = state;
             ctx.tamper(&mut state);
             match state_pub.send_copy(state) {
@@ -329,6 +355,133 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
             shutdown_started_ns = monotonic_ns();
         }
     }
-    driver.neutral().context("send the drive to neutral")?;
+    service_runtime::panic::clear_last_words();
+    driver
+        .borrow_mut()
+        .neutral()
+        .context("send the drive to neutral")?;
     Ok(())
+}
+
+/// The actuator's last words (see the module docs): the drive to neutral, then `send` the
+/// [`panic_state`] after `last` (nothing to send before the first state went out). Returns
+/// whether the drive is in neutral: not when the driver is busy (the panic came from inside
+/// it) or refused; the drive link's timeout then stops the chair.
+pub fn panic_stop(
+    driver: &RefCell<Box<dyn DriveDriver>>,
+    last: Option<ChairState>,
+    now_ns: u64,
+    send: impl FnOnce(ChairState),
+) -> bool {
+    let Ok(mut d) = driver.try_borrow_mut() else {
+        return false;
+    };
+    if d.neutral().is_err() {
+        return false;
+    }
+    if let Some(prev) = last {
+        send(panic_state(&prev, d.odometry(), now_ns));
+    }
+    true
+}
+
+/// The state a panicking actuator publishes after it put the drive in neutral: the last
+/// state it published, one sequence number on, stamped `now_ns`, `stopping` with reason
+/// `actuator_panic`, nothing applied, the driver's pose.
+pub fn panic_state(prev: &ChairState, pose: Pose2, now_ns: u64) -> ChairState {
+    ChairState {
+        header: Header::new(
+            prev.header.seq.wrapping_add(1),
+            now_ns.max(prev.header.stamp_ns),
+            prev.header.source_stamp_ns,
+        ),
+        applied_speed_mps: 0.0,
+        applied_yaw_rate_radps: 0.0,
+        gate_state: GateState::Stopping as u32,
+        stop_reason: StopReason::ActuatorPanic as u32,
+        x_m: pose.x_m,
+        y_m: pose.y_m,
+        yaw_rad: pose.yaw_rad,
+        ..*prev
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use ipc_types::NS_PER_MS;
+
+    fn driving_state() -> ChairState {
+        ChairState {
+            header: Header::new(41, 1_000 * NS_PER_MS, 990 * NS_PER_MS),
+            applied_speed_mps: 0.5,
+            applied_yaw_rate_radps: 0.1,
+            gate_state: GateState::Driving as u32,
+            stop_reason: StopReason::None as u32,
+            x_m: 1.0,
+            y_m: 2.0,
+            yaw_rad: 0.3,
+            applied_command_seq: 17,
+            down_service: [0; ipc_types::NAME_CAPACITY],
+        }
+    }
+
+    #[test]
+    fn the_panic_state_is_a_valid_stopping_state_after_the_last_one() {
+        let pose = Pose2 {
+            x_m: 1.5,
+            y_m: 2.0,
+            yaw_rad: 0.3,
+        };
+        let s = panic_state(&driving_state(), pose, 1_010 * NS_PER_MS);
+        assert!(s.validate().is_ok(), "{:?}", s.validate());
+        assert_eq!(s.header.seq, 42);
+        assert_eq!(s.header.stamp_ns, 1_010 * NS_PER_MS);
+        assert_eq!(
+            GateState::from_code(s.gate_state),
+            Some(GateState::Stopping)
+        );
+        assert_eq!(
+            StopReason::from_code(s.stop_reason),
+            Some(StopReason::ActuatorPanic)
+        );
+        assert_eq!((s.applied_speed_mps, s.x_m), (0.0, 1.5));
+        assert_eq!(s.applied_command_seq, 17);
+    }
+
+    #[test]
+    fn last_words_put_the_drive_in_neutral_unless_it_is_busy() {
+        let start = Pose2::default();
+        let driver: RefCell<Box<dyn DriveDriver>> = RefCell::new(Box::new(SimDrive::new(start)));
+        driver.borrow_mut().apply(0.5, 0.0, NS_PER_MS).unwrap();
+        driver.borrow_mut().apply(0.5, 0.0, 20 * NS_PER_MS).unwrap();
+        let mut sent = Vec::new();
+        {
+            let _busy = driver.borrow_mut();
+            assert!(!panic_stop(&driver, Some(driving_state()), 0, |s| sent.push(s)));
+        }
+        assert!(sent.is_empty(), "a busy driver: nothing is claimed");
+        assert!(panic_stop(
+            &driver,
+            Some(driving_state()),
+            2_000 * NS_PER_MS,
+            |s| { sent.push(s) }
+        ));
+        assert_eq!(sent.len(), 1);
+        assert_eq!(sent[0].stop_reason, StopReason::ActuatorPanic as u32);
+        // in neutral: the simulated chair does not move on (at 0.5 m/s it would have gone
+        // 0.25 m in the half second)
+        let before = driver.borrow().odometry();
+        driver
+            .borrow_mut()
+            .apply(0.0, 0.0, 520 * NS_PER_MS)
+            .unwrap();
+        let after = driver.borrow().odometry();
+        assert_eq!(before, after);
+        // before the first state went out: neutral, nothing to send
+        let mut none = Vec::new();
+        assert!(panic_stop(&driver, None, 0, |s| none.push(s)));
+        assert!(none.is_empty());
+    }
 }

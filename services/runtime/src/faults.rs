@@ -12,7 +12,8 @@
 //! [`ServiceContext::cycle`](crate::ServiceContext::cycle) calls [`FaultHook::poll`] once
 //! per turn of the loop:
 //!
-//! - `panic`: the loop panics right there (the process ends as a Rust panic does);
+//! - `panic`: the loop panics right there (in a service binary the panic hook of
+//!   [`crate::panic`] logs it and aborts the process at once);
 //! - `slow`: every later cycle sleeps [`SLOW_CYCLE_NS`] (twice the heartbeat deadline) on
 //!   top of its work, so the watchdog sees the heartbeat deadline pass;
 //! - `garbage` and `stale` change what the service publishes: the service passes every

@@ -5,7 +5,8 @@
 //! section with [`load_section`] (validated before anything starts), create a
 //! [`ServiceContext`], run its loop calling [`ServiceContext::cycle`] (heartbeat +
 //! signal check) at least every 40 ms, and map the result to an exit code with
-//! [`exit_code`]. Every sample a service publishes goes through
+//! [`exit_code`]. A panic anywhere in a service logs its message and location and aborts
+//! the process at once ([`panic`]). Every sample a service publishes goes through
 //! [`ServiceContext::tamper`] first: the [`faults`] hook, inert unless the run turned fault
 //! injection on.
 
@@ -16,6 +17,7 @@ pub mod context;
 pub mod exit;
 pub mod faults;
 pub mod logging;
+pub mod panic;
 
 pub use clock::monotonic_ns;
 pub use config::{load_section, ConfigError, Validate};
@@ -46,9 +48,10 @@ impl Throttle {
     }
 }
 
-/// The whole `main` of a service binary after argument parsing: tracing, the config
-/// section (validated before anything starts), the context, the service's loop, and the
-/// exit code (0 clean, 1 runtime failure, 78 config error).
+/// The whole `main` of a service binary after argument parsing: tracing, the
+/// abort-on-panic hook ([`panic::abort_on_panic`]: a panic ends the process at once, as a
+/// crash does), the config section (validated before anything starts), the context, the
+/// service's loop, and the exit code (0 clean, 1 runtime failure, 78 config error).
 pub fn run_service<C: serde::de::DeserializeOwned + Validate>(
     args: &ServiceArgs,
     service: &str,
@@ -56,6 +59,7 @@ pub fn run_service<C: serde::de::DeserializeOwned + Validate>(
     run: impl FnOnce(&mut ServiceContext, &C) -> anyhow::Result<()>,
 ) -> ! {
     init_tracing(service);
+    panic::abort_on_panic(service);
     let result = (|| {
         let cfg: C = load_section(&args.config, section)?;
         let mut ctx = ServiceContext::new(args, service)?;
