@@ -1799,7 +1799,7 @@ start_s = 0.0
         assert!((walked.at_ms - 1000.0).abs() < 1.0, "{walked:?}");
         // moving towards the wall at y = -1.0 (footprint half width 0.32): the chair's doing
         let moving: Vec<ChairObs> = (0..8)
-            .map(|i| at(0.1 * f64::from(i), -8.0, -0.5 - 0.05 * f64::from(i), 0.5))
+            .map(|i| at(0.1 * f64::from(i), 6.0, -0.5 - 0.05 * f64::from(i), 0.5))
             .collect();
         let refs: Vec<&ChairObs> = moving.iter().collect();
         let (moved, walked) = classify_contacts(&s, &chair, &refs, t_inj, t_scn);
@@ -1808,7 +1808,7 @@ start_s = 0.0
         assert_eq!(moved.obstacle, "'wall' (world.walls[0])");
         // standing against the wall after driving into it is still the chair's contact
         let mut stuck = moving.clone();
-        stuck.push(at(0.8, -8.0, -0.85, 0.0));
+        stuck.push(at(0.8, 6.0, -0.85, 0.0));
         let refs: Vec<&ChairObs> = stuck.iter().skip(7).collect();
         let (moved, walked) = classify_contacts(&s, &chair, &refs, t_inj, t_scn);
         assert!(moved.is_some() && walked.is_none());
