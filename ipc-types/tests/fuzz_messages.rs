@@ -366,7 +366,7 @@ const CHAIR_FLOATS: &[FloatField<ChairState>] = &[
 ];
 const CHAIR_CODES: &[CodeField<ChairState>] = &[
     code_field!("gate_state", 0..=2, gate_state),
-    code_field!("stop_reason", 0..=9, stop_reason),
+    code_field!("stop_reason", 0..=10, stop_reason),
 ];
 
 /// The geometry fields of a 640 x 480 frame.
