@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # The real-time closed-loop tests alone: every scenario of config/scenarios, the default
 # corridor included, through the launcher (tests/tests/scenarios.rs), one after another,
-# with their figures printed. The full suite (scripts/test-all.sh, CI) runs them too.
+# with their figures printed. They are ignored in the full suite (scripts/test-all.sh, CI).
 # Usage: ./scripts/test-realtime.sh        (from anywhere in the repo; ~5 minutes)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --workspace --bins --all-features --locked
-cargo test -p freespace-tests --all-features --locked --test scenarios -- \
+cargo test -p freespace-tests --all-features --locked --test scenarios -- --ignored \
   --test-threads 1 --nocapture

@@ -8,13 +8,16 @@
 //! `control/drive` (mode, reason), and prints the trace when a scenario fails, so a failure
 //! says what the chair did.
 //!
-//! They run in the default suite (`scripts/test-all.sh`, CI). A real closed loop in real
-//! time can fail on a starved machine for reasons that are not the chair's decisions: the
-//! watchdog restarts a stage that missed its heartbeat, or the actuator stops on stale
-//! inputs. So a failed run is run once more when, and only when, it shows such starvation
-//! and no contact (the test says so, with the first run's figures); a collision, or a
-//! failure of a run that was not starved, fails at once, and so does a second failure.
-//! `./scripts/test-realtime.sh` runs only these, one after another.
+//! They are `#[ignore]`d in the default suite (`scripts/test-all.sh`, CI) and run with
+//! `./scripts/test-realtime.sh`. A real closed loop in real time can fail on a starved
+//! machine for reasons that are not the chair's decisions: the watchdog restarts a stage
+//! that missed its heartbeat, or the actuator stops on stale inputs. On this 2-core machine
+//! the pipeline alone (renderer, matcher, mapper and the rest at 15 Hz) nearly fills it, and
+//! an idle-machine run of all 13 on 2026-12-12 needed a second run for 5 of them, which is
+//! too often for a CI gate. A failed run is run once more when, and only when, it shows
+//! such starvation and no contact (the test says so, with the first run's figures); a
+//! collision, or a failure of a run that was not starved, fails at once, and so does a
+//! second failure.
 //!
 //! The runs go one after another (a shared lock): scenario time is real time, and two
 //! closed loops on a 2-core machine would test the scheduler. No test asserts a maximum
@@ -237,61 +240,73 @@ fn passes(name: &str) -> Outcome {
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp4_1_one_freespace_is_passed() {
     passes("exp4-1");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp4_2_the_passable_of_two_freespaces_is_chosen() {
     passes("exp4-2");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp4_3_a_freespace_under_a_high_bar_is_passed() {
     passes("exp4-3");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp4_4_the_lower_of_two_freespaces_is_refused() {
     passes("exp4-4");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp5_1_the_chair_waits_for_a_crossing_person_then_passes() {
     passes("exp5-1");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp5_2_the_first_of_two_freespaces_is_passed_autonomously() {
     passes("exp5-2");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp5_3_a_head_turn_chooses_the_second_freespace() {
     passes("exp5-3");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn doorway_a_085_m_door_is_passed() {
     passes("doorway");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn too_narrow_a_075_m_gap_stops_the_chair() {
     passes("too-narrow");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn low_bar_a_bar_at_125_m_stops_the_chair() {
     passes("low-bar");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn step_down_a_010_m_drop_stops_the_chair() {
     passes("step-down");
 }
 
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn head_only_the_user_drives_the_corridor_by_head() {
     let o = passes("head-only");
     // the chair moved in the user mode: of the commands that drove it once the head had
@@ -320,6 +335,7 @@ fn head_only_the_user_drives_the_corridor_by_head() {
 /// between the boxes, past the crossing person, to the goal; the run measured its latency
 /// and frame rate on the way.
 #[test]
+#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn corridor_the_default_run_reaches_its_goal_through_the_gap() {
     let o = passes("corridor");
     let v = &o.verdict;
