@@ -174,8 +174,6 @@ pub struct EstimationConfig {
     pub passage_aim_m: f32,
     /// a committed freespace is passed once the base is this far beyond its centre, metres
     pub passage_clear_m: f32,
-    /// a committed passage the chair has stood still in for this long is given up, s
-    pub passage_stall_release_s: f32,
     /// drop-offs seen earlier are put back into the scan nearer than this to the base (the
     /// camera's blind zone for the floor, which starts about 1.7 m ahead), metres
     pub drop_memory_range_m: f32,
@@ -278,7 +276,6 @@ impl Default for EstimationConfig {
             commit_distance_m: 2.0,
             passage_aim_m: 1.5,
             passage_clear_m: 0.6,
-            passage_stall_release_s: 3.0,
             drop_memory_range_m: 2.0,
             steer_gain_per_s: 1.5,
             max_yaw_rate_radps: 0.8,
@@ -377,11 +374,6 @@ impl EstimationConfig {
             ("commit_distance_m", self.commit_distance_m, 100.0),
             ("passage_aim_m", self.passage_aim_m, 100.0),
             ("passage_clear_m", self.passage_clear_m, 100.0),
-            (
-                "passage_stall_release_s",
-                self.passage_stall_release_s,
-                600.0,
-            ),
             ("drop_memory_range_m", self.drop_memory_range_m, 100.0),
             ("steer_gain_per_s", self.steer_gain_per_s, 100.0),
             (

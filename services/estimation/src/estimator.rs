@@ -190,8 +190,6 @@ pub struct Estimator {
     user_bearing_w: Option<f64>,
     /// the freespace the chair is committed to pass through
     passage: Option<Passage>,
-    /// since when (map source stamp) the chair has stood still in a committed passage
-    passage_stalled_since_ns: Option<u64>,
     /// drop-offs seen, for when their edge is out of view
     drops: DropMemory,
 }
@@ -244,7 +242,6 @@ impl Estimator {
             last_user_direction_rad: None,
             user_bearing_w: None,
             passage: None,
-            passage_stalled_since_ns: None,
             drops: DropMemory::new(cfg_drop_capacity()),
         })
     }
@@ -259,7 +256,6 @@ impl Estimator {
         self.last_user_direction_rad = None;
         self.user_bearing_w = None;
         self.passage = None;
-        self.passage_stalled_since_ns = None;
         self.drops.clear();
     }
 
@@ -478,16 +474,6 @@ impl Estimator {
             self.passage = None;
             self.user_bearing_w = None;
         }
-        if self.passage_stalled_since_ns.is_some_and(|t0| {
-            src.saturating_sub(t0) as f64 * 1.0e-9 >= f64::from(cfg.passage_stall_release_s)
-        }) {
-            // held at k_s inside a committed passage for that long: its way is blocked
-            // (the freespace was a person's, or the approach heading points into an edge);
-            // give it up and choose again, rather than wait for ever facing the obstacle
-            tracing::debug!("committed passage given up: the chair stood still in it");
-            self.passage = None;
-            self.passage_stalled_since_ns = None;
-        }
         let user_pick = self
             .user_bearing_w
             .and_then(|b| self.track_toward(b, chair.yaw_rad));
@@ -666,18 +652,7 @@ impl Estimator {
                 out.yaw_rate_radps = yaw;
             }
         }
-        let out = self.finish(out, now_ns);
-        // the stall clock of a committed passage: the chair held still in it, not by the user
-        self.passage_stalled_since_ns = if self.passage.is_some()
-            && !user_mode
-            && out.speed_mps.abs() < 0.02
-            && out.reason != DriveReason::GoalReached
-        {
-            self.passage_stalled_since_ns.or(Some(src))
-        } else {
-            None
-        };
-        Ok(out)
+        Ok(self.finish(out, now_ns))
     }
 
     /// Clamps the output to the limits, zeroes a stop, and checks it against the wire rules.
@@ -1169,59 +1144,6 @@ mod tests {
         .unwrap();
         let loose = crossing(&mut loose);
         assert!(loose.is_none_or(|y| (y - gy).abs() > 0.18), "{loose:?}");
-    }
-
-    /// A committed passage whose way stays blocked (the freespace was a person's, who now
-    /// stands in it) is given up after `passage_stall_release_s` of standing still, so the
-    /// chair chooses again instead of facing the obstacle for ever; before that it keeps it.
-    #[test]
-    fn a_committed_passage_blocked_for_good_is_given_up() {
-        let (gx, gy) = (3.0f64, 0.0f64);
-        let blocked_after = 45u64;
-        let map_at = |p: (f64, f64, f64), k: u64| {
-            let mut m = open_map();
-            let (s, c) = p.2.sin_cos();
-            let to_base = |wx: f64, wy: f64| {
-                let (dx, dy) = (wx - p.0, wy - p.1);
-                ((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32)
-            };
-            for kk in 0..=400 {
-                let wy = -2.0 + f64::from(kk) * 0.01;
-                // the wall with its gap; from frame 45 on someone stands in the gap
-                if (wy - gy).abs() > 0.5 || k >= blocked_after {
-                    let (x, y) = to_base(gx, wy);
-                    put_point(&mut m, x, y);
-                }
-            }
-            let (bx, by) = to_base(gx, gy);
-            if k < blocked_after && bx > 1.2 {
-                m.freespace_count = 1;
-                m.freespaces[0] = gap(bx, by, 1.0, f32::MAX);
-            }
-            m
-        };
-        let mut est = estimator();
-        est.set_goal(Goal::PointInWorld { x_m: 8.0, y_m: 0.0 });
-        let mut pose = (0.0, 0.0, 0.0);
-        let mut committed_at = None;
-        let mut released_at = None;
-        for k in 0..150u64 {
-            pose = drive(&mut est, pose, k, 1, &|p| map_at(p, k)).1;
-            if committed_at.is_none() && est.passage.is_some() {
-                committed_at = Some(k);
-            }
-            if committed_at.is_some() && released_at.is_none() && est.passage.is_none() {
-                released_at = Some(k);
-            }
-        }
-        let committed_at = committed_at.expect("the chair committed to the gap");
-        assert!(committed_at < blocked_after, "{committed_at}");
-        let released_at = released_at.expect("the blocked passage was given up");
-        // the chair stops at k_s soon after the gap is blocked, then 3 s (45 frames) pass
-        let stall_frames = (3.0 / (PERIOD_NS as f64 * 1e-9)) as u64;
-        assert!(released_at >= blocked_after + stall_frames, "{released_at}");
-        // and it never drove into the person
-        assert!(pose.0 + 0.85 < gx, "{pose:?}");
     }
 
     #[test]
