@@ -501,8 +501,6 @@ impl Renderer {
         let col_y = (0..camera.width_px)
             .map(|u| -(f64::from(u) - camera.cx_px) / camera.fx_px)
             .collect();
-        // the texture tile is built once per process: here, not in the first frame
-        crate::texture::tile();
         Ok(Self {
             camera,
             mount,
@@ -1277,7 +1275,7 @@ impl View {
             tex,
             uv,
             footprint,
-            light: ((AMBIENT + DIFFUSE * lambert) * 255.0) as f32,
+            light: (AMBIENT + DIFFUSE * lambert) * 255.0,
         }
     }
 
@@ -1341,15 +1339,21 @@ struct Sample<'a> {
     /// size of the pixel on the surface, metres
     footprint: f64,
     /// shading factor times 255
-    light: f32,
+    light: f64,
 }
 
 impl Sample<'_> {
     #[inline]
     fn colour(&self) -> [u8; 3] {
-        self.tex
-            .shade(self.uv[0], self.uv[1], self.footprint, self.light)
+        let albedo = self.tex.albedo(self.uv[0], self.uv[1], self.footprint);
+        albedo.map(|a| to_u8(a * self.light))
     }
+}
+
+#[inline]
+fn to_u8(x: f64) -> u8 {
+    // clamp then round; NaN becomes 0
+    (x.clamp(0.0, 255.0) + 0.5) as u8
 }
 
 #[cfg(test)]
