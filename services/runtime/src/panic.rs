@@ -29,7 +29,9 @@ thread_local! {
 /// Set while the hook runs: a panic inside the last words must not run them again.
 static IN_HOOK: AtomicBool = AtomicBool::new(false);
 
-/// What a panic payload says: the message of `panic!("...")`, or a placeholder.
+/// What a panic payload says: the message of `panic!("...")` (a `&str` or a `String`);
+/// for a payload of any other type (`std::panic::panic_any`), which carries no text, the
+/// fixed words "(a panic payload that is not a string)".
 pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> &str {
     if let Some(s) = payload.downcast_ref::<&'static str>() {
         s
