@@ -1,5 +1,7 @@
 //! Mapping time per 640x480 frame on one core (target <= 3 ms), on the rendered
-//! ground-truth disparity of the test scenes, Q4-encoded as on the wire.
+//! ground-truth disparity of the test scenes, Q4-encoded as on the wire. `points=off` is
+//! the mapping service's own setting ([`Mapper::set_keep_points`]); `points=on` also
+//! writes every point for pictures, as the snapshot does.
 
 // A test or bench that cannot set up its scene should stop loudly.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -46,10 +48,11 @@ fn bench(c: &mut Criterion) {
         reserved: 0,
     };
     let mut group = c.benchmark_group("mapping_640x480");
-    for (name, fit) in [
-        ("bar-120", true),
-        ("two-gaps-110-070", true),
-        ("two-gaps-110-070", false),
+    for (name, fit, keep_points) in [
+        ("bar-120", true, false),
+        ("bar-120", true, true),
+        ("two-gaps-110-070", true, false),
+        ("two-gaps-110-070", false, false),
     ] {
         let q4 = q4_frame(name);
         let cfg = MappingConfig {
@@ -57,8 +60,10 @@ fn bench(c: &mut Criterion) {
             ..MappingConfig::default()
         };
         let mut mapper = Mapper::new(cfg, 640, 480).expect("mapper");
+        mapper.set_keep_points(keep_points);
         let mut out = Box::new(DistanceMap::default());
-        let label = format!("{name}/fit={fit}");
+        let points = if keep_points { "on" } else { "off" };
+        let label = format!("{name}/fit={fit}/points={points}");
         group.bench_function(label, |b| {
             b.iter(|| {
                 let view = DisparityView::q4(black_box(&q4), 640, 480, geometry);

@@ -7,7 +7,8 @@
 //!         target/release/examples/map_loop bar-120 10
 //!
 //! Arguments: scene name (services/mapping/tests/scenes), frames (default 100),
-//! `nofit` to turn the floor fit off. Prints the fastest and median frame times.
+//! `nofit` to turn the floor fit off, `points` to keep the points as pictures need them
+//! (off, as in the mapping service, by default). Prints the fastest, median and mean frame times.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -21,7 +22,7 @@ use mapping::{DisparityView, Mapper, MappingConfig};
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(name) = args.first() else {
-        bail!("usage: map_loop SCENE [FRAMES] [nofit]");
+        bail!("usage: map_loop SCENE [FRAMES] [nofit] [points]");
     };
     let frames: usize = match args.get(1) {
         Some(f) => f
@@ -30,6 +31,7 @@ fn main() -> anyhow::Result<()> {
         None => 100,
     };
     let fit = !args.iter().any(|a| a == "nofit");
+    let keep_points = args.iter().any(|a| a == "points");
     let camera = CameraModel::default();
     let renderer = Renderer::new(camera, CameraMount::default())?;
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -55,6 +57,7 @@ fn main() -> anyhow::Result<()> {
         ..MappingConfig::default()
     };
     let mut mapper = Mapper::new(cfg, camera.width_px, camera.height_px)?;
+    mapper.set_keep_points(keep_points);
     let mut out = Box::new(DistanceMap::default());
     let mut times_ms = Vec::with_capacity(frames);
     for _ in 0..frames {
@@ -65,9 +68,12 @@ fn main() -> anyhow::Result<()> {
         )?;
         times_ms.push(t0.elapsed().as_secs_f64() * 1e3);
     }
+    let mean_ms = times_ms.iter().sum::<f64>() / frames.max(1) as f64;
     times_ms.sort_by(f64::total_cmp);
     println!(
-        "{name} (fit {fit}): {frames} frames, fastest {:.3} ms, median {:.3} ms, {} freespaces",
+        "{name} (fit {fit}, points {}): {frames} frames, fastest {:.3} ms, median {:.3} ms, \
+         mean {mean_ms:.3} ms, {} freespaces",
+        if keep_points { "kept" } else { "not kept" },
         times_ms.first().copied().unwrap_or(f64::NAN),
         times_ms.get(frames / 2).copied().unwrap_or(f64::NAN),
         out.freespace_count

@@ -1169,6 +1169,8 @@ pub struct Mapper {
     /// one slot per pixel; the first `points_len` hold the last frame's points
     points: Vec<ClassifiedPoint>,
     points_len: usize,
+    /// write the points into `points` ([`Mapper::set_keep_points`])
+    keep_points: bool,
     /// one slot per pixel: unit-depth rays of pixels beyond the maximum range
     far_rays: Vec<[f32; 3]>,
     /// the floor fit's candidates (every `FIT_STRIDE`th column, in `base`)
@@ -1243,6 +1245,7 @@ impl Mapper {
             scratch: RowScratch::new(width_px as usize),
             points: vec![ClassifiedPoint::default(); pixels],
             points_len: 0,
+            keep_points: true,
             far_rays: vec![[0.0; 3]; pixels],
             fit_points: Vec::with_capacity(pixels / FIT_STRIDE + 1),
             depth_table: DepthTable::new(),
@@ -1279,9 +1282,22 @@ impl Mapper {
         &self.cfg
     }
 
-    /// The points of the last frame (for pictures and checks).
+    /// The points of the last frame (for pictures and checks); empty while
+    /// [`Mapper::set_keep_points`] has them off.
     pub fn points(&self) -> &[ClassifiedPoint] {
         self.points.get(..self.points_len).unwrap_or(&[])
+    }
+
+    /// Whether each frame's points are written for [`Mapper::points`] (on by default).
+    /// The distance map does not need them: a caller that never looks at the points (the
+    /// mapping service) turns this off and saves writing up to one point per pixel (bar-120:
+    /// 41.9 M instructions per frame with them, 38.3 M without). The frame's statistics
+    /// count the points either way.
+    pub fn set_keep_points(&mut self, keep: bool) {
+        self.keep_points = keep;
+        if !keep {
+            self.points_len = 0;
+        }
     }
 
     fn set_rays(&mut self, g: StereoGeometry) {
@@ -1402,6 +1418,12 @@ impl Mapper {
             fringe_px: self.cfg.fringe_px as usize,
             fringe_step_px: self.cfg.fringe_step_px,
         };
+        // an empty slice takes no point: `map_points` writes only where a slot exists
+        let point_slots: &mut [ClassifiedPoint] = if self.keep_points {
+            &mut self.points
+        } else {
+            &mut []
+        };
         let PointCounts {
             points,
             invalid_px,
@@ -1415,7 +1437,7 @@ impl Mapper {
                 &params,
                 |c| self.depth_table.depth_m(c),
                 &mut self.scratch,
-                &mut self.points,
+                point_slots,
                 &mut self.far_rays,
                 &mut self.cells,
             ),
@@ -1425,12 +1447,12 @@ impl Mapper {
                 &params,
                 f32_depth,
                 &mut self.scratch,
-                &mut self.points,
+                point_slots,
                 &mut self.far_rays,
                 &mut self.cells,
             ),
         };
-        self.points_len = points as usize;
+        self.points_len = if self.keep_points { points as usize } else { 0 };
         self.fill_grid(out);
         self.fill_scans(out);
         self.find_freespaces(out, g.fx_px);
@@ -2449,5 +2471,29 @@ mod tests {
         assert_eq!(a, b);
         assert_eq!(used.points(), fresh.points());
         assert_eq!(used.cells.touched.len(), fresh.cells.touched.len());
+    }
+
+    #[test]
+    fn keeping_the_points_or_not_maps_the_same() {
+        let cfg = MappingConfig::default();
+        let frame = noisy_q4(&cfg, 5);
+        let mut kept = Mapper::new(cfg.clone(), W, H).unwrap();
+        let mut dropped = Mapper::new(cfg, W, H).unwrap();
+        dropped.set_keep_points(false);
+        let (mut a, mut b) = (DistanceMap::default(), DistanceMap::default());
+        let sa = kept
+            .process_into(DisparityView::q4(&frame, W, H, geometry()), &mut a)
+            .unwrap();
+        let sb = dropped
+            .process_into(DisparityView::q4(&frame, W, H, geometry()), &mut b)
+            .unwrap();
+        assert_eq!(sa, sb);
+        assert_eq!(a, b);
+        assert!(sa.points > 0);
+        assert_eq!(kept.points().len(), sa.points as usize);
+        assert!(dropped.points().is_empty());
+        // turned off after a frame, the old frame's points are gone too
+        kept.set_keep_points(false);
+        assert!(kept.points().is_empty());
     }
 }

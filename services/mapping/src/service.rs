@@ -106,7 +106,10 @@ pub fn run(ctx: &mut ServiceContext, cfg: &MappingServiceConfig) -> anyhow::Resu
                     .as_ref()
                     .is_none_or(|m| (m.width_px(), m.height_px()) != (h.width_px, h.height_px))
                 {
-                    mapper = Some(Mapper::new(cfg.map.clone(), h.width_px, h.height_px)?);
+                    let mut m = Mapper::new(cfg.map.clone(), h.width_px, h.height_px)?;
+                    // the service publishes the distance map only, never the points
+                    m.set_keep_points(false);
+                    mapper = Some(m);
                     tracing::info!(
                         width = h.width_px,
                         height = h.height_px,
