@@ -79,6 +79,22 @@ pub const CAMPAIGN_KINDS: [FaultKind; 7] = [
 
 /// The drive link's timeout: a drive without a command frame for this long is neutral.
 const LINK_TIMEOUT_NS: u64 = 100 * NS_PER_MS;
+/// A state's own stamp is taken as the time the actuator made it only when the observer
+/// read it at most this long after (a `stale` fault of actuation freezes its stamps).
+const STAMP_TRUST_NS: u64 = 50 * NS_PER_MS;
+
+/// When the actuator made a state stamped `stamp_ns` that the observer read at `rx_ns`: its
+/// own stamp (the actuator's cycle time, the same monotonic clock), where that is plausible
+/// (not after the reading and at most [`STAMP_TRUST_NS`] before it), else the reading. The
+/// stop times count from this, not from the reading: on a loaded machine the observer reads
+/// late, and its lateness is not the chair's.
+fn sent_ns(stamp_ns: u64, rx_ns: u64) -> u64 {
+    if stamp_ns <= rx_ns && rx_ns - stamp_ns <= STAMP_TRUST_NS {
+        stamp_ns
+    } else {
+        rx_ns
+    }
+}
 /// A silence of `chair/state` counts as the fault's stop only if it began at most this long
 /// before the injection (two periods of the 50 Hz stream).
 const SILENCE_SLACK_NS: u64 = 40 * NS_PER_MS;
@@ -485,7 +501,11 @@ fn lost_and_duplicated<K: PartialEq + Copy>(samples: &[(K, u64)]) -> (u64, u64) 
 
 #[derive(Debug, Clone, Copy)]
 struct ChairObs {
+    /// when the campaign's observer read the state (its poll, and later still when the
+    /// observer waits for the CPU)
     rx_ns: u64,
+    /// when the actuator made the state ([`sent_ns`]): the stop times count from this
+    sent_ns: u64,
     gate: Option<GateState>,
     valid: bool,
     speed_mps: f32,
@@ -557,6 +577,7 @@ impl Probe {
             // readable: the stop is still seen
             self.chair_obs.push(ChairObs {
                 rx_ns: now,
+                sent_ns: sent_ns(c.header.stamp_ns, now),
                 gate: GateState::from_code(c.gate_state),
                 valid: c.validate().is_ok(),
                 speed_mps: c.applied_speed_mps,
@@ -1329,29 +1350,32 @@ impl Campaign<'_> {
 }
 
 /// The first stop after `t_inj`: a non-driving gate state, or a silence of `chair/state`
-/// longer than the link timeout (then the last state before it plus the timeout). `now` is
-/// the time of the observation, so a silence still going on counts once it is long enough.
-/// A silence counts only when it began at most [`SILENCE_SLACK_NS`] before the injection
-/// (the actuator's last state of a 50 Hz stream); one that began earlier is the machine
-/// starving the actuator, not the fault, and the stop is then the gate's.
+/// longer than the link timeout (then the last state before it plus the timeout). Times are
+/// the states' [`ChairObs::sent_ns`]: when the actuator went to `stopping`, and for a
+/// silence the last state the actuator made (its drive frame of the same cycle is the last
+/// the link saw from that state on; the link's own last frame may be up to one 50 Hz period
+/// later). `now` is the time of the observation, so a silence still going on counts once it
+/// is long enough. A silence counts only when it began at most [`SILENCE_SLACK_NS`] before
+/// the injection (the actuator's last state of a 50 Hz stream); one that began earlier is
+/// the machine starving the actuator, not the fault, and the stop is then the gate's.
 fn first_stop(obs: &[ChairObs], t_inj: u64, now: u64) -> Option<(u64, bool)> {
     let counts = |gap_start: u64| gap_start.saturating_add(SILENCE_SLACK_NS) >= t_inj;
-    let mut prev_rx = obs
+    let mut prev = obs
         .iter()
         .rev()
-        .find(|o| o.rx_ns < t_inj)
-        .map_or(t_inj, |o| o.rx_ns);
-    for o in obs.iter().filter(|o| o.rx_ns >= t_inj) {
-        if o.rx_ns.saturating_sub(prev_rx) > LINK_TIMEOUT_NS && counts(prev_rx) {
-            return Some((prev_rx + LINK_TIMEOUT_NS, true));
+        .find(|o| o.sent_ns < t_inj)
+        .map_or(t_inj, |o| o.sent_ns);
+    for o in obs.iter().filter(|o| o.sent_ns >= t_inj) {
+        if o.sent_ns.saturating_sub(prev) > LINK_TIMEOUT_NS && counts(prev) {
+            return Some((prev + LINK_TIMEOUT_NS, true));
         }
         if o.gate != Some(GateState::Driving) {
-            return Some((o.rx_ns, false));
+            return Some((o.sent_ns, false));
         }
-        prev_rx = o.rx_ns;
+        prev = o.sent_ns;
     }
-    if now.saturating_sub(prev_rx) > LINK_TIMEOUT_NS && counts(prev_rx) {
-        return Some((prev_rx + LINK_TIMEOUT_NS, true));
+    if now.saturating_sub(prev) > LINK_TIMEOUT_NS && counts(prev) {
+        return Some((prev + LINK_TIMEOUT_NS, true));
     }
     None
 }
@@ -1654,6 +1678,7 @@ mod tests {
     fn obs(rx_ms: u64, gate: GateState) -> ChairObs {
         ChairObs {
             rx_ns: rx_ms * NS_PER_MS,
+            sent_ns: rx_ms * NS_PER_MS,
             gate: Some(gate),
             valid: true,
             speed_mps: 0.5,
@@ -1691,6 +1716,25 @@ mod tests {
             first_stop(&o, 90 * ms_, 200 * ms_),
             Some((170 * ms_, false))
         );
+    }
+
+    #[test]
+    fn stops_count_from_the_actuators_stamps_not_the_observers_reading() {
+        let ms_ = NS_PER_MS;
+        // read 14 ms late (a loaded observer): the silence began at the stamp
+        let late = |stamp_ms: u64, gate| ChairObs {
+            rx_ns: (stamp_ms + 14) * ms_,
+            sent_ns: sent_ns(stamp_ms * ms_, (stamp_ms + 14) * ms_),
+            ..obs(0, gate)
+        };
+        let o = vec![late(0, GateState::Driving), late(20, GateState::Driving)];
+        assert_eq!(first_stop(&o, 30 * ms_, 200 * ms_), Some((120 * ms_, true)));
+        let o = vec![late(20, GateState::Driving), late(40, GateState::Stopping)];
+        assert_eq!(first_stop(&o, 30 * ms_, 100 * ms_), Some((40 * ms_, false)));
+        // a stamp after the reading, or frozen long before it, is not believed
+        assert_eq!(sent_ns(120 * ms_, 100 * ms_), 100 * ms_);
+        assert_eq!(sent_ns(10 * ms_, 100 * ms_), 100 * ms_);
+        assert_eq!(sent_ns(60 * ms_, 100 * ms_), 60 * ms_);
     }
 
     #[test]
@@ -1756,6 +1800,7 @@ thickness_m = 0.1
     fn at(t_s: f64, x_m: f64, y_m: f64, speed_mps: f32) -> ChairObs {
         ChairObs {
             rx_ns: (t_s * 1e9) as u64,
+            sent_ns: (t_s * 1e9) as u64,
             x_m,
             y_m,
             speed_mps,
