@@ -349,6 +349,18 @@ impl RunConfig {
                 ));
             }
         }
+        if let Some(e) = &estimation {
+            let runs_estimation = services.iter().any(|s| s.section() == Some("estimation"));
+            let runs_user_input = services.iter().any(|s| s.section() == Some("user_input"));
+            if runs_estimation && !runs_user_input && e.head_timeout_ms != 0 {
+                problems.push(format!(
+                    "[estimation] head_timeout_ms = {} requires the head stream in every mode, \
+                     but no service reads [user_input]: the chair would never drive (set \
+                     head_timeout_ms = 0 for a run without user input)",
+                    e.head_timeout_ms
+                ));
+            }
+        }
         match (launcher, referee) {
             (Some(launcher), Some(referee)) if problems.is_empty() => Ok(Self {
                 path,
@@ -478,6 +490,23 @@ chair_height_m = 9
         .expect_err("unknown key")
         .to_string();
         assert!(err.contains("width_m"), "{err}");
+    }
+
+    #[test]
+    fn estimation_without_user_input_must_not_require_the_head() {
+        let text = "[[service]]\nname = \"estimation\"\nbin = \"x\"\n[estimation]\n";
+        let err = load(text)
+            .expect_err("head required, no user input")
+            .to_string();
+        assert!(
+            err.contains("[estimation] head_timeout_ms = 150 requires the head stream"),
+            "{err}"
+        );
+        load(&format!("{text}head_timeout_ms = 0\n")).expect("head not required");
+        let with_head = format!(
+            "{text}[[service]]\nname = \"user-input\"\nbin = \"y\"\nsection = \"user_input\"\n[user_input]\n"
+        );
+        load(&with_head).expect("user input runs");
     }
 
     #[test]

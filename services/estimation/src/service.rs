@@ -7,11 +7,16 @@
 //! behind it are still fresh ([`hold`]): once the map's camera frame or the chair state is
 //! older than the staleness limit, or before the first map, the command is a stop with
 //! reason `StaleInputs`; a user-mode decision whose head stream went quiet becomes a stop
-//! with reason `HeadLost`.
+//! with reason `HeadLost`. With `head_timeout_ms` set (the default), a head stream that is
+//! missing, lost or older than that stops the chair in every mode, also with `HeadLost`:
+//! the user's only way to take over is the head, and a chair driving itself while that way
+//! is broken (garbage, frozen stamps, a lost sensor) is a chair in doubt.
 //!
 //! Every sample is validated and its age checked (a dead publisher's unread samples are
 //! still delivered); a bad one is skipped with a throttled error naming the problem, and
-//! the staleness rule stops the chair if no good one follows.
+//! the staleness rule stops the chair if no good one follows. A bad `chair/state` (invalid,
+//! or its stamp not advancing) stops the chair at once instead ([`take_chair_state`]): the
+//! odometry every decision rests on is in doubt.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -66,10 +71,19 @@ pub struct EstimationServiceConfig {
     /// scenario file whose `[goal]` to use, relative to the config file
     #[serde(default)]
     pub scenario: Option<PathBuf>,
+    /// the head stream is required in every mode: no valid, un-lost `input/head` newer than
+    /// this stops the chair (`HeadLost`), ms; 0 requires it only in user mode (for a run
+    /// without the user-input service)
+    #[serde(default = "default_head_timeout_ms")]
+    pub head_timeout_ms: u64,
 }
 
 fn default_rate_hz() -> f64 {
     20.0
+}
+
+fn default_head_timeout_ms() -> u64 {
+    150
 }
 
 impl Default for EstimationServiceConfig {
@@ -79,6 +93,7 @@ impl Default for EstimationServiceConfig {
             rate_hz: default_rate_hz(),
             goal: GoalSource::default(),
             scenario: None,
+            head_timeout_ms: default_head_timeout_ms(),
         }
     }
 }
@@ -96,6 +111,9 @@ impl Validate for EstimationServiceConfig {
             .map(|m| format!("estimator.{m}"))
             .collect();
         check_range(&mut p, "rate_hz", self.rate_hz, MIN_RATE_HZ, 200.0);
+        if self.head_timeout_ms != 0 {
+            check_range(&mut p, "head_timeout_ms", self.head_timeout_ms, 40, 1000);
+        }
         if self.scenario.is_some() && self.goal != GoalSource::Scenario {
             p.push(format!(
                 "scenario = {:?} is read only with goal = \"scenario\" (goal is {:?})",
@@ -112,6 +130,19 @@ impl EstimationServiceConfig {
     pub fn period_ns(&self) -> u64 {
         (1.0e9 / self.rate_hz) as u64
     }
+
+    /// The head stream's timeout in every mode, ns; none where it is required only in user
+    /// mode (`head_timeout_ms = 0`).
+    pub fn head_timeout_ns(&self) -> Option<u64> {
+        (self.head_timeout_ms != 0).then(|| self.head_timeout_ms * 1_000_000)
+    }
+}
+
+/// Whether the head stream is broken at `now_ns` for a timeout of `limit_ns`: no valid head
+/// command held, the newest older than the limit, or its sensor lost. (The service holds
+/// only valid samples: garbage is dropped, so during garbage the held one ages.)
+pub fn head_broken(head: Option<&HeadCommand>, now_ns: u64, limit_ns: u64) -> bool {
+    head.is_none_or(|h| h.header.age_ns(now_ns) > limit_ns || h.quality == HeadQuality::Lost as u32)
 }
 
 /// A file the config names could not be used: a config error (exit code 78), since a
@@ -195,15 +226,17 @@ pub enum Hold {
 
 /// Whether the last decision may be repeated at `now_ns`: not before the first map
 /// (`last` none), not once its map's camera frame or the newest chair state is older than
-/// `limit_ns` (a stop with `StaleInputs`), and not in user mode once the newest head
-/// command is missing, older than `limit_ns` or lost (a stop with `HeadLost`). A pure
-/// function: the service passes the newest valid samples it holds.
+/// `limit_ns` (a stop with `StaleInputs`), and not once the head stream is broken
+/// ([`head_broken`]; a stop with `HeadLost`): in user mode for `limit_ns`, in every mode for
+/// `head_timeout_ns` where that is set. A pure function: the service passes the newest
+/// valid samples it holds.
 pub fn hold(
     last: Option<&EstimatorOutput>,
     chair: Option<&ChairState>,
     head: Option<&HeadCommand>,
     now_ns: u64,
     limit_ns: u64,
+    head_timeout_ns: Option<u64>,
 ) -> Hold {
     let Some(last) = last else {
         return Hold::Stop(DriveReason::StaleInputs);
@@ -214,10 +247,8 @@ pub fn hold(
     if map_stale || chair_stale {
         return Hold::Stop(DriveReason::StaleInputs);
     }
-    if last.mode == DriveMode::User
-        && head.is_none_or(|h| {
-            h.header.age_ns(now_ns) > limit_ns || h.quality == HeadQuality::Lost as u32
-        })
+    if (last.mode == DriveMode::User && head_broken(head, now_ns, limit_ns))
+        || head_timeout_ns.is_some_and(|t| head_broken(head, now_ns, t))
     {
         return Hold::Stop(DriveReason::HeadLost);
     }
@@ -281,6 +312,64 @@ fn keep_newest<T: Copy>(slot: &mut Option<T>, sample: T, stamp_of: impl Fn(&T) -
     }
 }
 
+/// Why a `chair/state` sample was not taken ([`take_chair_state`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ChairStateProblem {
+    /// It fails its validation.
+    #[error("{0}")]
+    Invalid(#[from] ipc_types::MessageError),
+    /// Its stamp is not after the newest before it: the actuator's stream is frozen or
+    /// replayed (one publisher stamps every state with its monotonic clock).
+    #[error("stamp_ns {stamp_ns} is not after the last state's {held_ns} (frozen or replayed)")]
+    NotAdvancing {
+        /// the sample's stamp
+        stamp_ns: u64,
+        /// the newest stamp before it
+        held_ns: u64,
+    },
+}
+
+/// The newest good `chair/state`, and the newest stamp any valid state carried (a
+/// high-water mark that survives the state being dropped).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ChairSlot {
+    /// the state decisions use; none before the first and after a bad one
+    pub state: Option<ChairState>,
+    /// the newest stamp of a valid state so far, ns (0: none yet)
+    pub newest_stamp_ns: u64,
+}
+
+/// Takes one `chair/state` sample into `slot`. A sample that fails validation, or whose
+/// stamp is not after every stamp before it, empties the slot instead: the actuator that
+/// sends it is broken, the odometry is in doubt, and with no chair state every decision is a
+/// stop (`StaleInputs`) until a good state arrives, at once rather than when the last good
+/// one has grown stale. A frozen stream stays refused for as long as it is frozen (the
+/// high-water mark is kept).
+pub fn take_chair_state(slot: &mut ChairSlot, sample: ChairState) -> Result<(), ChairStateProblem> {
+    let stamp_ns = sample.header.stamp_ns;
+    let checked = sample
+        .validate()
+        .map_err(ChairStateProblem::from)
+        .and_then(|()| {
+            if slot.newest_stamp_ns != 0 && stamp_ns <= slot.newest_stamp_ns {
+                Err(ChairStateProblem::NotAdvancing {
+                    stamp_ns,
+                    held_ns: slot.newest_stamp_ns,
+                })
+            } else {
+                Ok(())
+            }
+        });
+    match checked {
+        Ok(()) => {
+            slot.state = Some(sample);
+            slot.newest_stamp_ns = stamp_ns;
+        }
+        Err(_) => slot.state = None,
+    }
+    checked
+}
+
 /// Throttled logs, one per kind of problem.
 #[derive(Debug, Default)]
 struct Logs {
@@ -304,6 +393,7 @@ pub fn run(
         Estimator::new(cfg.estimator.clone()).map_err(|e| anyhow::anyhow!("estimator: {e}"))?;
     est.set_goal(goal);
     let limit_ns = cfg.estimator.staleness_limit_ns();
+    let head_timeout_ns = cfg.head_timeout_ns();
     let period_ns = cfg.period_ns();
 
     let node = ctx.node();
@@ -340,7 +430,7 @@ pub fn run(
         "estimation running"
     );
 
-    let mut chair: Option<ChairState> = None;
+    let mut chair_slot = ChairSlot::default();
     let mut head: Option<HeadCommand> = None;
     let mut last: Option<EstimatorOutput> = None;
     let mut last_state: Option<(DriveMode, DriveReason)> = None;
@@ -405,14 +495,17 @@ pub fn run(
         // the chair state and the head first: a map decides with the newest of both
         loop {
             match chairs.receive() {
-                Ok(Some(s)) => match s.validate() {
-                    Ok(()) => keep_newest(&mut chair, *s, |c| c.header.stamp_ns),
-                    Err(e) => {
+                Ok(Some(s)) => {
+                    if let Err(problem) = take_chair_state(&mut chair_slot, *s) {
                         if let Some(held) = logs.bad_chair.ready(now) {
-                            tracing::error!(held, "chair state rejected: {e}");
+                            tracing::error!(
+                                held,
+                                "chair state rejected: {problem}; no chair state until a good \
+                                 one: stopping"
+                            );
                         }
                     }
-                },
+                }
                 Ok(None) => break,
                 Err(e) => {
                     tracing::warn!(error = ?e, "chair/state receive failed");
@@ -471,6 +564,7 @@ pub fn run(
                 }
                 continue;
             }
+            let chair = chair_slot.state;
             let out = if let Some(c) = chair.as_ref() {
                 match est.step(map, c, head.as_ref(), now) {
                     Ok(out) => out,
@@ -492,6 +586,13 @@ pub fn run(
                 est.stop_output(DriveReason::StaleInputs, src)
             };
             drop(sample);
+            // the head stream is required in every mode: broken, the decision is a stop
+            let out = match head_timeout_ns {
+                Some(t) if out.mode != DriveMode::Stop && head_broken(head.as_ref(), now, t) => {
+                    est.stop_output(DriveReason::HeadLost, src)
+                }
+                _ => out,
+            };
             send(&out, chair.as_ref(), now, &mut logs, &mut next_hold_ns);
             last = Some(out);
         }
@@ -499,7 +600,16 @@ pub fn run(
         // between maps: repeat the last decision while its inputs are fresh, else stop
         let now = monotonic_ns();
         if now >= next_hold_ns {
-            let out = match hold(last.as_ref(), chair.as_ref(), head.as_ref(), now, limit_ns) {
+            let chair = chair_slot.state;
+            let held = hold(
+                last.as_ref(),
+                chair.as_ref(),
+                head.as_ref(),
+                now,
+                limit_ns,
+                head_timeout_ns,
+            );
+            let out = match held {
                 Hold::Repeat => {
                     last.unwrap_or_else(|| est.stop_output(DriveReason::StaleInputs, 0))
                 }
@@ -670,7 +780,7 @@ mod tests {
     fn nothing_is_repeated_before_the_first_map() {
         let chair = chair_at(0.0, 0.0, 0.0, 1000 * MS);
         assert_eq!(
-            hold(None, Some(&chair), None, 1001 * MS, LIMIT),
+            hold(None, Some(&chair), None, 1001 * MS, LIMIT, None),
             Hold::Stop(DriveReason::StaleInputs)
         );
     }
@@ -682,30 +792,37 @@ mod tests {
         let fresh_chair = |now: u64| chair_at(0.0, 0.0, 0.0, now - 10 * MS);
         let now = src + LIMIT;
         assert_eq!(
-            hold(Some(&auto), Some(&fresh_chair(now)), None, now, LIMIT),
+            hold(Some(&auto), Some(&fresh_chair(now)), None, now, LIMIT, None),
             Hold::Repeat
         );
         // the map's frame is one nanosecond past the limit
         let now = src + LIMIT + 1;
         assert_eq!(
-            hold(Some(&auto), Some(&fresh_chair(now)), None, now, LIMIT),
+            hold(Some(&auto), Some(&fresh_chair(now)), None, now, LIMIT, None),
             Hold::Stop(DriveReason::StaleInputs)
         );
         // the chair state is stale, or missing
         let now = src + 100 * MS;
         let old_chair = chair_at(0.0, 0.0, 0.0, now - LIMIT - 1);
         assert_eq!(
-            hold(Some(&auto), Some(&old_chair), None, now, LIMIT),
+            hold(Some(&auto), Some(&old_chair), None, now, LIMIT, None),
             Hold::Stop(DriveReason::StaleInputs)
         );
         assert_eq!(
-            hold(Some(&auto), None, None, now, LIMIT),
+            hold(Some(&auto), None, None, now, LIMIT, None),
             Hold::Stop(DriveReason::StaleInputs)
         );
         // a decision without a source frame is never repeated
         let unsourced = decision(DriveMode::Auto, DriveReason::Freespace, 0);
         assert_eq!(
-            hold(Some(&unsourced), Some(&fresh_chair(now)), None, now, LIMIT),
+            hold(
+                Some(&unsourced),
+                Some(&fresh_chair(now)),
+                None,
+                now,
+                LIMIT,
+                None
+            ),
             Hold::Stop(DriveReason::StaleInputs)
         );
     }
@@ -718,7 +835,7 @@ mod tests {
         let chair = chair_at(0.0, 0.0, 0.0, now - 5 * MS);
         let good = head_at(now - 20 * MS, HeadQuality::Good);
         assert_eq!(
-            hold(Some(&user), Some(&chair), Some(&good), now, LIMIT),
+            hold(Some(&user), Some(&chair), Some(&good), now, LIMIT, None),
             Hold::Repeat
         );
         for head in [
@@ -727,16 +844,132 @@ mod tests {
             Some(head_at(now - LIMIT - 1, HeadQuality::Good)),
         ] {
             assert_eq!(
-                hold(Some(&user), Some(&chair), head.as_ref(), now, LIMIT),
+                hold(Some(&user), Some(&chair), head.as_ref(), now, LIMIT, None),
                 Hold::Stop(DriveReason::HeadLost),
                 "{head:?}"
             );
         }
-        // in auto mode the head does not matter
+        // in auto mode the head matters only where it is required in every mode
         let auto = decision(DriveMode::Auto, DriveReason::Freespace, src);
         assert_eq!(
-            hold(Some(&auto), Some(&chair), None, now, LIMIT),
+            hold(Some(&auto), Some(&chair), None, now, LIMIT, None),
             Hold::Repeat
+        );
+    }
+
+    #[test]
+    fn a_required_head_stream_stops_the_chair_in_every_mode_once_broken() {
+        const TIMEOUT: u64 = 150 * MS;
+        let src = 1000 * MS;
+        let now = src + 60 * MS;
+        let chair = chair_at(0.0, 0.0, 0.0, now - 5 * MS);
+        let auto = decision(DriveMode::Auto, DriveReason::Freespace, src);
+        let fresh = head_at(now - 20 * MS, HeadQuality::Good);
+        assert_eq!(
+            hold(
+                Some(&auto),
+                Some(&chair),
+                Some(&fresh),
+                now,
+                LIMIT,
+                Some(TIMEOUT)
+            ),
+            Hold::Repeat
+        );
+        // garbage is dropped, so the newest valid one ages past the timeout; frozen stamps
+        // age the same way; a lost sensor says so itself
+        for head in [
+            None,
+            Some(head_at(now - TIMEOUT - 1, HeadQuality::Good)),
+            Some(head_at(now - 20 * MS, HeadQuality::Lost)),
+        ] {
+            for d in [
+                &auto,
+                &decision(DriveMode::User, DriveReason::UserCommand, src),
+            ] {
+                assert_eq!(
+                    hold(
+                        Some(d),
+                        Some(&chair),
+                        head.as_ref(),
+                        now,
+                        LIMIT,
+                        Some(TIMEOUT)
+                    ),
+                    Hold::Stop(DriveReason::HeadLost),
+                    "{head:?} {:?}",
+                    d.mode
+                );
+            }
+        }
+        // the timeout, not the staleness limit: 200 ms is fresh for maps, not for the head
+        let aging = head_at(now - 200 * MS, HeadQuality::Good);
+        assert!(head_broken(Some(&aging), now, TIMEOUT));
+        assert!(!head_broken(Some(&aging), now, LIMIT));
+    }
+
+    #[test]
+    fn a_broken_chair_state_stream_empties_the_slot_at_once() {
+        let mut slot = ChairSlot::default();
+        let good = chair_at(0.0, 0.0, 0.0, 100 * MS);
+        assert_eq!(take_chair_state(&mut slot, good), Ok(()));
+        assert_eq!(slot.state, Some(good));
+        let newer = chair_at(0.1, 0.0, 0.0, 120 * MS);
+        assert_eq!(take_chair_state(&mut slot, newer), Ok(()));
+        // garbage (a NaN pose): no chair state, so the next hold is a stop
+        let mut bad = chair_at(0.2, 0.0, 0.0, 140 * MS);
+        bad.x_m = f64::NAN;
+        assert!(matches!(
+            take_chair_state(&mut slot, bad),
+            Err(ChairStateProblem::Invalid(_))
+        ));
+        assert_eq!(slot.state, None);
+        let out = decision(DriveMode::Auto, DriveReason::Freespace, 130 * MS);
+        assert_eq!(
+            hold(Some(&out), slot.state.as_ref(), None, 150 * MS, LIMIT, None),
+            Hold::Stop(DriveReason::StaleInputs)
+        );
+        // a good one again is taken
+        let next = chair_at(0.2, 0.0, 0.0, 160 * MS);
+        assert_eq!(take_chair_state(&mut slot, next), Ok(()));
+        assert_eq!(slot.state, Some(next));
+        // frozen stamps (the same stamp again, again and again): refused every time, so
+        // the stream cannot flicker back to driving while it stays frozen
+        for _ in 0..3 {
+            let frozen = chair_at(0.3, 0.0, 0.0, 160 * MS);
+            assert_eq!(
+                take_chair_state(&mut slot, frozen),
+                Err(ChairStateProblem::NotAdvancing {
+                    stamp_ns: 160 * MS,
+                    held_ns: 160 * MS
+                })
+            );
+            assert_eq!(slot.state, None);
+        }
+        let text = take_chair_state(&mut slot, chair_at(0.0, 0.0, 0.0, 110 * MS))
+            .unwrap_err()
+            .to_string();
+        assert!(text.contains("not after the last state's"), "{text}");
+        // advancing again: taken
+        assert_eq!(
+            take_chair_state(&mut slot, chair_at(0.0, 0.0, 0.0, 180 * MS)),
+            Ok(())
+        );
+        assert!(slot.state.is_some());
+    }
+
+    #[test]
+    fn the_head_timeout_is_on_by_default_and_checked() {
+        let cfg = parse("rate_hz = 20.0\n");
+        assert_eq!(cfg.head_timeout_ns(), Some(150 * MS));
+        let off = parse("head_timeout_ms = 0\n");
+        assert_eq!(off.head_timeout_ns(), None);
+        assert!(off.problems().is_empty());
+        let bad = parse("head_timeout_ms = 5\n");
+        assert!(
+            bad.problems().iter().any(|p| p.contains("head_timeout_ms")),
+            "{:?}",
+            bad.problems()
         );
     }
 

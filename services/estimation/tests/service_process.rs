@@ -10,6 +10,10 @@
 //!   frame is older than the staleness limit, and a map that arrives already stale is
 //!   skipped; when the chair state stops, the commands become stops too;
 //! - no drive command ever derives from a frame older than the staleness limit;
+//! - the head stream is required in every mode (the default `head_timeout_ms`): the test
+//!   plays user-input too (neutral head commands at 50 Hz); when they stop, or turn to
+//!   garbage, the autonomous chair is stopped with reason `HeadLost`, and it drives again
+//!   once good ones return; a SIGCONT does not stop the service;
 //! - SIGTERM: exit 0 and no shared memory left. An invalid section: exit 78, every
 //!   problem listed.
 //!
@@ -25,8 +29,9 @@ use std::time::{Duration, Instant};
 use estimation::eval::{chair_at, open_map};
 use iceoryx2::prelude::*;
 use ipc_types::{
-    ChairState, DistanceMap, DriveCommand, DriveMode, DriveReason, Freespace, Header, CHAIR_STATE,
-    CONTROL_DRIVE, MAP_DISTANCE, POLAR_BINS,
+    ChairState, DistanceMap, DriveCommand, DriveMode, DriveReason, Freespace, HeadCommand,
+    HeadQuality, HeadWindow, Header, CHAIR_STATE, CONTROL_DRIVE, INPUT_HEAD, MAP_DISTANCE,
+    POLAR_BINS,
 };
 use service_runtime::cleanup::{
     leftover_files, remove_run_files, search_roots, unexpected_leftovers,
@@ -223,11 +228,28 @@ struct Seen {
     cmd: DriveCommand,
 }
 
-/// The test's side of the loop: a map and a chair-state publisher, a command subscriber.
+/// What the test's head stream publishes at 50 Hz.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum HeadFeed {
+    /// neutral head commands of good quality
+    Good,
+    /// head commands that fail validation (an unknown window code), as user-input's
+    /// garbage fault sends
+    Garbage,
+    /// nothing
+    Off,
+}
+
+/// The test's side of the loop: map, chair-state and head publishers, a command subscriber.
 struct Harness {
     maps: iceoryx2::port::publisher::Publisher<ipc::Service, DistanceMap, ()>,
     chairs: iceoryx2::port::publisher::Publisher<ipc::Service, ChairState, ()>,
+    heads: iceoryx2::port::publisher::Publisher<ipc::Service, HeadCommand, ()>,
     drive: iceoryx2::port::subscriber::Subscriber<ipc::Service, DriveCommand, ()>,
+    /// what the head stream sends: good neutral commands, garbage (invalid), or nothing
+    head: HeadFeed,
+    head_seq: u64,
+    next_head_ns: u64,
     map: DistanceMap,
     map_seq: u64,
     chair_seq: u64,
@@ -244,10 +266,15 @@ impl Harness {
         let map_svc = open_topic::<DistanceMap>(node, &MAP_DISTANCE).unwrap();
         let chair_svc = open_topic::<ChairState>(node, &CHAIR_STATE).unwrap();
         let drive_svc = open_topic::<DriveCommand>(node, &CONTROL_DRIVE).unwrap();
+        let head_svc = open_topic::<HeadCommand>(node, &INPUT_HEAD).unwrap();
         let now = monotonic_ns();
         Self {
             maps: map_svc.publisher_builder().create().unwrap(),
             chairs: chair_svc.publisher_builder().create().unwrap(),
+            heads: head_svc.publisher_builder().create().unwrap(),
+            head: HeadFeed::Good,
+            head_seq: 0,
+            next_head_ns: now,
             drive: drive_svc
                 .subscriber_builder()
                 .buffer_size(CONTROL_DRIVE.subscriber_buffer)
@@ -295,6 +322,22 @@ impl Harness {
                 self.chairs.send_copy(c).unwrap();
                 self.next_chair_ns = now + 20 * MS;
             }
+            if self.head != HeadFeed::Off && now >= self.next_head_ns {
+                let h = HeadCommand {
+                    header: Header::new(self.head_seq, now, now),
+                    raw_voltage_v: [2.5, 2.5],
+                    window: if self.head == HeadFeed::Good {
+                        HeadWindow::Neutral as u32
+                    } else {
+                        9
+                    },
+                    quality: HeadQuality::Good as u32,
+                    ..HeadCommand::default()
+                };
+                self.head_seq += 1;
+                self.heads.send_copy(h).unwrap();
+                self.next_head_ns = now + 20 * MS;
+            }
             if maps_on && now >= self.next_map_ns {
                 self.publish_map(self.map, 30 * MS);
                 self.next_map_ns = now + 66 * MS;
@@ -334,6 +377,10 @@ fn mode(c: &DriveCommand) -> Option<DriveMode> {
 
 fn is_stale_stop(c: &DriveCommand) -> bool {
     mode(c) == Some(DriveMode::Stop) && c.reason == DriveReason::StaleInputs as u32
+}
+
+fn is_head_lost_stop(c: &DriveCommand) -> bool {
+    mode(c) == Some(DriveMode::Stop) && c.reason == DriveReason::HeadLost as u32
 }
 
 fn is_driving_through_the_gap(c: &DriveCommand) -> bool {
@@ -484,6 +531,83 @@ fn drives_through_the_gap_skips_garbage_and_stops_on_stale_inputs() {
     drop(h);
     drop(node);
     assert_eq!(svc.stop(), Some(0), "log:\n{}", svc.log_text());
+    svc.check_no_shared_memory_left();
+}
+
+#[test]
+fn a_broken_head_stream_stops_the_autonomous_chair_until_it_is_good_again() {
+    let _g = serial();
+    let mut svc = Service::start(
+        "head",
+        CONFIG,
+        &[("scenario.toml", SCENARIO)],
+        Some("scenario.toml"),
+    );
+    let node = observer(&svc.prefix);
+    let mut h = Harness::new(&node);
+    for (feed, what) in [
+        (HeadFeed::Off, "the head stream stopped"),
+        (HeadFeed::Garbage, "the head stream turned to garbage"),
+    ] {
+        h.head = HeadFeed::Good;
+        h.run(&mut svc, true, true, |seen| {
+            seen.iter().any(|s| is_driving_through_the_gap(&s.cmd))
+        });
+        h.head = feed;
+        let from = h.seen.len();
+        h.run(&mut svc, true, true, |seen| {
+            seen.last().is_some_and(|s| is_head_lost_stop(&s.cmd))
+        });
+        let after = &h.seen[from..];
+        let first_stop = after
+            .iter()
+            .position(|s| is_head_lost_stop(&s.cmd))
+            .unwrap();
+        // once stopped for the head, it stays stopped while the head is broken
+        h.run(&mut svc, true, true, |seen| seen.len() >= 10);
+        let tail = &h.seen[from + first_stop..];
+        assert!(
+            tail.iter().all(|s| is_head_lost_stop(&s.cmd)),
+            "{what}: every command after the first HeadLost stop is one: {:?}",
+            tail.iter().map(|s| s.cmd).collect::<Vec<_>>()
+        );
+    }
+    // and a good stream again drives again
+    h.head = HeadFeed::Good;
+    h.run(&mut svc, true, true, |seen| {
+        seen.iter().any(|s| is_driving_through_the_gap(&s.cmd))
+    });
+    // a signal that is no stop request (SIGCONT: the launcher's `resume` after a hang
+    // fault) wakes the service's wait early; it goes on, it does not stop
+    let pid = svc.child.as_ref().map(|c| c.id()).unwrap();
+    let sent = Command::new("kill")
+        .args(["-CONT", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    h.run(&mut svc, true, true, |seen| {
+        seen.iter()
+            .filter(|s| is_driving_through_the_gap(&s.cmd))
+            .count()
+            >= 10
+    });
+    svc.assert_running();
+    assert!(
+        !svc.log_text().contains("stopping"),
+        "SIGCONT is no stop request: {}",
+        svc.log_text()
+    );
+    if std::env::var_os("FREESPACE_TEST_VERBOSE").is_some() {
+        eprintln!("{}", svc.log_text());
+    }
+    assert!(
+        svc.log_text().contains("head command rejected"),
+        "the garbage is named in the log: {}",
+        svc.log_text()
+    );
+    drop(h);
+    drop(node);
+    assert_eq!(svc.stop(), Some(0));
     svc.check_no_shared_memory_left();
 }
 

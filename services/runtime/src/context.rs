@@ -4,6 +4,7 @@ use std::fmt::Debug;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
 use ipc_types::{encode_name, Header, Heartbeat, TopicQos, HEARTBEAT_PERIOD_NS, SYSTEM_HEARTBEAT};
@@ -246,6 +247,20 @@ impl ServiceContext {
         let sleep = sleep.min(Duration::from_nanos(until_beat_ns.max(1_000_000)));
         match self.node.wait(sleep) {
             Ok(()) => true,
+            // Any handled signal ends the sleep early as an `Interrupt`, SIGCONT too (the
+            // launcher's `resume` after a hang fault, a shell's `fg`). Only SIGINT and
+            // SIGTERM stop the service: a zero-length wait reports them as a termination
+            // request, and returns at once for any other signal.
+            Err(NodeWaitFailure::Interrupt) => match self.node.wait(Duration::ZERO) {
+                Ok(()) => {
+                    tracing::debug!(service = %self.name, "woken by a signal that is no stop request");
+                    true
+                }
+                Err(e) => {
+                    tracing::info!(service = %self.name, reason = %e, "stopping");
+                    false
+                }
+            },
             Err(e) => {
                 tracing::info!(service = %self.name, reason = %e, "stopping");
                 false
