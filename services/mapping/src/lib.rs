@@ -95,13 +95,17 @@ pub enum MappingError {
         /// height, pixels
         height_px: u32,
     },
-    /// A geometry field is not finite or out of range (focal lengths and baseline > 0).
-    #[error("geometry {field} = {value} is not usable")]
+    /// A geometry field is not finite or outside what a stereo camera can have.
+    #[error("geometry {field} = {value} is not usable (must be in [{min}, {max}])")]
     Geometry {
         /// field name
         field: &'static str,
         /// the value
         value: f32,
+        /// the smallest usable value
+        min: f32,
+        /// the largest usable value
+        max: f32,
     },
 }
 

@@ -1190,19 +1190,28 @@ pub struct Mapper {
     gap_heights: Vec<(f32, f32)>,
 }
 
+/// What a stereo camera's geometry can be: focal lengths of 1 px to 100 000 px, a baseline
+/// of 1 mm to 10 m, a principal point within 100 000 px of the origin. Outside, the depths
+/// and their sigmas mean nothing (and overflow the message's ranges).
+const GEOMETRY_RANGES: [(&str, f32, f32); 5] = [
+    ("fx_px", 1.0, 1.0e5),
+    ("fy_px", 1.0, 1.0e5),
+    ("baseline_m", 1.0e-3, 10.0),
+    ("cx_px", -1.0e5, 1.0e5),
+    ("cy_px", -1.0e5, 1.0e5),
+];
+
 fn geometry_ok(g: &StereoGeometry) -> Result<(), MappingError> {
-    for (field, value) in [
-        ("fx_px", g.fx_px),
-        ("fy_px", g.fy_px),
-        ("baseline_m", g.baseline_m),
-    ] {
-        if !(value.is_finite() && value > 0.0) {
-            return Err(MappingError::Geometry { field, value });
-        }
-    }
-    for (field, value) in [("cx_px", g.cx_px), ("cy_px", g.cy_px)] {
-        if !value.is_finite() {
-            return Err(MappingError::Geometry { field, value });
+    let values = [g.fx_px, g.fy_px, g.baseline_m, g.cx_px, g.cy_px];
+    for ((field, min, max), value) in GEOMETRY_RANGES.into_iter().zip(values) {
+        // NaN fails this test too
+        if !(value >= min && value <= max) {
+            return Err(MappingError::Geometry {
+                field,
+                value,
+                min,
+                max,
+            });
         }
     }
     Ok(())
@@ -1954,8 +1963,10 @@ impl Mapper {
             centre_y_m: cy,
             heading_rad: cy.atan2(cx),
             distance_m: cx.hypot(cy),
-            width_sigma_m: (edge_sigma(&left) + edge_sigma(&right)).sqrt(),
-            height_sigma_m: height_sigma,
+            // at most the message's limit: a sigma that large is "not measured", and the
+            // estimator's filters learn nothing from it
+            width_sigma_m: clamp_sigma((edge_sigma(&left) + edge_sigma(&right)).sqrt()),
+            height_sigma_m: clamp_sigma(height_sigma),
         }
     }
 
@@ -1996,6 +2007,19 @@ impl Mapper {
 /// almost the same bearing): the line through the edges then meets the ray anywhere, even
 /// beside the chair, so a miss takes the nearer edge's range instead. `fallback_m` is the
 /// range when the ray runs parallel to the mouth.
+/// The largest sigma `map/distance` carries, metres (`Freespace::validate`).
+const MAX_SIGMA_M: f32 = 100.0;
+
+/// A sigma as the message carries it: at most [`MAX_SIGMA_M`] (NaN too: a sigma that cannot
+/// be worked out is as good as none).
+fn clamp_sigma(sigma_m: f32) -> f32 {
+    if sigma_m >= 0.0 && sigma_m <= MAX_SIGMA_M {
+        sigma_m
+    } else {
+        MAX_SIGMA_M
+    }
+}
+
 fn mouth_range_m(theta_rad: f32, left: (f32, f32), span: (f32, f32), fallback_m: f32) -> f32 {
     let (dx, dy) = (theta_rad.cos(), theta_rad.sin());
     let ((lx, ly), (mx, my)) = (left, span);
@@ -2216,6 +2240,48 @@ mod tests {
             Mapper::new(bad, W, H),
             Err(MappingError::InvalidConfig { .. })
         ));
+    }
+
+    #[test]
+    fn an_impossible_rig_is_refused_and_an_extreme_one_still_gives_a_valid_map() {
+        // found by the million-case fuzz run: fx 4.7e7 px with a baseline of 8e-22 m made
+        // a freespace whose width sigma (7.7e13 m) failed the message's check
+        let mut m = Mapper::new(MappingConfig::default(), W, H).unwrap();
+        let mut out = DistanceMap::default();
+        let d = vec![1.0f32; (W * H) as usize];
+        let mut g = geometry();
+        g.fx_px = 47_155_796.0;
+        g.baseline_m = 8.396_031e-22;
+        let err = m
+            .process_into(DisparityView::f32(&d, W, H, g), &mut out)
+            .unwrap_err();
+        assert!(matches!(err, MappingError::Geometry { field: "fx_px", .. }));
+        assert!(err.to_string().contains("fx_px = 47155796"), "{err}");
+        g.fx_px = geometry().fx_px;
+        let err = m
+            .process_into(DisparityView::f32(&d, W, H, g), &mut out)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("baseline_m") && err.contains("[0.001, 10]"),
+            "{err}"
+        );
+        // the most extreme usable rig (1 px focal length, 1 mm baseline): sigmas beyond the
+        // message's range are carried as its limit, and the map is valid
+        let extreme = StereoGeometry {
+            fx_px: 1.0,
+            fy_px: 1.0,
+            baseline_m: 1.0e-3,
+            ..geometry()
+        };
+        let frame = synthetic(&MappingConfig::default(), Some(3.0));
+        m.process_into(DisparityView::f32(&frame, W, H, extreme), &mut out)
+            .unwrap();
+        out.header = ipc_types::Header::new(1, 2_000, 1_000);
+        out.validate().unwrap();
+        assert_eq!(clamp_sigma(7.7e13), MAX_SIGMA_M);
+        assert_eq!(clamp_sigma(f32::NAN), MAX_SIGMA_M);
+        assert_eq!(clamp_sigma(0.25), 0.25);
     }
 
     #[test]
