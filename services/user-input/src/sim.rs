@@ -265,7 +265,16 @@ impl HeadScript {
             return [0.0, 0.0];
         }
         let a = self.tremor_amplitude_deg.to_radians();
-        let phase = 2.0 * std::f64::consts::PI * self.tremor_frequency_hz * t_s;
+        // the phase in whole cycles, wrapped first: at any finite time it stays a small
+        // angle (2 pi f t itself overflows to infinity, and its sine is NaN, past about
+        // 1e307 s; found by the million-case fuzz run)
+        let cycles = self.tremor_frequency_hz * t_s;
+        let within = if cycles.is_finite() {
+            cycles.rem_euclid(1.0)
+        } else {
+            0.0
+        };
+        let phase = std::f64::consts::TAU * within;
         [a * phase.sin(), a * phase.cos()]
     }
 }
@@ -459,4 +468,21 @@ duration_s = 0.0
         let err = HeadScript::from_scenario_file(Path::new("/nonexistent/s.toml")).unwrap_err();
         assert!(err.to_string().contains("/nonexistent/s.toml"), "{err}");
     }
+    #[test]
+    fn the_tremor_is_finite_at_any_finite_time() {
+        let script = HeadScript::from_scenario_text(
+            "[head]\ntremor_amplitude_deg = 2.0\ntremor_frequency_hz = 5.0\n",
+            "t.toml",
+        )
+        .unwrap()
+        .unwrap();
+        for t_s in [0.0, 0.05, 1.0e6, 2.237_391_881_250_162_5e307, f64::MAX, -f64::MAX] {
+            let tremor = script.tremor_rad(t_s);
+            assert!(tremor.iter().all(|v| v.is_finite()), "{tremor:?} at {t_s}");
+        }
+        // a quarter period in: the sine at its top
+        let q = script.tremor_rad(0.05);
+        assert!((q[0] - 2.0f64.to_radians()).abs() < 1e-12, "{q:?}");
+    }
+
 }
