@@ -476,7 +476,14 @@ duration_s = 0.0
         )
         .unwrap()
         .unwrap();
-        for t_s in [0.0, 0.05, 1.0e6, 2.237_391_881_250_162_5e307, f64::MAX, -f64::MAX] {
+        for t_s in [
+            0.0,
+            0.05,
+            1.0e6,
+            2.237_391_881_250_162_5e307,
+            f64::MAX,
+            -f64::MAX,
+        ] {
             let tremor = script.tremor_rad(t_s);
             assert!(tremor.iter().all(|v| v.is_finite()), "{tremor:?} at {t_s}");
         }
@@ -484,5 +491,4 @@ duration_s = 0.0
         let q = script.tremor_rad(0.05);
         assert!((q[0] - 2.0f64.to_radians()).abs() < 1e-12, "{q:?}");
     }
-
 }
