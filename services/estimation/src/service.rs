@@ -347,19 +347,18 @@ pub struct ChairSlot {
 /// high-water mark is kept).
 pub fn take_chair_state(slot: &mut ChairSlot, sample: ChairState) -> Result<(), ChairStateProblem> {
     let stamp_ns = sample.header.stamp_ns;
+    let advancing = if slot.newest_stamp_ns != 0 && stamp_ns <= slot.newest_stamp_ns {
+        Err(ChairStateProblem::NotAdvancing {
+            stamp_ns,
+            held_ns: slot.newest_stamp_ns,
+        })
+    } else {
+        Ok(())
+    };
     let checked = sample
         .validate()
         .map_err(ChairStateProblem::from)
-        .and_then(|()| {
-            if slot.newest_stamp_ns != 0 && stamp_ns <= slot.newest_stamp_ns {
-                Err(ChairStateProblem::NotAdvancing {
-                    stamp_ns,
-                    held_ns: slot.newest_stamp_ns,
-                })
-            } else {
-                Ok(())
-            }
-        });
+        .and(advancing);
     match checked {
         Ok(()) => {
             slot.state = Some(sample);

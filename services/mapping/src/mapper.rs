@@ -1205,7 +1205,7 @@ fn geometry_ok(g: &StereoGeometry) -> Result<(), MappingError> {
     let values = [g.fx_px, g.fy_px, g.baseline_m, g.cx_px, g.cy_px];
     for ((field, min, max), value) in GEOMETRY_RANGES.into_iter().zip(values) {
         // NaN fails this test too
-        if !(value >= min && value <= max) {
+        if !(min..=max).contains(&value) {
             return Err(MappingError::Geometry {
                 field,
                 value,
@@ -2013,7 +2013,7 @@ const MAX_SIGMA_M: f32 = 100.0;
 /// A sigma as the message carries it: at most [`MAX_SIGMA_M`] (NaN too: a sigma that cannot
 /// be worked out is as good as none).
 fn clamp_sigma(sigma_m: f32) -> f32 {
-    if sigma_m >= 0.0 && sigma_m <= MAX_SIGMA_M {
+    if (0.0..=MAX_SIGMA_M).contains(&sigma_m) {
         sigma_m
     } else {
         MAX_SIGMA_M
