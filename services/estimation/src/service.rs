@@ -1,5 +1,5 @@
-//! The estimation service: `map/distance`, `chair/state` and (optionally) `input/head` in,
-//! `control/drive` out.
+//! The estimation service: `map/distance`, `chair/state` and `input/head` in (the head
+//! optional only with `head_timeout_ms = 0`), `control/drive` out.
 //!
 //! One drive command goes out per new distance map (the [`Estimator`]'s decision), and
 //! between maps the last decision is repeated at `rate_hz`, so the actuator's 100 ms
