@@ -2,9 +2,11 @@
 # The real-time closed-loop tests alone: every scenario of config/scenarios, the default
 # corridor included, through the launcher (tests/tests/scenarios.rs), one after another,
 # with their figures printed. They are ignored in the full suite (scripts/test-all.sh, CI).
+# The release build, which is what `freespace run` runs: the test build keeps overflow and
+# debug checks in the per-frame crates and is slower than the product.
 # Usage: ./scripts/test-realtime.sh        (from anywhere in the repo; ~5 minutes)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --workspace --bins --all-features --locked
-cargo test -p freespace-tests --all-features --locked --test scenarios -- --ignored \
+cargo build --release --workspace --bins --all-features --locked
+cargo test --release -p freespace-tests --all-features --locked --test scenarios -- --ignored \
   --test-threads 1 --nocapture

@@ -75,6 +75,17 @@ pub struct RateReport {
     pub frames_unseen: u64,
 }
 
+/// One frame's end-to-end sample (`latency.csv`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LatencySample {
+    /// the frame's capture stamp, CLOCK_MONOTONIC ns
+    pub source_stamp_ns: u64,
+    /// capture stamp to the chair state that applied its command, ms
+    pub end_to_end_ms: f64,
+    /// per stage, in [`STAGES`] order, ms (None: a stage's message was not seen)
+    pub stages_ms: Option<[f64; 5]>,
+}
+
 /// Collects stamps and computes the figures.
 #[derive(Debug, Default)]
 pub struct LoopStats {
@@ -96,6 +107,8 @@ pub struct LoopStats {
     unseen: u64,
     end_to_end_ms: Vec<f64>,
     stage_ms: [Vec<f64>; 5],
+    /// every end-to-end sample in order, with its stage split when every stage was seen
+    samples: Vec<LatencySample>,
     /// disparity stamps of the last second, for the status line
     recent_disparities: VecDeque<u64>,
     /// end-to-end samples of the last second
@@ -187,14 +200,48 @@ impl LoopStats {
             .rev()
             .find(|(seq, _, src)| *seq == applied_seq && *src == source_stamp_ns)
             .map(|x| x.1);
+        let mut stages_ms = None;
         if let (Some(f), Some(d), Some(m), Some(c)) = (frame_seen, disparity, map, drive) {
             let points = [source_stamp_ns, f, d, m, c, stamp_ns];
             if points.windows(2).all(|w| w[0] <= w[1]) {
+                let mut split = [0.0; 5];
                 for (i, w) in points.windows(2).enumerate() {
-                    self.stage_ms[i].push(ms(w[1] - w[0]));
+                    split[i] = ms(w[1] - w[0]);
+                    self.stage_ms[i].push(split[i]);
                 }
+                stages_ms = Some(split);
             }
         }
+        self.samples.push(LatencySample {
+            source_stamp_ns,
+            end_to_end_ms: e2e,
+            stages_ms,
+        });
+    }
+
+    /// Every end-to-end sample so far, in order.
+    pub fn samples(&self) -> &[LatencySample] {
+        &self.samples
+    }
+
+    /// The samples as CSV: scenario time of the capture stamp (from `run_start_ns`), end to
+    /// end and the stage split, ms (empty cells where a stage was not seen).
+    pub fn latency_csv(&self, run_start_ns: u64) -> String {
+        let mut out = String::from("t_s,end_to_end_ms");
+        for s in STAGES {
+            out.push_str(&format!(",{s}_ms"));
+        }
+        out.push('\n');
+        for s in &self.samples {
+            let t_s = s.source_stamp_ns.saturating_sub(run_start_ns) as f64 * 1e-9;
+            out.push_str(&format!("{t_s:.3},{:.2}", s.end_to_end_ms));
+            match s.stages_ms {
+                Some(split) => split.iter().for_each(|v| out.push_str(&format!(",{v:.2}"))),
+                None => out.push_str(&",".repeat(STAGES.len())),
+            }
+            out.push('\n');
+        }
+        out
     }
 
     /// Frames older than [`DROP_AFTER_NS`] without a disparity count as dropped.

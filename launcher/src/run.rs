@@ -945,6 +945,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         series
             .write(dir)
             .with_context(|| format!("write the time series into {}", dir.display()))?;
+        std::fs::write(dir.join("latency.csv"), stats.latency_csv(run_start_ns))
+            .with_context(|| format!("write latency.csv into {}", dir.display()))?;
     }
     let _ = std::fs::remove_file(&current);
     drop(frame_view);

@@ -1,5 +1,9 @@
 //! The actuation service: `control/drive` and `system/health` in, the safety gate, the
-//! driver, `chair/state` out at 50 Hz.
+//! driver, `chair/state` out at 50 Hz and at once when a new command reaches the driver.
+//!
+//! Between two gate steps (`loop_hz`) the loop looks for a new drive command every
+//! [`COMMAND_POLL`] and applies it at once, so a command waits about a millisecond for the
+//! driver, not up to a whole period.
 //!
 //! If the actuator panics, its last words (run by the runtime's panic hook right before the
 //! process aborts, see `service_runtime::panic`) put the drive in neutral and publish one
@@ -189,6 +193,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
     });
     let mut gate = SafetyGate::new(cfg.gate.clone());
     let period = Duration::from_secs_f64(1.0 / cfg.loop_hz);
+    let period_ns = u64::try_from(period.as_nanos()).unwrap_or(u64::MAX);
     let mut command: Option<CommandView> = None;
     let mut health: Option<HealthView> = None;
     let mut invalid_at: Option<u64> = None;
@@ -284,6 +289,11 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
             }
         }
 
+        // A command applied for the first time is reported at once, so chair/state's stamp
+        // is when it reached the driver (the end-to-end latency ends there).
+        let newly_applied = out
+            .applied_command_seq
+            .is_some_and(|seq| seq != last_applied_seq);
         if let Some(seq) = out.applied_command_seq {
             last_applied_seq = seq;
         }
@@ -305,9 +315,9 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
             }
             last_reported = Some((out.state, out.reason));
         }
-        // 50 Hz, and at once on every change of state or reason.
+        // 50 Hz, and at once on every change of state or reason and on every new command.
         let due = now.saturating_sub(last_state_ns) >= CHAIR_STATE_PERIOD_NS;
-        if due || last_published != Some((out.state, out.reason)) {
+        if due || newly_applied || last_published != Some((out.state, out.reason)) {
             let pose = driver.borrow().odometry();
             let state = ChairState {
                 header: Header::new(
@@ -349,7 +359,11 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
             ctx.beat(monotonic_ns());
             continue;
         }
-        if !ctx.cycle(period) {
+        if !wait_for_step(
+            ctx,
+            || matches!(drive_sub.has_samples(), Ok(true)),
+            now + period_ns,
+        ) {
             tracing::info!("shutdown requested: ramping the chair to a stop");
             shutting_down = true;
             shutdown_started_ns = monotonic_ns();
@@ -383,6 +397,32 @@ pub fn panic_stop(
         send(panic_state(&prev, d.odometry(), now_ns));
     }
     true
+}
+
+/// How often the actuator looks for a new drive command between two gate steps.
+pub const COMMAND_POLL: Duration = Duration::from_millis(2);
+
+/// Sleeps until `next_step_ns` (CLOCK_MONOTONIC), waking early when a drive command is
+/// waiting: a new command reaches the driver within [`COMMAND_POLL`] of its arrival, not
+/// up to a whole gate period later. The gate still steps at least every period. False when
+/// a stop was requested (SIGINT / SIGTERM).
+fn wait_for_step(
+    ctx: &ServiceContext,
+    command_waiting: impl Fn() -> bool,
+    next_step_ns: u64,
+) -> bool {
+    loop {
+        let left_ns = next_step_ns.saturating_sub(monotonic_ns());
+        if left_ns == 0 {
+            return true;
+        }
+        if !ctx.cycle(Duration::from_nanos(left_ns).min(COMMAND_POLL)) {
+            return false;
+        }
+        if command_waiting() {
+            return true;
+        }
+    }
 }
 
 /// The state a panicking actuator publishes after it put the drive in neutral: the last

@@ -37,7 +37,7 @@ use rayon::prelude::*;
 use crate::calibration::{CameraCalibration, StereoCalibration};
 use crate::rectify::{distort_normalized, fold_radius2};
 use crate::scenario::{OrientedBox, Scenario, MAX_DROPS, MAX_OBSTACLES};
-use crate::texture::SurfaceTexture;
+use crate::texture::{NoiseCache, SurfaceTexture};
 
 /// The largest image side the renderer accepts, pixels.
 pub const MAX_SIDE_PX: u32 = 4096;
@@ -828,6 +828,7 @@ impl Renderer {
             footprint: 0.0,
             light: 0.0,
         }; CHUNK];
+        let mut cache = NoiseCache::new();
         for (c, (out_chunk, col_chunk)) in out
             .chunks_mut(CHUNK * 3)
             .zip(self.col_y.chunks(CHUNK))
@@ -840,7 +841,7 @@ impl Renderer {
                 *sample = view.sample(t, surface, d);
             }
             for (px, sample) in out_chunk.chunks_exact_mut(3).zip(&samples) {
-                px.copy_from_slice(&sample.colour());
+                px.copy_from_slice(&sample.colour(&mut cache));
             }
         }
     }
@@ -1314,6 +1315,7 @@ fn render_row_raw(view: &View, pixels: &[RawPixel], rows: (i32, i32), out: &mut 
         light: 0.0,
     };
     let mut samples = [black; CHUNK];
+    let mut cache = NoiseCache::new();
     for (out_chunk, px_chunk) in out.chunks_mut(CHUNK * 3).zip(pixels.chunks(CHUNK)) {
         for (sample, p) in samples.iter_mut().zip(px_chunk) {
             if p.u == NO_RAY {
@@ -1325,7 +1327,7 @@ fn render_row_raw(view: &View, pixels: &[RawPixel], rows: (i32, i32), out: &mut 
             *sample = view.sample(t, surface, d);
         }
         for (px, sample) in out_chunk.chunks_exact_mut(3).zip(&samples) {
-            px.copy_from_slice(&sample.colour());
+            px.copy_from_slice(&sample.colour(&mut cache));
         }
     }
 }
@@ -1344,8 +1346,10 @@ struct Sample<'a> {
 
 impl Sample<'_> {
     #[inline]
-    fn colour(&self) -> [u8; 3] {
-        let albedo = self.tex.albedo(self.uv[0], self.uv[1], self.footprint);
+    fn colour(&self, cache: &mut NoiseCache) -> [u8; 3] {
+        let albedo = self
+            .tex
+            .albedo_cached(self.uv[0], self.uv[1], self.footprint, cache);
         albedo.map(|a| to_u8(a * self.light))
     }
 }

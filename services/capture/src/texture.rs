@@ -130,10 +130,36 @@ fn floor_i64(x: f64) -> (i64, f64) {
     let i = x as i64;
     let fi = i as f64;
     if fi > x {
-        (i - 1, x - (fi - 1.0))
+        // saturating: below -2^63 `i` is already i64::MIN (the build with overflow checks
+        // would panic on `i - 1` there)
+        (i.saturating_sub(1), x - (fi - 1.0))
     } else {
         (i, x - fi)
     }
+}
+
+/// [`floor_i64`], the same for every argument, with one truncating conversion instead of
+/// Rust's saturating `as` (a NaN and out-of-range check per call) where `|x| < 2^62`, which
+/// covers every surface coordinate the renderer makes; the rest go the plain way.
+#[inline(always)]
+fn floor_i64_fast(x: f64) -> (i64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        const LIMIT: f64 = (1u64 << 62) as f64;
+        if x.abs() < LIMIT {
+            use std::arch::x86_64::{_mm_cvttsd_si64, _mm_set_sd};
+            // SAFETY: SSE2 is part of the x86_64 baseline. In range the truncation is exact
+            // and equal to `x as i64`.
+            let i = unsafe { _mm_cvttsd_si64(_mm_set_sd(x)) };
+            let fi = i as f64;
+            return if fi > x {
+                (i - 1, x - (fi - 1.0))
+            } else {
+                (i, x - fi)
+            };
+        }
+    }
+    floor_i64(x)
 }
 
 #[inline]
@@ -289,10 +315,211 @@ impl SurfaceTexture {
     }
 }
 
+/// The lattice corners last read, per octave, for [`SurfaceTexture::albedo_cached`]: along a
+/// row of pixels the coarse octaves stay in one cell for tens of pixels, so their four
+/// lattice reads are done once per cell instead of once per pixel. A lattice colour depends
+/// only on the (offset) cell, so one cache serves every surface of a row.
+#[derive(Debug, Clone)]
+pub struct NoiseCache {
+    cells: [(i64, i64); OCTAVE_CELLS_M.len()],
+    corners: [[[f32; 4]; 4]; OCTAVE_CELLS_M.len()],
+}
+
+impl Default for NoiseCache {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl NoiseCache {
+    /// An empty cache (no cell can match it).
+    pub fn new() -> Self {
+        Self {
+            cells: [(i64::MIN, i64::MIN); OCTAVE_CELLS_M.len()],
+            corners: [[[0.0; 4]; 4]; OCTAVE_CELLS_M.len()],
+        }
+    }
+}
+
+/// `a + t * (b - a)` per lane, in the same IEEE single-precision operations as the scalar
+/// code (so the result is bit-identical); SSE2 on x86_64, where it is always present.
+#[inline(always)]
+fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{
+            _mm_add_ps, _mm_loadu_ps, _mm_mul_ps, _mm_set1_ps, _mm_storeu_ps, _mm_sub_ps,
+        };
+        let mut out = [0.0f32; 4];
+        // SAFETY: SSE2 is part of the x86_64 baseline; the loads and the store are of
+        // four-f32 arrays that live on the stack (unaligned access is allowed).
+        unsafe {
+            let va = _mm_loadu_ps(a.as_ptr());
+            let vb = _mm_loadu_ps(b.as_ptr());
+            let r = _mm_add_ps(va, _mm_mul_ps(_mm_set1_ps(t), _mm_sub_ps(vb, va)));
+            _mm_storeu_ps(out.as_mut_ptr(), r);
+        }
+        out
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut out = [0.0f32; 4];
+        for c in 0..4 {
+            out[c] = a[c] + t * (b[c] - a[c]);
+        }
+        out
+    }
+}
+
+/// `acc + w * (n - 0.5)` per lane, bit-identical to the scalar code (see [`lerp4`]).
+#[inline(always)]
+fn accumulate4(acc: [f32; 4], n: [f32; 4], w: f32) -> [f32; 4] {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{
+            _mm_add_ps, _mm_loadu_ps, _mm_mul_ps, _mm_set1_ps, _mm_storeu_ps, _mm_sub_ps,
+        };
+        let mut out = [0.0f32; 4];
+        // SAFETY: as in `lerp4`.
+        unsafe {
+            let va = _mm_loadu_ps(acc.as_ptr());
+            let vn = _mm_loadu_ps(n.as_ptr());
+            let r = _mm_add_ps(
+                va,
+                _mm_mul_ps(_mm_set1_ps(w), _mm_sub_ps(vn, _mm_set1_ps(0.5))),
+            );
+            _mm_storeu_ps(out.as_mut_ptr(), r);
+        }
+        out
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let mut out = acc;
+        for c in 0..4 {
+            out[c] += w * (n[c] - 0.5);
+        }
+        out
+    }
+}
+
+impl SurfaceTexture {
+    /// [`SurfaceTexture::albedo`], bit for bit, faster: the lattice corners of each octave's
+    /// cell come from `cache` when the previous lookup was in the same cell, and the
+    /// four-channel arithmetic runs in one vector register. The renderer's path; `albedo`
+    /// stays as the plain reference the tests compare it with.
+    #[inline]
+    pub fn albedo_cached(
+        &self,
+        u_m: f64,
+        v_m: f64,
+        footprint_m: f64,
+        cache: &mut NoiseCache,
+    ) -> [f64; 3] {
+        const NORM: f32 = {
+            let mut s = 0.0;
+            let mut i = 0;
+            while i < OCTAVE_WEIGHTS.len() {
+                s += OCTAVE_WEIGHTS[i] * OCTAVE_WEIGHTS[i];
+                i += 1;
+            }
+            s
+        };
+        let inv_norm = 1.0 / NORM.sqrt();
+        let (h1, h2) = (self.h1, self.h2);
+        let inv_fp = if footprint_m > 0.0 {
+            1.0 / footprint_m
+        } else {
+            f64::INFINITY
+        };
+        let mut acc = [0.0f32; 4];
+        for o in 0..OCTAVE_CELLS_M.len() {
+            let cells_per_px = OCTAVE_CELLS_M[o] * inv_fp;
+            let lod = ((cells_per_px - LOD_ZERO_CELLS_PER_PX)
+                * (1.0 / (LOD_FULL_CELLS_PER_PX - LOD_ZERO_CELLS_PER_PX)))
+                .clamp(0.0, 1.0);
+            if lod <= 0.0 {
+                break;
+            }
+            let inv_cell = INV_CELLS_M[o];
+            let [shx, shy] = OCTAVE_SHIFTS[o];
+            let offset = octave_offsets(h1, h2, o);
+            let (ix, fx) = floor_i64_fast(u_m * inv_cell + shx);
+            let (iy, fy) = floor_i64_fast(v_m * inv_cell + shy);
+            let ix = ix.wrapping_add(offset.0);
+            let iy = iy.wrapping_add(offset.1);
+            if cache.cells[o] != (ix, iy) {
+                cache.cells[o] = (ix, iy);
+                cache.corners[o] = [
+                    lattice(ix, iy),
+                    lattice(ix.wrapping_add(1), iy),
+                    lattice(ix, iy.wrapping_add(1)),
+                    lattice(ix.wrapping_add(1), iy.wrapping_add(1)),
+                ];
+            }
+            let [c00, c10, c01, c11] = cache.corners[o];
+            let sx = smooth(fx as f32);
+            let sy = smooth(fy as f32);
+            let a = lerp4(c00, c10, sx);
+            let b = lerp4(c01, c11, sx);
+            let n = lerp4(a, b, sy);
+            acc = accumulate4(acc, n, OCTAVE_WEIGHTS[o] * lod as f32);
+        }
+        let luma = (acc[0] + acc[1] + acc[2]) * (1.0 / 3.0);
+        let tint = self.tint;
+        let mut out = [0.0; 3];
+        for c in 0..3 {
+            let mixed = LUMA_SHARE * luma + (1.0 - LUMA_SHARE) * acc[c];
+            let v = MEAN + CONTRAST * inv_norm * mixed;
+            out[c] = (tint[c] * f64::from(v)).clamp(0.0, 1.0);
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
+
+    #[test]
+    fn the_cached_albedo_is_the_reference_bit_for_bit() {
+        // random walks along rows (the renderer's access pattern), jumps between surfaces,
+        // every footprint from "no filtering" to "only the coarsest octave", and far
+        // coordinates; one cache across all of it
+        let mut state = 0x5EED_u64;
+        let mut next = || {
+            state = hash_u64(state);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let textures: Vec<SurfaceTexture> = (0..6).map(SurfaceTexture::new).collect();
+        let mut cache = NoiseCache::new();
+        let (mut u, mut v) = (0.0f64, 0.0f64);
+        for i in 0..200_000 {
+            if i % 640 == 0 {
+                u = (next() - 0.5) * 40.0;
+                v = (next() - 0.5) * 40.0;
+                if i % 6400 == 0 {
+                    u *= 1e4;
+                }
+            }
+            u += next() * 0.01;
+            v += (next() - 0.5) * 0.002;
+            let tex = &textures[(next() * 6.0) as usize % 6];
+            let footprint = match i % 7 {
+                0 => 0.0,
+                1 => -1.0,
+                2 => f64::NAN,
+                _ => next() * 0.1,
+            };
+            let reference = tex.albedo(u, v, footprint);
+            let fast = tex.albedo_cached(u, v, footprint, &mut cache);
+            assert_eq!(
+                reference.map(f64::to_bits),
+                fast.map(f64::to_bits),
+                "u {u} v {v} footprint {footprint}"
+            );
+        }
+    }
 
     #[test]
     fn deterministic_and_seed_dependent() {
@@ -316,6 +543,34 @@ mod tests {
             prev = n;
             let a = surface_albedo(11, x, 0.7, 0.004);
             assert!(a.iter().all(|v| (0.0..=1.0).contains(v)));
+        }
+    }
+
+    #[test]
+    fn the_fast_floor_is_the_plain_one() {
+        let mut state = 7u64;
+        for i in 0..100_000 {
+            state = hash_u64(state);
+            let x = match i % 4 {
+                0 => f64::from_bits(state),
+                1 => ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1e6,
+                2 => ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 4e19,
+                _ => (state % 2001) as f64 - 1000.0,
+            };
+            let (a, b) = (floor_i64(x), floor_i64_fast(x));
+            assert_eq!((a.0, a.1.to_bits()), (b.0, b.1.to_bits()), "{x}");
+        }
+        for x in [
+            f64::NAN,
+            f64::INFINITY,
+            -f64::INFINITY,
+            -0.0,
+            4.6e18,
+            -4.6e18,
+            9.3e18,
+        ] {
+            let (a, b) = (floor_i64(x), floor_i64_fast(x));
+            assert_eq!((a.0, a.1.to_bits()), (b.0, b.1.to_bits()), "{x}");
         }
     }
 

@@ -194,6 +194,12 @@ pub struct Estimator {
     drops: DropMemory,
 }
 
+/// A committed passage may be given up (blocked, its freespace gone) only while the chair's
+/// front is at least this far before the mouth's centre line, metres.
+const RELEASE_BEFORE_MOUTH_M: f64 = 0.2;
+/// ... and only when its way ends within this of the safe distance k_s, metres.
+const RELEASE_BLOCKED_MARGIN_M: f32 = 0.25;
+
 /// A freespace the chair has come within `commit_distance_m` of while steering to it: kept
 /// in the odometry (world) frame, so that the chair still drives through it after the
 /// camera has lost its edges (they leave the view about a metre before the mouth) and
@@ -643,6 +649,22 @@ impl Estimator {
             } else {
                 DriveReason::NoPassableFreespace
             };
+            // A committed passage whose freespace is gone (no live, passable track of it)
+            // and whose way ends at k_s before the chair has reached its mouth was no
+            // passage: a gap that opened beside a crossing person, say, and closed against
+            // a wall. Holding on to it would hold the chair there for good (stopped, or
+            // creeping ever slower toward k_s), so it is given up and the next frame
+            // chooses freely. Never once the front is near the mouth: turning then sweeps
+            // the chair's sides into its edges.
+            if let (None, Some(p)) = (&chosen, through_passage) {
+                let before_mouth_m = -(f64::from(cfg.chair_front_m) + RELEASE_BEFORE_MOUTH_M);
+                if d_f <= cfg.safe_distance_m + RELEASE_BLOCKED_MARGIN_M
+                    && p.progress_m(pose) < before_mouth_m
+                {
+                    tracing::debug!(track = p.id, "committed passage blocked and gone: released");
+                    self.passage = None;
+                }
+            }
             if !dynamic.passing && d_f <= cfg.safe_distance_m {
                 // at k_s: stop and wait until the belief recovers
                 out.reason = DriveReason::NoPassableFreespace;
@@ -1144,6 +1166,70 @@ mod tests {
         .unwrap();
         let loose = crossing(&mut loose);
         assert!(loose.is_none_or(|y| (y - gy).abs() > 0.18), "{loose:?}");
+    }
+
+    #[test]
+    fn a_committed_passage_that_closes_before_the_mouth_is_given_up() {
+        // the goal straight ahead down an open floor; to the right front a 1.0 m freespace
+        // centred at world (3.0, -1.8), the only one seen (while its mouth is more than
+        // 1.2 m ahead), so the chair steers to it and commits; its edges are not mapped
+        let (gx, gy) = (3.0f64, -1.8f64);
+        let scene = |closed: bool| {
+            move |p: (f64, f64, f64)| {
+                let mut m = open_map();
+                let (s, c) = p.2.sin_cos();
+                let to_base = |wx: f64, wy: f64| {
+                    let (dx, dy) = (wx - p.0, wy - p.1);
+                    ((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32)
+                };
+                if closed {
+                    // a person steps into it: a wall across its mouth, and no freespace
+                    for k in 0..=100 {
+                        let (x, y) = to_base(gx, gy - 0.5 + f64::from(k) * 0.01);
+                        put_point(&mut m, x, y);
+                    }
+                } else {
+                    let (bx, by) = to_base(gx, gy);
+                    if bx > 1.2 {
+                        m.freespace_count = 1;
+                        m.freespaces[0] = gap(bx, by, 1.0, f32::MAX);
+                    }
+                }
+                m
+            }
+        };
+        let mut est = estimator();
+        est.set_goal(Goal::PointInWorld { x_m: 8.0, y_m: 0.0 });
+        let mut pose = (0.0, 0.0, 0.0);
+        let mut k = 0;
+        while est.passage.is_none() && k < 60 {
+            pose = drive(&mut est, pose, k, 1, &scene(false)).1;
+            k += 1;
+        }
+        assert!(est.passage.is_some(), "never committed ({pose:?})");
+        // it closes before the chair is there: the chair gives the passage up and steers
+        // for the goal again (left), instead of holding on to the closed gap for good. Where
+        // it gets to from there is the obstacle rules' business: here the closed gap ends
+        // up ahead within k_s while it turns, so it stops (`ObstacleTooClose`)
+        let mut min_wall_distance = f64::INFINITY;
+        let mut released_steering = None;
+        for k in k..k + 100 {
+            let was_released = est.passage.is_none();
+            let (out, next) = drive(&mut est, pose, k, 1, &scene(true));
+            pose = next;
+            if was_released && released_steering.is_none() {
+                released_steering = Some(out.steering_rad);
+            }
+            let front = (pose.0 + 0.85 * pose.2.cos(), pose.1 + 0.85 * pose.2.sin());
+            let wall_y = front.1.clamp(gy - 0.5, gy + 0.5);
+            min_wall_distance = min_wall_distance.min((front.0 - gx).hypot(front.1 - wall_y));
+        }
+        assert!(est.passage.is_none());
+        assert!(
+            released_steering.is_some_and(|t| t > 0.1),
+            "{released_steering:?}"
+        );
+        assert!(min_wall_distance > 0.5, "{min_wall_distance}");
     }
 
     #[test]
