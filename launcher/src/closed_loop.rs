@@ -194,11 +194,18 @@ impl LoopStats {
         let frame_seen = find(&self.frames);
         let disparity = find(&self.disparities);
         let map = find(&self.maps);
+        // the command the actuator applied, or (a commanded stop is acted on, not applied,
+        // so `applied_seq` stays at the last drive) the first command made from this frame
         let drive = self
             .drives
             .iter()
             .rev()
             .find(|(seq, _, src)| *seq == applied_seq && *src == source_stamp_ns)
+            .or_else(|| {
+                self.drives
+                    .iter()
+                    .find(|(_, _, src)| *src == source_stamp_ns)
+            })
             .map(|x| x.1);
         let mut stages_ms = None;
         if let (Some(f), Some(d), Some(m), Some(c)) = (frame_seen, disparity, map, drive) {
@@ -325,6 +332,35 @@ mod tests {
         );
         assert_eq!(percentiles(&[7.0]).unwrap().p99_ms, 7.0);
         assert!(percentiles(&[]).is_none());
+    }
+
+    #[test]
+    fn a_commanded_stop_is_split_too_and_every_sample_is_in_the_csv() {
+        let mut s = LoopStats::default();
+        let t0 = 1_000 * MS;
+        s.frame(0, t0, t0 + 40 * MS);
+        s.disparity(t0 + 48 * MS, t0);
+        s.map(t0 + 53 * MS, t0);
+        // a stop: the actuator acts on it but applies nothing, so its state still names the
+        // last applied command (3) while carrying this frame's stamp
+        s.drive(9, t0 + 54 * MS, t0);
+        s.drive(10, t0 + 104 * MS, t0); // the hold's repeat of it
+        s.chair_state(t0 + 55 * MS, t0, 3);
+        let lat = s.latency();
+        let stages: Vec<f64> = lat.stages.iter().map(|(_, p)| p.unwrap().p50_ms).collect();
+        assert_eq!(stages, vec![40.0, 8.0, 5.0, 1.0, 1.0]);
+        let csv = s.latency_csv(t0 - 500 * MS);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(
+            lines,
+            vec![
+                "t_s,end_to_end_ms,capture_ms,stereo_ms,mapping_ms,estimation_ms,actuation_ms",
+                "0.500,55.00,40.00,8.00,5.00,1.00,1.00",
+            ]
+        );
+        // a sample without its stage messages has empty cells
+        s.chair_state(t0 + 200 * MS, t0 + 100 * MS, 3);
+        assert!(s.latency_csv(t0).ends_with("0.100,100.00,,,,,\n"));
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! The actuation service: `control/drive` and `system/health` in, the safety gate, the
-//! driver, `chair/state` out at 50 Hz and at once when a new command reaches the driver.
+//! driver, `chair/state` out at 50 Hz and at once when a new command reaches the gate.
 //!
 //! Between two gate steps (`loop_hz`) the loop looks for a new drive command every
 //! [`COMMAND_POLL`] and applies it at once, so a command waits about a millisecond for the
@@ -206,6 +206,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
     let mut last_reported: Option<(GateState, StopReason)> = None;
     let mut last_published: Option<(GateState, StopReason)> = None;
     let mut last_applied_seq = u64::MAX;
+    let mut last_command_seq: Option<u64> = None;
     let mut bad_command_log = Throttle::default();
     let mut bad_health_log = Throttle::default();
 
@@ -289,11 +290,11 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
             }
         }
 
-        // A command applied for the first time is reported at once, so chair/state's stamp
-        // is when it reached the driver (the end-to-end latency ends there).
-        let newly_applied = out
-            .applied_command_seq
-            .is_some_and(|seq| seq != last_applied_seq);
+        // A new command is reported at once, so chair/state's stamp is when it reached the
+        // driver (applied, or acted on as a stop): the end-to-end latency ends there.
+        let command_seq = command.as_ref().map(|c| c.command.header.seq);
+        let new_command = command_seq.is_some() && command_seq != last_command_seq;
+        last_command_seq = command_seq;
         if let Some(seq) = out.applied_command_seq {
             last_applied_seq = seq;
         }
@@ -317,7 +318,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
         }
         // 50 Hz, and at once on every change of state or reason and on every new command.
         let due = now.saturating_sub(last_state_ns) >= CHAIR_STATE_PERIOD_NS;
-        if due || newly_applied || last_published != Some((out.state, out.reason)) {
+        if due || new_command || last_published != Some((out.state, out.reason)) {
             let pose = driver.borrow().odometry();
             let state = ChairState {
                 header: Header::new(
