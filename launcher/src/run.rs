@@ -43,6 +43,9 @@ use service_runtime::cleanup::{fresh_prefix, remove_run_files, unexpected_leftov
 pub const ENV_RUN_START_NS: &str = "FREESPACE_RUN_START_NS";
 /// Environment variable with the chair's start pose `x_m,y_m,yaw_rad`.
 pub const ENV_START_POSE: &str = "FREESPACE_START_POSE";
+/// The supervision loop coming round this much later than its last turn means the launcher
+/// did not run (it sleeps one `tick_ms` per turn): the supervisor is told of the stall.
+const LAUNCHER_STALL_NS: u64 = 50 * NS_PER_MS;
 
 /// What `freespace run` was asked to do.
 #[derive(Debug, Clone, Default)]
@@ -677,9 +680,30 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
     let actions = ex.supervisor.handle(Input::Start, monotonic_ns());
     ex.publish_now |= ex.execute(actions, monotonic_ns());
 
+    let mut last_loop_ns = monotonic_ns();
     loop {
         let now = monotonic_ns();
-        let mut inputs = ex.reap();
+        let mut inputs = Vec::new();
+        // the loop sleeps one tick; coming round far later means this process (and, most
+        // likely, the whole machine) did not run: the services could not beat either
+        let gap_ns = now.saturating_sub(last_loop_ns);
+        if gap_ns > LAUNCHER_STALL_NS {
+            tracing::warn!(
+                gap_ms = gap_ns / NS_PER_MS,
+                "the launcher did not run for a while; heartbeat clocks moved on"
+            );
+            ex.events.emit(
+                now,
+                "launcher_stalled",
+                json!({"gap_ms": gap_ns / NS_PER_MS}),
+            );
+            inputs.push(Input::Stalled {
+                since_ns: last_loop_ns,
+                stall_ns: gap_ns,
+            });
+        }
+        last_loop_ns = now;
+        inputs.extend(ex.reap());
         loop {
             match hb_sub.receive() {
                 Ok(Some(sample)) => {

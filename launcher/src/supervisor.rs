@@ -379,6 +379,17 @@ pub enum Input {
     },
     /// periodic; checks deadlines and backoffs
     Tick,
+    /// the executor itself did not run from `since_ns` for `stall_ns` (its loop came round
+    /// that much late: the host paused the machine, say). A process cannot beat while the
+    /// whole machine stands still, so every heartbeat and start-up clock that was running
+    /// at `since_ns` is moved on by `stall_ns`: a stall is nobody's hang. A process that
+    /// really hangs is still caught, `stall_ns` later.
+    Stalled {
+        /// when the executor last ran, CLOCK_MONOTONIC ns
+        since_ns: u64,
+        /// how long it did not, ns
+        stall_ns: u64,
+    },
     /// iceoryx2 reports the node of this process dead
     DeadNode {
         /// service index
@@ -1145,6 +1156,23 @@ impl Svc {
         out.publish = true;
     }
 
+    fn on_stalled(&mut self, since_ns: u64, stall_ns: u64) {
+        let credit = |proc: &mut Proc| match &mut proc.beat {
+            Some(b) if b.at_ns <= since_ns => b.at_ns = b.at_ns.saturating_add(stall_ns),
+            Some(_) => {}
+            None if proc.spawned_ns <= since_ns => {
+                proc.spawned_ns = proc.spawned_ns.saturating_add(stall_ns)
+            }
+            None => {}
+        };
+        if let Phase::Live { proc, .. } = &mut self.phase {
+            credit(proc);
+        }
+        if let Some(proc) = self.candidate.as_mut().and_then(|c| c.proc.as_mut()) {
+            credit(proc);
+        }
+    }
+
     fn on_tick(&mut self, now_ns: u64, shutting_down: bool, out: &mut Out) {
         let index = self.index;
         if let Phase::Backoff { until_ns, dead_pid } = self.phase {
@@ -1492,6 +1520,11 @@ impl Supervisor {
             Input::Tick => {
                 for s in &mut self.services {
                     s.on_tick(now_ns, shutting_down, &mut out);
+                }
+            }
+            Input::Stalled { since_ns, stall_ns } => {
+                for s in &mut self.services {
+                    s.on_stalled(since_ns, stall_ns);
                 }
             }
             Input::DeadNode { service, pid } => {
@@ -2255,6 +2288,41 @@ mod tests {
     }
 
     // ----- hangs -------------------------------------------------------------------------
+
+    #[test]
+    fn a_stall_of_the_whole_machine_is_no_hang() {
+        let p = Policy {
+            restart: RestartPolicy::OnFailure,
+            ..Policy::default()
+        };
+        let mut rig = Rig::new(&[p]);
+        rig.run_all();
+        rig.at_ms(1000);
+        rig.beat(0, 100);
+        rig.at_ms(1010);
+        assert!(rig.tick().is_empty());
+        // the executor comes round 300 ms late: nobody ran, the service could not beat
+        rig.at_ms(1310);
+        assert!(rig
+            .send(Input::Stalled {
+                since_ns: 1010 * MS,
+                stall_ns: 300 * MS,
+            })
+            .is_empty());
+        assert!(rig.tick().is_empty(), "not hung");
+        assert_eq!(rig.state(0), Running);
+        assert_eq!(rig.sup.next_deadline_ns(), Some(1450 * MS));
+        // the deadline still runs: with no beat it is hung 150 ms (of running time) on
+        rig.at_ms(1449);
+        assert!(rig.tick().is_empty());
+        rig.at_ms(1450);
+        assert!(rig.tick().contains(&Action::Signal {
+            service: 0,
+            pid: 100,
+            signal: Sig::Kill
+        }));
+        assert_eq!(rig.state(0), Hung);
+    }
 
     #[test]
     fn a_missed_heartbeat_deadline_kills_and_restarts() {
