@@ -88,7 +88,8 @@ enum Cmd {
         #[arg(long)]
         json: Option<PathBuf>,
         /// Write snapshot pictures at key moments (start, first stop, each passage crossed,
-        /// end) and the time series (series.csv, series.png) into this folder.
+        /// end), the time series (series.csv, series.png) and every frame's latency and its
+        /// split over the stages (latency.csv) into this folder.
         #[arg(long)]
         out: Option<PathBuf>,
         /// Let `freespace fault` inject the faults that need the service's help (panic,

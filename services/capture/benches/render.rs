@@ -1,5 +1,8 @@
 //! Renderer benchmarks: one 640x480 stereo pair, and the left camera's ground truth, of the
-//! default corridor scenario from the default camera mount, with the mover in view.
+//! default corridor scenario from the default camera mount, with the mover in view; and the
+//! texture lookup the renderer uses (`albedo_cached`) side by side with the plain reference
+//! (`albedo`, what the renderer used before), on one row of floor pixels at 3 mm to 3 cm
+//! footprints.
 //!
 //! Run: `cargo bench -p capture --bench render`.
 
@@ -8,6 +11,7 @@ use std::path::Path;
 
 use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use capture::scenario::{load_scenario, Scenario};
+use capture::texture::{NoiseCache, SurfaceTexture};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 /// Scenario time at which the corridor's person is crossing in front of the chair.
@@ -66,5 +70,35 @@ fn bench_render(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_render);
+fn bench_texture(c: &mut Criterion) {
+    let tex = SurfaceTexture::new(1);
+    // a row across the floor 1.5 m ahead: 640 pixels of 3 mm, and one 6 m ahead of 3 cm
+    let rows: Vec<(f64, f64, f64)> = (0..640)
+        .map(|u| (1.5, -0.96 + f64::from(u) * 0.003, 0.003))
+        .chain((0..640).map(|u| (6.0, -9.6 + f64::from(u) * 0.03, 0.03)))
+        .collect();
+    let mut group = c.benchmark_group("texture_1280px");
+    group.bench_function("albedo (reference)", |b| {
+        b.iter(|| {
+            let mut sum = 0.0;
+            for &(x, y, fp) in &rows {
+                sum += tex.albedo(black_box(x), y, fp)[0];
+            }
+            black_box(sum)
+        })
+    });
+    group.bench_function("albedo_cached (renderer)", |b| {
+        b.iter(|| {
+            let mut cache = NoiseCache::new();
+            let mut sum = 0.0;
+            for &(x, y, fp) in &rows {
+                sum += tex.albedo_cached(black_box(x), y, fp, &mut cache)[0];
+            }
+            black_box(sum)
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_render, bench_texture);
 criterion_main!(benches);
