@@ -105,8 +105,6 @@ pub struct LoopStats {
     last_disparity_ns: u64,
     drops: u64,
     unseen: u64,
-    end_to_end_ms: Vec<f64>,
-    stage_ms: [Vec<f64>; 5],
     /// every end-to-end sample in order, with its stage split when every stage was seen
     samples: Vec<LatencySample>,
     /// disparity stamps of the last second, for the status line
@@ -183,7 +181,6 @@ impl LoopStats {
         }
         self.last_applied_source_ns = source_stamp_ns;
         let e2e = ms(stamp_ns - source_stamp_ns);
-        self.end_to_end_ms.push(e2e);
         self.recent_end_to_end.push_back((stamp_ns, e2e));
         let find = |q: &VecDeque<(u64, u64)>| {
             q.iter()
@@ -214,7 +211,6 @@ impl LoopStats {
                 let mut split = [0.0; 5];
                 for (i, w) in points.windows(2).enumerate() {
                     split[i] = ms(w[1] - w[0]);
-                    self.stage_ms[i].push(split[i]);
                 }
                 stages_ms = Some(split);
             }
@@ -224,11 +220,6 @@ impl LoopStats {
             end_to_end_ms: e2e,
             stages_ms,
         });
-    }
-
-    /// Every end-to-end sample so far, in order.
-    pub fn samples(&self) -> &[LatencySample] {
-        &self.samples
     }
 
     /// The samples as CSV: scenario time of the capture stamp (from `run_start_ns`), end to
@@ -289,12 +280,17 @@ impl LoopStats {
 
     /// The latency figures so far.
     pub fn latency(&self) -> LatencyReport {
+        let end_to_end: Vec<f64> = self.samples.iter().map(|s| s.end_to_end_ms).collect();
+        let splits: Vec<[f64; 5]> = self.samples.iter().filter_map(|s| s.stages_ms).collect();
         LatencyReport {
-            end_to_end: percentiles(&self.end_to_end_ms),
+            end_to_end: percentiles(&end_to_end),
             stages: STAGES
                 .iter()
-                .zip(&self.stage_ms)
-                .map(|(name, v)| (name.to_string(), percentiles(v)))
+                .enumerate()
+                .map(|(i, name)| {
+                    let v: Vec<f64> = splits.iter().map(|split| split[i]).collect();
+                    (name.to_string(), percentiles(&v))
+                })
                 .collect(),
         }
     }

@@ -263,6 +263,33 @@ impl SurfaceTexture {
     /// [`surface_albedo`] with this texture's seed.
     #[inline]
     pub fn albedo(&self, u_m: f64, v_m: f64, footprint_m: f64) -> [f64; 3] {
+        let inv_fp = inverse_footprint(footprint_m);
+        let mut acc = [0.0f32; 4];
+        for o in 0..OCTAVE_CELLS_M.len() {
+            let lod = octave_lod(o, inv_fp);
+            if lod <= 0.0 {
+                // finer octaves are smaller still: all absent
+                break;
+            }
+            let inv_cell = INV_CELLS_M[o];
+            let [sx, sy] = OCTAVE_SHIFTS[o];
+            let n = value_noise_offset(
+                octave_offsets(self.h1, self.h2, o),
+                u_m * inv_cell + sx,
+                v_m * inv_cell + sy,
+            );
+            let w = OCTAVE_WEIGHTS[o] * lod as f32;
+            for c in 0..4 {
+                acc[c] += w * (n[c] - 0.5);
+            }
+        }
+        self.tinted(acc)
+    }
+
+    /// The colour of the summed octaves `acc`: luminance and colour mixed, contrast, mean
+    /// and tint.
+    #[inline(always)]
+    fn tinted(&self, acc: [f32; 4]) -> [f64; 3] {
         const NORM: f32 = {
             let mut s = 0.0;
             let mut i = 0;
@@ -274,45 +301,34 @@ impl SurfaceTexture {
         };
         // sqrt is not const; the compiler folds it
         let inv_norm = 1.0 / NORM.sqrt();
-        let (h1, h2) = (self.h1, self.h2);
-        // a zero, negative or NaN footprint means no filtering
-        let inv_fp = if footprint_m > 0.0 {
-            1.0 / footprint_m
-        } else {
-            f64::INFINITY
-        };
-        let mut acc = [0.0f32; 4];
-        for o in 0..OCTAVE_CELLS_M.len() {
-            let cells_per_px = OCTAVE_CELLS_M[o] * inv_fp;
-            let lod = ((cells_per_px - LOD_ZERO_CELLS_PER_PX)
-                * (1.0 / (LOD_FULL_CELLS_PER_PX - LOD_ZERO_CELLS_PER_PX)))
-                .clamp(0.0, 1.0);
-            if lod <= 0.0 {
-                // finer octaves are smaller still: all absent
-                break;
-            }
-            let inv_cell = INV_CELLS_M[o];
-            let [sx, sy] = OCTAVE_SHIFTS[o];
-            let n = value_noise_offset(
-                octave_offsets(h1, h2, o),
-                u_m * inv_cell + sx,
-                v_m * inv_cell + sy,
-            );
-            let w = OCTAVE_WEIGHTS[o] * lod as f32;
-            for c in 0..4 {
-                acc[c] += w * (n[c] - 0.5);
-            }
-        }
         let luma = (acc[0] + acc[1] + acc[2]) * (1.0 / 3.0);
-        let tint = self.tint;
         let mut out = [0.0; 3];
         for c in 0..3 {
             let mixed = LUMA_SHARE * luma + (1.0 - LUMA_SHARE) * acc[c];
             let v = MEAN + CONTRAST * inv_norm * mixed;
-            out[c] = (tint[c] * f64::from(v)).clamp(0.0, 1.0);
+            out[c] = (self.tint[c] * f64::from(v)).clamp(0.0, 1.0);
         }
         out
     }
+}
+
+/// 1 / footprint; a zero, negative or NaN footprint means no filtering (infinity).
+#[inline(always)]
+fn inverse_footprint(footprint_m: f64) -> f64 {
+    if footprint_m > 0.0 {
+        1.0 / footprint_m
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// How much of octave `o` is present at `inv_fp` pixels per metre (see [`lod_weight`]).
+#[inline(always)]
+fn octave_lod(o: usize, inv_fp: f64) -> f64 {
+    let cells_per_px = OCTAVE_CELLS_M[o] * inv_fp;
+    ((cells_per_px - LOD_ZERO_CELLS_PER_PX)
+        * (1.0 / (LOD_FULL_CELLS_PER_PX - LOD_ZERO_CELLS_PER_PX)))
+        .clamp(0.0, 1.0)
 }
 
 /// The lattice corners last read, per octave, for [`SurfaceTexture::albedo_cached`]: along a
@@ -415,34 +431,16 @@ impl SurfaceTexture {
         footprint_m: f64,
         cache: &mut NoiseCache,
     ) -> [f64; 3] {
-        const NORM: f32 = {
-            let mut s = 0.0;
-            let mut i = 0;
-            while i < OCTAVE_WEIGHTS.len() {
-                s += OCTAVE_WEIGHTS[i] * OCTAVE_WEIGHTS[i];
-                i += 1;
-            }
-            s
-        };
-        let inv_norm = 1.0 / NORM.sqrt();
-        let (h1, h2) = (self.h1, self.h2);
-        let inv_fp = if footprint_m > 0.0 {
-            1.0 / footprint_m
-        } else {
-            f64::INFINITY
-        };
+        let inv_fp = inverse_footprint(footprint_m);
         let mut acc = [0.0f32; 4];
         for o in 0..OCTAVE_CELLS_M.len() {
-            let cells_per_px = OCTAVE_CELLS_M[o] * inv_fp;
-            let lod = ((cells_per_px - LOD_ZERO_CELLS_PER_PX)
-                * (1.0 / (LOD_FULL_CELLS_PER_PX - LOD_ZERO_CELLS_PER_PX)))
-                .clamp(0.0, 1.0);
+            let lod = octave_lod(o, inv_fp);
             if lod <= 0.0 {
                 break;
             }
             let inv_cell = INV_CELLS_M[o];
             let [shx, shy] = OCTAVE_SHIFTS[o];
-            let offset = octave_offsets(h1, h2, o);
+            let offset = octave_offsets(self.h1, self.h2, o);
             let (ix, fx) = floor_i64_fast(u_m * inv_cell + shx);
             let (iy, fy) = floor_i64_fast(v_m * inv_cell + shy);
             let ix = ix.wrapping_add(offset.0);
@@ -464,15 +462,7 @@ impl SurfaceTexture {
             let n = lerp4(a, b, sy);
             acc = accumulate4(acc, n, OCTAVE_WEIGHTS[o] * lod as f32);
         }
-        let luma = (acc[0] + acc[1] + acc[2]) * (1.0 / 3.0);
-        let tint = self.tint;
-        let mut out = [0.0; 3];
-        for c in 0..3 {
-            let mixed = LUMA_SHARE * luma + (1.0 - LUMA_SHARE) * acc[c];
-            let v = MEAN + CONTRAST * inv_norm * mixed;
-            out[c] = (tint[c] * f64::from(v)).clamp(0.0, 1.0);
-        }
-        out
+        self.tinted(acc)
     }
 }
 
