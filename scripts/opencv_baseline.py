@@ -22,6 +22,12 @@ d in [0, ndisp), ties to the smaller d, the window inside both images (so d <= x
 left border), no estimate within 4 px of the border. It is the oracle for the Rust matcher's
 MatcherConfig::plain(). It is slow (about 0.1-0.2 s a pair) and single-threaded.
 
+--serve: for interleaving with another matcher's timing (stereo-eval does this). The pairs
+are loaded and nothing is timed until a line "time PAIR THREADS N" arrives on stdin; each
+such line is answered on stdout by one JSON line {"ms": [...]} with the times of N calls at
+THREADS threads (after no warm-up: the caller interleaves its own). An unknown pair, a bad
+line or N < 1 is answered by {"error": "..."}; end of input ends the script.
+
 Output: one JSON document (to stdout, or to --json FILE) with the machine, the settings and,
 per pair and method, ms by thread count and the scores. Progress goes to stderr.
 
@@ -30,6 +36,7 @@ Usage:
       [--threads 1,2] [--repeats 20] [--warmup 2] [--numpy-sad] [--json OUT]
       [--dump-dir DIR]   (also writes each disparity map as DIR/<pair>.<method>.pfm, +inf = none)
       [--quiet]          (no progress on stderr)
+      [--serve]          (time on request, see above)
 Set up OpenCV with scripts/setup-opencv-venv.sh.
 """
 
@@ -206,6 +213,35 @@ def machine():
                 opencv_cpus=cv2.getNumberOfCPUs(), loadavg_start=list(os.getloadavg()))
 
 
+def serve(entries, data):
+    """Answers "time PAIR THREADS N" lines on stdin with {"ms": [...]} (see --serve)."""
+    pairs = {}
+    for e in entries:
+        left, right, _, _, _ = load(e, data)
+        pairs[e["name"]] = (left, right, bm9(int(e["ndisp"])))
+    for line in sys.stdin:
+        words = line.split()
+        if not words:
+            continue
+        try:
+            if len(words) != 4 or words[0] != "time":
+                raise ValueError(f"expected 'time PAIR THREADS N', got {line.strip()!r}")
+            name, threads, n = words[1], int(words[2]), int(words[3])
+            if name not in pairs:
+                raise ValueError(f"unknown pair {name!r}; loaded: {sorted(pairs)}")
+            if threads < 1 or n < 1:
+                raise ValueError(f"THREADS and N must be >= 1, got {threads} and {n}")
+            left, right, matcher = pairs[name]
+            cv2.setNumThreads(threads)
+            _, times_ms = timed(lambda: matcher.compute(left, right), n, 0)
+            reply = dict(ms=times_ms)
+        except ValueError as err:
+            reply = dict(error=str(err))
+        sys.stdout.write(json.dumps(reply) + "\n")
+        sys.stdout.flush()
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=DEFAULT_DATA)
@@ -217,6 +253,8 @@ def main(argv=None):
     ap.add_argument("--json", type=Path, default=None, help="write JSON here instead of stdout")
     ap.add_argument("--dump-dir", type=Path, default=None)
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    ap.add_argument("--serve", action="store_true",
+                    help='time on request: answer each stdin line "time PAIR THREADS N"')
     args = ap.parse_args(argv)
     global QUIET
     QUIET = args.quiet
@@ -238,6 +276,8 @@ def main(argv=None):
     entries = [e for e in manifest["pairs"] if not wanted or e["name"] in wanted]
     if args.dump_dir:
         args.dump_dir.mkdir(parents=True, exist_ok=True)
+    if args.serve:
+        return serve(entries, args.data)
 
     results = []
     for e in entries:

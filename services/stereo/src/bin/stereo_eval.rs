@@ -7,7 +7,10 @@
 //! timing the median of `--repeat` `compute_into` calls after `--warmup` calls per thread
 //! count (decoding and scoring are not timed), and scores the output with
 //! [`stereo::eval::metrics`]. With `--opencv-python` it runs `scripts/opencv_baseline.py` with
-//! that interpreter for the same pair right before, so both are timed under the same load.
+//! that interpreter for the same pair right before (accuracy, and BM9's own times). Our
+//! timed calls then alternate with StereoBM's in blocks of `--interleave` calls (the script
+//! in `--serve` mode), and the speed against BM9 is taken from the BM9 calls of the same
+//! window: a busy moment on the shared machine slows both, not one of them.
 //!
 //! stdout: one JSON line per (pair, configuration) as it finishes, then a Markdown table.
 //! stderr: progress. `--write-benchmarks FILE` also puts the table, the machine, the date and
@@ -58,6 +61,10 @@ struct Args {
     /// configuration (num_disparities and threads are set per pair and run)
     #[arg(long)]
     config: Option<PathBuf>,
+    /// With --opencv-python: time in blocks of this many calls, alternating with as many
+    /// StereoBM calls, and compare with those; 0 = each on its own, one after the other
+    #[arg(long, default_value_t = 5)]
+    interleave: usize,
     /// Markdown file whose stereo-eval section (between the markers) is replaced by the results
     #[arg(long)]
     write_benchmarks: Option<PathBuf>,
@@ -75,6 +82,9 @@ struct Row {
     method: String,
     /// median ms by thread count; `None` where the method was not run with that count
     ms: Vec<(usize, Option<f64>)>,
+    /// median ms of the StereoBM calls interleaved with this row's timed calls, by thread
+    /// count (empty when not interleaved)
+    bm_paired_ms: Vec<(usize, Option<f64>)>,
     metrics: Metrics,
     threads_agree: bool,
 }
@@ -201,8 +211,14 @@ fn run(args: &Args) -> Result<()> {
             }
             ocv_machine = Some(machine);
         }
+        let mut server = match (&args.opencv_python, &script) {
+            (Some(python), Some(script)) if args.interleave > 0 => {
+                Some(BmServer::start(python, script, &data, &pair.name)?)
+            }
+            _ => None,
+        };
         for (name, base) in &configs {
-            let (row, k) = run_matcher(&pair, name, base, args)?;
+            let (row, k) = run_matcher(&pair, name, base, args, server.as_mut())?;
             kernel = Some(k);
             emit(&row)?;
             rows.push(row);
@@ -268,11 +284,90 @@ fn load_matcher_config(path: &Path) -> Result<MatcherConfig> {
     Ok(cfg)
 }
 
+/// `scripts/opencv_baseline.py --serve` for one pair: StereoBM timed on request.
+struct BmServer {
+    child: std::process::Child,
+    stdin: std::process::ChildStdin,
+    stdout: std::io::BufReader<std::process::ChildStdout>,
+    what: String,
+}
+
+#[derive(Debug, Deserialize)]
+struct ServeReply {
+    ms: Option<Vec<f64>>,
+    error: Option<String>,
+}
+
+impl BmServer {
+    fn start(python: &Path, script: &Path, data: &Path, pair: &str) -> Result<Self> {
+        let what = format!("{} {} --serve", python.display(), script.display());
+        let mut child = Command::new(python)
+            .arg(script)
+            .arg("--data")
+            .arg(data)
+            .args(["--pairs", pair, "--serve", "--quiet"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("starting {what}"))?;
+        let stdin = child.stdin.take().context("the server's stdin")?;
+        let stdout = std::io::BufReader::new(child.stdout.take().context("the server's stdout")?);
+        Ok(Self {
+            child,
+            stdin,
+            stdout,
+            what,
+        })
+    }
+
+    /// Times `n` StereoBM calls on `pair` at `threads` threads, ms each.
+    fn time(&mut self, pair: &str, threads: usize, n: usize) -> Result<Vec<f64>> {
+        use std::io::{BufRead as _, Write as _};
+        writeln!(self.stdin, "time {pair} {threads} {n}")
+            .and_then(|()| self.stdin.flush())
+            .with_context(|| format!("{}: sending a request", self.what))?;
+        let mut line = String::new();
+        let read = self
+            .stdout
+            .read_line(&mut line)
+            .with_context(|| format!("{}: reading its reply", self.what))?;
+        if read == 0 {
+            bail!("{} ended without replying", self.what);
+        }
+        let reply: ServeReply = serde_json::from_str(&line).with_context(|| {
+            format!(
+                "{}: reply {:?} is not the expected JSON",
+                self.what,
+                line.trim()
+            )
+        })?;
+        match (reply.ms, reply.error) {
+            (_, Some(e)) => bail!("{}: {e}", self.what),
+            (Some(ms), None) if ms.len() == n => Ok(ms),
+            (ms, None) => bail!(
+                "{}: asked for {n} times, got {}",
+                self.what,
+                ms.map_or(0, |m| m.len())
+            ),
+        }
+    }
+}
+
+impl Drop for BmServer {
+    fn drop(&mut self) {
+        // the script holds nothing worth a clean exit: end it now
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 fn run_matcher(
     pair: &StereoPair,
     name: &str,
     base: &MatcherConfig,
     args: &Args,
+    mut server: Option<&mut BmServer>,
 ) -> Result<(Row, &'static str)> {
     let (w, h) = (
         u32::try_from(pair.width).context("image width")?,
@@ -281,6 +376,7 @@ fn run_matcher(
     let mut first: Option<Vec<f32>> = None;
     let mut threads_agree = true;
     let mut ms = Vec::new();
+    let mut bm_paired_ms = Vec::new();
     let mut kernel = "";
     for &t in &args.threads {
         let cfg = MatcherConfig {
@@ -300,10 +396,30 @@ fn run_matcher(
             compute(&mut out)?;
         }
         let mut times = Vec::with_capacity(args.repeat);
-        for _ in 0..args.repeat {
-            let t0 = Instant::now();
-            compute(&mut out)?;
-            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        match server.as_deref_mut() {
+            Some(bm) => {
+                if args.warmup > 0 {
+                    bm.time(&pair.name, t, args.warmup)?;
+                }
+                let mut bm_times = Vec::with_capacity(args.repeat);
+                while times.len() < args.repeat {
+                    let n = args.interleave.min(args.repeat - times.len());
+                    bm_times.extend(bm.time(&pair.name, t, n)?);
+                    for _ in 0..n {
+                        let t0 = Instant::now();
+                        compute(&mut out)?;
+                        times.push(t0.elapsed().as_secs_f64() * 1e3);
+                    }
+                }
+                bm_paired_ms.push((t, eval::median(&bm_times)));
+            }
+            None => {
+                for _ in 0..args.repeat {
+                    let t0 = Instant::now();
+                    compute(&mut out)?;
+                    times.push(t0.elapsed().as_secs_f64() * 1e3);
+                }
+            }
         }
         ms.push((t, eval::median(&times)));
         match &first {
@@ -321,6 +437,7 @@ fn run_matcher(
         source: "freespace",
         method: name.to_string(),
         ms,
+        bm_paired_ms,
         metrics,
         threads_agree,
     };
@@ -399,6 +516,7 @@ fn run_opencv(
                 r.method
             },
             ms,
+            bm_paired_ms: Vec::new(),
             metrics: Metrics {
                 bad1_pct: r.bad1_pct.unwrap_or(f64::NAN),
                 bad2_pct: r.bad2_pct.unwrap_or(f64::NAN),
@@ -448,6 +566,11 @@ fn emit(r: &Row) -> Result<()> {
         "config": r.method,
         "ms_by_threads": ms,
         "mdes_by_threads": mdes,
+        "bm9_interleaved_ms_by_threads": r
+            .bm_paired_ms
+            .iter()
+            .filter_map(|(t, v)| v.map(|v| (t.to_string(), serde_json::Value::from(v))))
+            .collect::<serde_json::Map<_, _>>(),
         "metrics": r.metrics,
         "threads_agree": r.threads_agree,
     });
@@ -506,8 +629,14 @@ fn markdown_table(rows: &[Row], threads: &[usize]) -> String {
         }
         let ratio = match bm {
             Some(bm) if !std::ptr::eq(bm, r) => {
+                // the BM9 calls interleaved with this row's, else BM9's own run
+                let theirs = if r.bm_paired_ms.is_empty() {
+                    &bm.ms
+                } else {
+                    &r.bm_paired_ms
+                };
                 r.ms.iter()
-                    .zip(&bm.ms)
+                    .zip(theirs)
                     .map(|((_, ours), (_, theirs))| match (ours, theirs) {
                         (Some(o), Some(b)) => format!("{:.2}×", b / o),
                         _ => "n/a".to_string(),
@@ -591,6 +720,19 @@ fn benchmark_section(
         .map(|t| t.to_string())
         .collect::<Vec<_>>()
         .join(", ");
+    let speed = if ocv.is_some() && args.interleave > 0 {
+        format!(
+            "Speed vs BM9 = BM9's median time / this method's, both from the same window: the
+  method's timed calls alternate with as many StereoBM calls, in blocks of {} (the baseline
+  script in `--serve` mode), so a busy moment on the shared machine slows both. The BM9 row
+  itself is BM9's own run, just before; > 1: faster than BM9.",
+            args.interleave
+        )
+    } else {
+        "Speed vs BM9 = BM9's time / this method's time at the same thread count (> 1: faster
+  than BM9), each timed on its own, one after the other."
+            .to_string()
+    };
     format!(
         "## Stereo matcher vs OpenCV StereoBM on public pairs with ground truth
 
@@ -604,7 +746,7 @@ scikit-image quarter-size 2014 Motorcycle; citations and terms in its README).
 * **Command:** `{command}`
 * **Timing:** median of {repeat} compute calls after {warmup} warm-up call(s), per thread
   count ({threads}); decoding, conversion and scoring are not timed. MDE/s = W·H·D / time.
-  Speed vs BM9 = BM9's time / this method's time at the same thread count (> 1: faster than BM9).
+  {speed}
   The machine is shared: treat differences under about 10 % as noise.
 * **Configurations:** colour all-on = `MatcherConfig::default()`; grey all-on = the same with
   `mode = grey`; plain = `MatcherConfig::plain()` (grey 9×9 SAD, winner-take-all, no prefilter

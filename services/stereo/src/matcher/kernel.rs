@@ -15,7 +15,7 @@ use rayon::prelude::*;
 mod avx512;
 
 use super::preprocess::{base_rows, filter_row};
-use super::speckle::label_band;
+use super::speckle::{label_band, RunScratch};
 use super::{BorderMode, MatcherConfig};
 
 /// A cost value type: `u16` or `u32`, with wrapping arithmetic (the exact sums always fit,
@@ -436,6 +436,8 @@ pub(crate) struct SpeckleLabels<'a> {
     pub(crate) parent: &'a mut [u32],
     /// region counts per pixel
     pub(crate) count: &'a mut [u32],
+    /// run scratch per band
+    pub(crate) runs: &'a mut [RunScratch],
     /// largest disparity step inside one region, px
     pub(crate) range_px: f32,
 }
@@ -456,10 +458,11 @@ fn band_phase<T: Cost>(
             .zip(out.par_chunks_mut(chunk))
             .zip(sp.parent.par_chunks_mut(chunk))
             .zip(sp.count.par_chunks_mut(chunk))
+            .zip(sp.runs.par_iter_mut())
             .enumerate()
-            .for_each(|(i, (((band, o), p), c))| {
+            .for_each(|(i, ((((band, o), p), c), r))| {
                 kernel(band, o);
-                label_band(o, p, c, w, i * chunk, sp.range_px);
+                label_band(o, p, c, r, w, i * chunk, sp.range_px);
             }),
         None => bands
             .par_iter_mut()

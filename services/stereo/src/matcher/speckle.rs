@@ -16,6 +16,8 @@ pub(crate) struct SpeckleBuffers {
     count: Vec<u32>,
     /// roots linked to another root across a band border (capacity: every border pixel)
     linked: Vec<u32>,
+    /// run scratch of each labelling band
+    runs: Vec<RunScratch>,
 }
 
 /// Parent of a pixel without an estimate.
@@ -35,84 +37,152 @@ fn find(parent: &mut [u32], mut p: usize) -> usize {
     }
 }
 
+/// Per-band scratch of [`label_band`]: the band's runs (maximal horizontal sequences of
+/// connected pixels), with room for one run per pixel so a frame never allocates.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct RunScratch {
+    /// first pixel of each run (band-local index)
+    start: Vec<u32>,
+    /// one past the last pixel of each run (band-local index)
+    end: Vec<u32>,
+    /// union-find parent per run (always `<=` the run's own index); after the resolve
+    /// pass, the run's root
+    parent: Vec<u32>,
+    /// pixels per region, indexed by the region's root run
+    size: Vec<u32>,
+}
+
+impl RunScratch {
+    /// Scratch for bands of up to `pixels` pixels.
+    pub(crate) fn new(pixels: usize) -> Self {
+        Self {
+            start: Vec::with_capacity(pixels),
+            end: Vec::with_capacity(pixels),
+            parent: Vec::with_capacity(pixels),
+            size: Vec::with_capacity(pixels),
+        }
+    }
+}
+
 /// Labels one band of rows (`disp`, `parent`, `count`: the band's pixels, the band's first
-/// pixel at global index `base`): union-find inside the band, then every pixel's parent set
-/// to its band root (as a global index) and `count[root - base]` to the root's pixel count.
+/// pixel at global index `base`): every pixel's parent is set to its band root (as a global
+/// index: the region's first pixel in raster order) and `count[root - base]` to the root's
+/// pixel count; pixels without an estimate get `NONE`.
+///
+/// Run-based: each row is cut into runs of horizontally connected pixels; a run is joined
+/// (union-find over runs, the earlier run wins) with every run of the row above that it
+/// touches through at least one vertically connected pixel pair. Every overlap of a run and
+/// an upper run is scanned only up to its first connected pair, so a row costs one pass
+/// over its pixels plus one union per touching pair of runs, where a pixel-wise union-find
+/// branches on both neighbours of every pixel.
 pub(crate) fn label_band(
     disp: &[f32],
     parent: &mut [u32],
     count: &mut [u32],
+    runs: &mut RunScratch,
     w: usize,
     base: usize,
     range_px: f32,
 ) {
-    let n = disp.len();
+    let n = disp.len().min(parent.len()).min(count.len());
+    if w == 0 || n == 0 {
+        return;
+    }
     let h = n / w;
     let near = |a: f32, b: f32| b.is_finite() && (b - a).abs() <= range_px;
-    // pass 1 with band-local indices; `cur` is an ancestor of the left neighbour's root
-    // (the run's label), so a pixel joining its run costs no find, and a pixel whose upper
-    // neighbour already carries the run's label costs no union either
-    let mut cur = 0usize;
+    let RunScratch {
+        start,
+        end,
+        parent: rp,
+        size,
+    } = runs;
+    start.clear();
+    end.clear();
+    rp.clear();
+    size.clear();
+    // runs of the previous row: indices up_first..up_last
+    let (mut up_first, mut up_last) = (0usize, 0usize);
     for y in 0..h {
         let row = y * w;
-        for x in 0..w {
-            let p = row + x;
-            let dp = disp[p];
-            if !dp.is_finite() {
-                parent[p] = NONE;
+        let d = &disp[row..row + w];
+        let first = start.len();
+        let mut x = 0usize;
+        while x < w {
+            if !d[x].is_finite() {
+                x += 1;
                 continue;
             }
-            let left = x > 0 && near(dp, disp[p - 1]);
-            let up = y > 0 && near(dp, disp[p - w]);
-            cur = match (left, up) {
-                (false, false) => p,
-                (true, false) => cur,
-                (false, true) => parent[p - w] as usize,
-                (true, true) => {
-                    if parent[p - w] as usize == cur {
-                        cur
-                    } else {
-                        let a = find(parent, cur);
-                        let b = find(parent, p - w);
-                        let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                        parent[hi] = lo as u32;
-                        lo
-                    }
-                }
-            };
-            parent[p] = cur as u32;
-        }
-    }
-    // resolve to roots in raster order (a parent precedes its child, so it is resolved and
-    // already holds its root as a global index); counts accumulate per run of equal roots
-    let (mut run_root, mut run_n) = (NONE as usize, 0u32);
-    for p in 0..n {
-        let q = parent[p];
-        if q == NONE {
-            continue;
-        }
-        let q = q as usize;
-        let r = if q == p {
-            // a root precedes all its pixels, so no run of it is pending
-            count[p] = 0;
-            p
-        } else {
-            parent[q] as usize - base
-        };
-        parent[p] = (base + r) as u32;
-        if r == run_root {
-            run_n += 1;
-        } else {
-            if run_root != NONE as usize {
-                count[run_root] += run_n;
+            let s = x;
+            x += 1;
+            while x < w && near(d[x - 1], d[x]) {
+                x += 1;
             }
-            run_root = r;
-            run_n = 1;
+            let r = start.len() as u32;
+            start.push((row + s) as u32);
+            end.push((row + x) as u32);
+            rp.push(r);
         }
+        let last = start.len();
+        if y > 0 {
+            // two pointers over this row's runs and the row above's, both in x order
+            let up = &disp[row - w..row];
+            let mut u = up_first;
+            for r in first..last {
+                let (rs, re) = (start[r] as usize - row, end[r] as usize - row);
+                // skip upper runs that end before this run begins
+                while u < up_last && (end[u] as usize - (row - w)) <= rs {
+                    u += 1;
+                }
+                let mut v = u;
+                while v < up_last {
+                    let (us, ue) = (start[v] as usize - (row - w), end[v] as usize - (row - w));
+                    if us >= re {
+                        break;
+                    }
+                    let (lo, hi) = (us.max(rs), ue.min(re));
+                    if (lo..hi).any(|x| near(d[x], up[x])) {
+                        let a = find(rp, r);
+                        let b = find(rp, v);
+                        if a != b {
+                            let (lo_r, hi_r) = if a < b { (a, b) } else { (b, a) };
+                            rp[hi_r] = lo_r as u32;
+                        }
+                    }
+                    if ue > re {
+                        // this upper run reaches into the next run too
+                        break;
+                    }
+                    v += 1;
+                }
+                u = v;
+            }
+        }
+        up_first = first;
+        up_last = last;
     }
-    if run_root != NONE as usize {
-        count[run_root] += run_n;
+    // resolve in index order: a parent precedes its child, so it already holds its root
+    let nr = start.len();
+    size.resize(nr, 0);
+    for r in 0..nr {
+        let q = rp[r] as usize;
+        let root = if q == r { r } else { rp[q] as usize };
+        rp[r] = root as u32;
+        size[root] += end[r] - start[r];
     }
+    // write every pixel: the gaps NONE, each run its root's first pixel (global)
+    let mut p = 0usize;
+    for r in 0..nr {
+        let (s, e) = (start[r] as usize, end[r] as usize);
+        parent[p..s].fill(NONE);
+        let root = rp[r] as usize;
+        let rs = start[root] as usize;
+        parent[s..e].fill((base + rs) as u32);
+        if root == r {
+            count[rs] = size[r];
+        }
+        p = e;
+    }
+    parent[p..n].fill(NONE);
 }
 
 impl SpeckleBuffers {
@@ -127,6 +197,9 @@ impl SpeckleBuffers {
             parent: vec![NONE; n],
             count: vec![0; n],
             linked: Vec::with_capacity(width * height.div_ceil(band_rows)),
+            runs: (0..height.div_ceil(band_rows))
+                .map(|_| RunScratch::new(band_rows * width))
+                .collect(),
         }
     }
 
@@ -141,12 +214,13 @@ impl SpeckleBuffers {
         self.band_rows
     }
 
-    /// The union-find parents and the region counts, to be labelled band by band with
-    /// [`label_band`] (chunks of `band_rows * width` pixels, band `i` at global index
-    /// `i * band_rows * width`) before [`Self::merge_and_clear`].
-    pub(crate) fn label_buffers(&mut self) -> (&mut [u32], &mut [u32]) {
+    /// The union-find parents, the region counts and the run scratch of every band, to be
+    /// labelled band by band with [`label_band`] (chunks of `band_rows * width` pixels, band
+    /// `i` at global index `i * band_rows * width`, with scratch `i`) before
+    /// [`Self::merge_and_clear`].
+    pub(crate) fn label_buffers(&mut self) -> (&mut [u32], &mut [u32], &mut [RunScratch]) {
         let n = self.width * self.height;
-        (&mut self.parent[..n], &mut self.count[..n])
+        (&mut self.parent[..n], &mut self.count[..n], &mut self.runs)
     }
 
     /// Sets every pixel of a region with fewer than `window_px` pixels to +inf; a region
@@ -170,13 +244,14 @@ impl SpeckleBuffers {
             return None;
         }
         let (w, chunk) = (self.width, self.band_rows * self.width);
-        let (parent, count) = self.label_buffers();
+        let (parent, count, runs) = self.label_buffers();
         parent
             .par_chunks_mut(chunk)
             .zip(count.par_chunks_mut(chunk))
             .zip(disp.par_chunks(chunk))
+            .zip(runs.par_iter_mut())
             .enumerate()
-            .for_each(|(i, ((p, c), d))| label_band(d, p, c, w, i * chunk, range_px));
+            .for_each(|(i, (((p, c), d), r))| label_band(d, p, c, r, w, i * chunk, range_px));
         Some(self.merge_and_clear(disp, window_px, range_px))
     }
 

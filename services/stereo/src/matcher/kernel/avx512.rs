@@ -43,6 +43,72 @@ fn hmin_pos(v: __m512i) -> __m128i {
     _mm_minpos_epu16(b)
 }
 
+/// The first lane of `v` equal to its minimum `cbest` (broadcast in `bc`), or `None` when
+/// the uniqueness check (`uniq` = 1 - ratio) drops the pixel.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,sse4.1")]
+fn first_min_unique<const NV: usize>(
+    v: &[__m512i; NV],
+    bc: __m512i,
+    cbest: u16,
+    uniq: Option<f32>,
+) -> Option<usize> {
+    let all = _mm512_set1_epi16(-1);
+    let mut eq = [0u32; NV];
+    for (e, vj) in eq.iter_mut().zip(v) {
+        *e = _mm512_cmpeq_epu16_mask(*vj, bc);
+    }
+    let mut ls = 0usize;
+    for (j, &e) in eq.iter().enumerate() {
+        if e != 0 {
+            ls = j * L + e.trailing_zeros() as usize;
+            break;
+        }
+    }
+    if uniq == Some(1.0) {
+        // ratio 0: dropped iff some lane with |l - ls| > 1 ties with the minimum, i.e.
+        // an equal lane above ls + 1 (ls is the first equal lane). A minimum of u16::MAX
+        // means c2 = u16::MAX, which the general rule keeps.
+        if cbest != u16::MAX {
+            let mut tie = 0u32;
+            for (j, &e) in eq.iter().enumerate() {
+                let t = ls as isize + 2 - (j * L) as isize;
+                tie |= e & !first_lanes(t);
+            }
+            if tie != 0 {
+                return None;
+            }
+        }
+    } else if let Some(factor) = uniq {
+        let mut m2 = all;
+        for (j, vj) in v.iter().enumerate() {
+            // lanes ls - 1 ..= ls + 1 of this vector
+            let sh = ls as isize + 1 - (j * L) as isize;
+            let ex = if (0..(L as isize + 2)).contains(&sh) {
+                ((0b111u64 << sh) >> 2) as u32
+            } else {
+                0
+            };
+            m2 = _mm512_min_epu16(m2, _mm512_mask_mov_epi16(*vj, ex, all));
+        }
+        let c2 = hmin(m2);
+        if c2 != u16::MAX && f32::from(cbest) >= factor * f32::from(c2) {
+            return None;
+        }
+    }
+    Some(ls)
+}
+
+/// Lane `i` of `v` (u16), by a register permute: a spill and scalar reload stalls on store
+/// forwarding.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2")]
+fn lane_u16<const NV: usize>(v: &[__m512i; NV], i: usize) -> i32 {
+    let idx = _mm512_set1_epi16((i % L) as i16);
+    let p = _mm512_permutexvar_epi16(idx, v[i / L]);
+    _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) & 0xFFFF
+}
+
 /// One output row for `u16` costs with `NV` vectors per pixel. Only called when AVX-512
 /// F/BW/VL were detected and `NV == ceil(nd / 32)`.
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,sse4.1,bmi1,bmi2")]
@@ -165,62 +231,13 @@ pub(super) fn row_u16<const NV: usize>(
         }
         let cbest = hmin(mn);
         let bc = _mm512_set1_epi16(cbest as i16);
-        let mut eq = [0u32; NV];
-        for (e, vj) in eq.iter_mut().zip(&v) {
-            *e = _mm512_cmpeq_epu16_mask(*vj, bc);
-        }
-        let mut ls = 0usize;
-        for (j, &e) in eq.iter().enumerate() {
-            if e != 0 {
-                ls = j * L + e.trailing_zeros() as usize;
-                break;
-            }
-        }
-        if ctx.uniq == Some(1.0) {
-            // ratio 0: dropped iff some lane with |l - ls| > 1 ties with the minimum, i.e.
-            // an equal lane above ls + 1 (ls is the first equal lane). A minimum of u16::MAX
-            // means c2 = u16::MAX, which the general rule keeps.
-            if cbest != u16::MAX {
-                let mut tie = 0u32;
-                for (j, &e) in eq.iter().enumerate() {
-                    let t = ls as isize + 2 - (j * L) as isize;
-                    tie |= e & !first_lanes(t);
-                }
-                if tie != 0 {
-                    continue;
-                }
-            }
-        } else if let Some(factor) = ctx.uniq {
-            let mut m2 = all;
-            for (j, vj) in v.iter().enumerate() {
-                // lanes ls - 1 ..= ls + 1 of this vector
-                let sh = ls as isize + 1 - (j * L) as isize;
-                let ex = if (0..(L as isize + 2)).contains(&sh) {
-                    ((0b111u64 << sh) >> 2) as u32
-                } else {
-                    0
-                };
-                m2 = _mm512_min_epu16(m2, _mm512_mask_mov_epi16(*vj, ex, all));
-            }
-            let c2 = hmin(m2);
-            if c2 != u16::MAX && f32::from(cbest) >= factor * f32::from(c2) {
-                continue;
-            }
-        }
+        let Some(ls) = first_min_unique(&v, bc, cbest, ctx.uniq) else {
+            continue;
+        };
         // the parabola is evaluated after the row (vectorised, off the per-pixel chain)
         let (mut num, mut den) = (0i32, 0i32);
         if ctx.subpixel && ls >= 1 && ls + 1 < nvalid {
-            // lane extraction by a register permute (a spill and scalar reload stalls on
-            // store forwarding)
-            macro_rules! pick {
-                ($i:expr) => {{
-                    let i: usize = $i;
-                    let idx = _mm512_set1_epi16((i % L) as i16);
-                    let p = _mm512_permutexvar_epi16(idx, v[i / L]);
-                    _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) & 0xFFFF
-                }};
-            }
-            let (cm, cp) = (pick!(ls - 1), pick!(ls + 1));
+            let (cm, cp) = (lane_u16(&v, ls - 1), lane_u16(&v, ls + 1));
             num = cm - cp;
             den = 2 * (cm + cp - 2 * i32::from(cbest));
         }
@@ -499,6 +516,7 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
     // `tsum < ceil(limit)` <=> `tsum as f32 < limit` for integer tsum < 2^24 (the window
     // sum of the gradient is at most 21^2 * 765) and limit >= 0
     let tlimit = ctx.texture.map_or(0, |limit| limit.ceil() as u32);
+    let lr_int = ctx.lr.map_or(u32::MAX, lr_limit_int);
     for y in y0..y1 {
         let ra = clamp_row(y as isize + mi);
         let rsub = clamp_row(y as isize - mi - 1);
@@ -575,166 +593,183 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
         }
         let row_border = row_border_any && (y < m || y + m >= h);
         let orow = &mut out[(y - y0) * w..(y - y0 + 1) * w];
-        for x in 0..w {
-            if x > 0 {
-                let xa = (x + m).min(w - 1);
-                let xs = x.saturating_sub(m + 1);
-                if xa != xs {
-                    let ca = get_col!(xa);
-                    let cs_ = load_col!(xs);
-                    for j in 0..NV {
-                        if WIDE {
-                            // |difference| < 2^15: exact in i16
-                            let d = _mm512_sub_epi16(ca[j], cs_[j]);
-                            bw[j][0] = _mm512_add_epi32(
-                                bw[j][0],
-                                _mm512_cvtepi16_epi32(_mm512_castsi512_si256(d)),
-                            );
-                            bw[j][1] = _mm512_add_epi32(
-                                bw[j][1],
-                                _mm512_cvtepi16_epi32(_mm512_extracti64x4_epi64::<1>(d)),
-                            );
-                        } else {
-                            bx[j] = _mm512_sub_epi16(_mm512_add_epi16(bx[j], ca[j]), cs_[j]);
+        // One pixel; `inner`: its window and its whole search range lie inside the image
+        // (no clamp, no lane mask), the tests for them folded away.
+        macro_rules! pixel {
+            ($x:expr, $inner:literal) => {{
+                let x: usize = $x;
+                let inner: bool = $inner;
+                if inner || x > 0 {
+                    let xa = if inner { x + m } else { (x + m).min(w - 1) };
+                    let xs = if inner {
+                        x - m - 1
+                    } else {
+                        x.saturating_sub(m + 1)
+                    };
+                    if inner || xa != xs {
+                        let ca = get_col!(xa);
+                        let cs_ = load_col!(xs);
+                        for j in 0..NV {
+                            if WIDE {
+                                // |difference| < 2^15: exact in i16
+                                let d = _mm512_sub_epi16(ca[j], cs_[j]);
+                                bw[j][0] = _mm512_add_epi32(
+                                    bw[j][0],
+                                    _mm512_cvtepi16_epi32(_mm512_castsi512_si256(d)),
+                                );
+                                bw[j][1] = _mm512_add_epi32(
+                                    bw[j][1],
+                                    _mm512_cvtepi16_epi32(_mm512_extracti64x4_epi64::<1>(d)),
+                                );
+                            } else {
+                                bx[j] = _mm512_sub_epi16(_mm512_add_epi16(bx[j], ca[j]), cs_[j]);
+                            }
                         }
-                    }
-                    tsum = tsum + gcol[xa] - gcol[xs];
-                }
-            }
-            if WIDE {
-                for j in 0..NV {
-                    let lo = _mm512_cvtusepi32_epi16(bw[j][0]);
-                    let hi = _mm512_cvtusepi32_epi16(bw[j][1]);
-                    bx[j] = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi);
-                }
-            }
-            dint[x] = -1;
-            orow[x] = f32::INFINITY;
-            if x < m + dmin {
-                continue;
-            }
-            let nvalid = (x - m - dmin + 1).min(nd);
-            let mut vm = nd_mask;
-            if nvalid < nd {
-                for (j, mk) in vm.iter_mut().enumerate() {
-                    *mk = first_lanes(nvalid as isize - (j * L) as isize);
-                }
-            }
-            let mut v = bx;
-            if nvalid < NV * L {
-                // lanes past nvalid (and past nd) read as u16::MAX
-                for j in 0..NV {
-                    v[j] = _mm512_mask_mov_epi16(all, vm[j], bx[j]);
-                }
-            }
-            if ctx.lr.is_some() {
-                // one lane up: lane l now stands for x_r = x - dmin - l (lane 0 is new, the
-                // lane shifted out was final and is in right_disp already). Registers, not
-                // memory: a load of the running minimum one element below the previous
-                // pixel's store cannot be forwarded and would serialise the pixels.
-                for j in (0..NV).rev() {
-                    let (pb, pd) = if j == 0 {
-                        (all, all)
-                    } else {
-                        (rb[j - 1], rd[j - 1])
-                    };
-                    rb[j] = _mm512_permutex2var_epi16(pb, shift_up, rb[j]);
-                    rd[j] = _mm512_permutex2var_epi16(pd, shift_up, rd[j]);
-                }
-                let k = w - 1 - x + dmin;
-                for j in 0..NV {
-                    let better = _mm512_mask_cmplt_epu16_mask(vm[j], v[j], rb[j]);
-                    rb[j] = _mm512_mask_mov_epi16(rb[j], better, v[j]);
-                    rd[j] = _mm512_mask_mov_epi16(rd[j], better, dv[j]);
-                    // every lane < nd: the last pixel to store an x_r stores its final
-                    // winner (lanes of x_r < m were never updated and hold u16::MAX, the
-                    // fill); SAFETY: k + j * L + lanes < k + nd <= rs (checked above)
-                    unsafe {
-                        _mm512_mask_storeu_epi16(
-                            right_disp.as_mut_ptr().add(k + j * L).cast(),
-                            nd_mask[j],
-                            rd[j],
-                        );
+                        tsum = tsum + gcol[xa] - gcol[xs];
                     }
                 }
-            }
-            if row_border || (ctx.baseline && x + m >= w) {
-                continue;
-            }
-            if tsum < tlimit {
-                continue;
-            }
-            let mut mn = v[0];
-            for vj in v.iter().skip(1) {
-                mn = _mm512_min_epu16(mn, *vj);
-            }
-            let pmin = hmin_pos(mn);
-            let cbest = (_mm_cvtsi128_si32(pmin) & 0xFFFF) as u16;
-            let bc = _mm512_broadcastw_epi16(pmin);
-            let mut eq = [0u32; NV];
-            for (e, vj) in eq.iter_mut().zip(&v) {
-                *e = _mm512_cmpeq_epu16_mask(*vj, bc);
-            }
-            let mut ls = 0usize;
-            for (j, &e) in eq.iter().enumerate() {
-                if e != 0 {
-                    ls = j * L + e.trailing_zeros() as usize;
-                    break;
-                }
-            }
-            if ctx.uniq == Some(1.0) {
-                // as in row_u16: dropped iff an equal lane lies above ls + 1
-                if cbest != u16::MAX {
-                    let mut tie = 0u32;
-                    for (j, &e) in eq.iter().enumerate() {
-                        let t = ls as isize + 2 - (j * L) as isize;
-                        tie |= e & !first_lanes(t);
-                    }
-                    if tie != 0 {
-                        continue;
+                if WIDE {
+                    for j in 0..NV {
+                        let lo = _mm512_cvtusepi32_epi16(bw[j][0]);
+                        let hi = _mm512_cvtusepi32_epi16(bw[j][1]);
+                        bx[j] = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(lo), hi);
                     }
                 }
-            } else if let Some(factor) = ctx.uniq {
-                let mut m2 = all;
-                for (j, vj) in v.iter().enumerate() {
-                    let sh = ls as isize + 1 - (j * L) as isize;
-                    let ex = if (0..(L as isize + 2)).contains(&sh) {
-                        ((0b111u64 << sh) >> 2) as u32
-                    } else {
-                        0
-                    };
-                    m2 = _mm512_min_epu16(m2, _mm512_mask_mov_epi16(*vj, ex, all));
-                }
-                let c2 = hmin(m2);
-                if c2 != u16::MAX && f32::from(cbest) >= factor * f32::from(c2) {
+                dint[x] = -1;
+                orow[x] = f32::INFINITY;
+                if !inner && x < m + dmin {
                     continue;
                 }
-            }
-            let (mut num, mut den) = (0i32, 0i32);
-            if ctx.subpixel && ls >= 1 && ls + 1 < nvalid {
-                macro_rules! pick {
-                    ($i:expr) => {{
-                        let i: usize = $i;
-                        let idx = _mm512_set1_epi16((i % L) as i16);
-                        let p = _mm512_permutexvar_epi16(idx, v[i / L]);
-                        _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) & 0xFFFF
-                    }};
-                }
-                let (cm, cp) = if NV <= 2 {
-                    // both neighbours with one two-source permute (lanes ls -/+ 1 < 64)
-                    let idx = _mm512_set1_epi32((ls as i32 - 1) | ((ls as i32 + 1) << 16));
-                    let p = _mm512_permutex2var_epi16(v[0], idx, v[NV - 1]);
-                    let both = _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) as u32;
-                    ((both & 0xFFFF) as i32, (both >> 16) as i32)
+                let nvalid = if inner {
+                    nd
                 } else {
-                    (pick!(ls - 1), pick!(ls + 1))
+                    (x - m - dmin + 1).min(nd)
                 };
-                num = cm - cp;
-                den = 2 * (cm + cp - 2 * i32::from(cbest));
-            }
-            snum[x] = num;
-            sden[x] = den;
-            dint[x] = (dmin + ls) as i32;
+                let mut vm = nd_mask;
+                if !inner && nvalid < nd {
+                    for (j, mk) in vm.iter_mut().enumerate() {
+                        *mk = first_lanes(nvalid as isize - (j * L) as isize);
+                    }
+                }
+                let mut v = bx;
+                if nvalid < NV * L {
+                    // lanes past nvalid (and past nd) read as u16::MAX
+                    for j in 0..NV {
+                        v[j] = _mm512_mask_mov_epi16(all, vm[j], bx[j]);
+                    }
+                }
+                if ctx.lr.is_some() {
+                    // one lane up: lane l now stands for x_r = x - dmin - l (lane 0 is new, the
+                    // lane shifted out was final and is in right_disp already). Registers, not
+                    // memory: a load of the running minimum one element below the previous
+                    // pixel's store cannot be forwarded and would serialise the pixels.
+                    for j in (0..NV).rev() {
+                        let (pb, pd) = if j == 0 {
+                            (all, all)
+                        } else {
+                            (rb[j - 1], rd[j - 1])
+                        };
+                        rb[j] = _mm512_permutex2var_epi16(pb, shift_up, rb[j]);
+                        rd[j] = _mm512_permutex2var_epi16(pd, shift_up, rd[j]);
+                    }
+                    let k = w - 1 - x + dmin;
+                    for j in 0..NV {
+                        let better = _mm512_mask_cmplt_epu16_mask(vm[j], v[j], rb[j]);
+                        rb[j] = _mm512_mask_mov_epi16(rb[j], better, v[j]);
+                        rd[j] = _mm512_mask_mov_epi16(rd[j], better, dv[j]);
+                        // every lane < nd: the last pixel to store an x_r stores its final
+                        // winner (lanes of x_r < m were never updated and hold u16::MAX, the
+                        // fill); SAFETY: k + j * L + lanes < k + nd <= rs (checked above)
+                        unsafe {
+                            _mm512_mask_storeu_epi16(
+                                right_disp.as_mut_ptr().add(k + j * L).cast(),
+                                nd_mask[j],
+                                rd[j],
+                            );
+                        }
+                    }
+                }
+                if row_border || (!inner && ctx.baseline && x + m >= w) {
+                    continue;
+                }
+                if tsum < tlimit {
+                    continue;
+                }
+                let mut mn = v[0];
+                for vj in v.iter().skip(1) {
+                    mn = _mm512_min_epu16(mn, *vj);
+                }
+                let pmin = hmin_pos(mn);
+                let cbest = (_mm_cvtsi128_si32(pmin) & 0xFFFF) as u16;
+                let bc = _mm512_broadcastw_epi16(pmin);
+                if NV <= 2 && ctx.uniq.is_none_or(|u| u == 1.0) {
+                    // up to 64 lanes: no branch on the costs. A mispredicted branch here
+                    // would wait for the whole per-pixel chain (window sum, minimum, argmin,
+                    // neighbours) and stop the next pixels from overlapping with it.
+                    let mut e64 = u64::from(_mm512_cmpeq_epu16_mask(v[0], bc));
+                    if NV == 2 {
+                        e64 |= u64::from(_mm512_cmpeq_epu16_mask(v[NV - 1], bc)) << 32;
+                    }
+                    // the first equal lane (there is one: cbest is a lane's value)
+                    let ls = (e64.trailing_zeros() as usize).min(NV * L - 1);
+                    // uniqueness at ratio 0: dropped iff an equal lane lies above ls + 1
+                    let keep_below = 1u64.checked_shl(ls as u32 + 2).map_or(u64::MAX, |b| b - 1);
+                    let tie = ctx.uniq.is_some() && cbest != u16::MAX && e64 & !keep_below != 0;
+                    let (mut num, mut den) = (0i32, 0i32);
+                    if ctx.subpixel {
+                        // neighbours ls -/+ 1 (clamped into the lanes; unused when out of range)
+                        // with one two-source permute
+                        let lo = ls.saturating_sub(1) as i32;
+                        let hi = (ls + 1).min(NV * L - 1) as i32;
+                        let idx = _mm512_set1_epi32(lo | (hi << 16));
+                        let p = _mm512_permutex2var_epi16(v[0], idx, v[NV - 1]);
+                        let both = _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) as u32;
+                        let (cm, cp) = ((both & 0xFFFF) as i32, (both >> 16) as i32);
+                        let inside = i32::from(ls >= 1 && ls + 1 < nvalid);
+                        num = (cm - cp) * inside;
+                        den = 2 * (cm + cp - 2 * i32::from(cbest)) * inside;
+                    }
+                    snum[x] = num;
+                    sden[x] = den;
+                    // -1 when dropped, else the disparity
+                    let keep = i32::from(!tie);
+                    dint[x] = keep * ((dmin + ls) as i32 + 1) - 1;
+                    continue;
+                }
+                let Some(ls) = first_min_unique(&v, bc, cbest, ctx.uniq) else {
+                    continue;
+                };
+                let (mut num, mut den) = (0i32, 0i32);
+                if ctx.subpixel && ls >= 1 && ls + 1 < nvalid {
+                    let (cm, cp) = if NV <= 2 {
+                        // both neighbours with one two-source permute (lanes ls -/+ 1 < 64)
+                        let idx = _mm512_set1_epi32((ls as i32 - 1) | ((ls as i32 + 1) << 16));
+                        let p = _mm512_permutex2var_epi16(v[0], idx, v[NV - 1]);
+                        let both = _mm_cvtsi128_si32(_mm512_castsi512_si128(p)) as u32;
+                        ((both & 0xFFFF) as i32, (both >> 16) as i32)
+                    } else {
+                        (lane_u16(&v, ls - 1), lane_u16(&v, ls + 1))
+                    };
+                    num = cm - cp;
+                    den = 2 * (cm + cp - 2 * i32::from(cbest));
+                }
+                snum[x] = num;
+                sden[x] = den;
+                dint[x] = (dmin + ls) as i32;
+            }};
+        }
+        // x in [a, b) is inner: x > m (no clamp of the leaving column), x + m < w (nor of
+        // the entering one) and x - m - dmin + 1 >= nd (every lane valid)
+        let a = (m + 1).max(m + dmin + nd - 1).min(w);
+        let b = w.saturating_sub(m).clamp(a, w);
+        for x in 0..a {
+            pixel!(x, false);
+        }
+        for x in a..b {
+            pixel!(x, true);
+        }
+        for x in b..w {
+            pixel!(x, false);
         }
         for (((o, &d), &nu), &de) in orow
             .iter_mut()
@@ -747,18 +782,59 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
                 *o = d as f32 + f;
             }
         }
-        if let Some(max_diff) = ctx.lr {
-            for x in 0..w {
-                let d = dint[x];
-                if d < 0 {
-                    continue;
-                }
-                let k = w - 1 - (x - d as usize);
-                let dr = right_disp[k];
-                if dr == u16::MAX || (d - i32::from(dr)).unsigned_abs() as f32 > max_diff {
-                    orow[x] = f32::INFINITY;
-                }
-            }
+        if ctx.lr.is_some() {
+            lr_check_row(&dint[..w], &right_disp[..rs], orow, lr_int);
         }
+    }
+}
+
+/// The left-right check of one row, 16 pixels a step: pixel `x` with `d = dint[x] >= 0` is
+/// dropped (`orow[x] = +inf`) when the right view's winner `d_R` at `x - d` (stored at
+/// `right_disp[w - 1 - (x - d)]`, `u16::MAX` = none) is none or `|d - d_R| > lr_int`.
+/// Requires `right_disp.len() > w = dint.len() = orow.len()` (the gather reads 4 bytes at an
+/// index of at most `w - 1`).
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2")]
+fn lr_check_row(dint: &[i32], right_disp: &[u16], orow: &mut [f32], lr_int: u32) {
+    let w = dint.len();
+    if orow.len() != w || right_disp.len() <= w || w >= i32::MAX as usize {
+        // by construction never; no check is no estimate
+        orow.fill(f32::INFINITY);
+        return;
+    }
+    let inf = _mm512_set1_ps(f32::INFINITY);
+    let lim = _mm512_set1_epi32(lr_int.min(i32::MAX as u32) as i32);
+    let none = _mm512_set1_epi32(i32::from(u16::MAX));
+    let lanes = _mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0);
+    let base = right_disp.as_ptr().cast::<u8>();
+    let mut x0 = 0usize;
+    while x0 < w {
+        let n = (w - x0).min(16);
+        let m: __mmask16 = if n == 16 { 0xFFFF } else { (1u16 << n) - 1 };
+        // SAFETY: lanes < n read and write dint[x0..x0 + n] / orow[x0..x0 + n], inside
+        let d = unsafe { _mm512_maskz_loadu_epi32(m, dint.as_ptr().add(x0).cast()) };
+        let valid = _mm512_mask_cmpge_epi32_mask(m, d, _mm512_setzero_si512());
+        // k = w - 1 - (x - d), in [0, w - 1] for a valid lane (0 <= d <= x)
+        let x = _mm512_add_epi32(_mm512_set1_epi32(x0 as i32), lanes);
+        let k = _mm512_add_epi32(_mm512_sub_epi32(_mm512_set1_epi32(w as i32 - 1), x), d);
+        // SAFETY: only valid lanes gather, at byte 2k..2k + 4 <= 2w < 2 len
+        let g = unsafe {
+            _mm512_mask_i32gather_epi32::<2>(_mm512_setzero_si512(), valid, k, base.cast())
+        };
+        let dr = _mm512_and_si512(g, none);
+        let diff = _mm512_abs_epi32(_mm512_sub_epi32(d, dr));
+        let bad = valid & (_mm512_cmpeq_epi32_mask(dr, none) | _mm512_cmpgt_epi32_mask(diff, lim));
+        // SAFETY: bad only has lanes < n
+        unsafe { _mm512_mask_storeu_ps(orow.as_mut_ptr().add(x0), bad, inf) };
+        x0 += n;
+    }
+}
+
+/// The left-right limit in integers: for an integer difference `n` (< 2^24),
+/// `n as f32 > max_diff` <=> `n > floor(max_diff)`.
+fn lr_limit_int(max_diff: f32) -> u32 {
+    if max_diff >= 16_777_216.0 {
+        u32::MAX
+    } else {
+        max_diff.floor() as u32
     }
 }
