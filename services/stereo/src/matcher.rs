@@ -482,11 +482,8 @@ impl StereoMatcher {
             && speckle.band_rows() == work.band_rows();
         let valid_px = self.pool.install(|| {
             let labels = if labelled {
-                let (parent, count, runs) = speckle.label_buffers();
                 Some(kernel::SpeckleLabels {
-                    parent,
-                    count,
-                    runs,
+                    runs: speckle.label_buffers(),
                     range_px: cfg.speckle_range_px,
                 })
             } else {

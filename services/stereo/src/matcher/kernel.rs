@@ -432,10 +432,6 @@ impl Workspace {
 /// is still in cache ([`super::speckle::label_band`]).
 #[derive(Debug)]
 pub(crate) struct SpeckleLabels<'a> {
-    /// union-find parents per pixel
-    pub(crate) parent: &'a mut [u32],
-    /// region counts per pixel
-    pub(crate) count: &'a mut [u32],
     /// run scratch per band
     pub(crate) runs: &'a mut [RunScratch],
     /// largest disparity step inside one region, px
@@ -456,13 +452,10 @@ fn band_phase<T: Cost>(
         Some(sp) => bands
             .par_iter_mut()
             .zip(out.par_chunks_mut(chunk))
-            .zip(sp.parent.par_chunks_mut(chunk))
-            .zip(sp.count.par_chunks_mut(chunk))
             .zip(sp.runs.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, ((((band, o), p), c), r))| {
+            .for_each(|((band, o), r)| {
                 kernel(band, o);
-                label_band(o, p, c, r, w, i * chunk, sp.range_px);
+                label_band(o, r, w, sp.range_px);
             }),
         None => bands
             .par_iter_mut()

@@ -9,19 +9,19 @@ pub(crate) struct SpeckleBuffers {
     height: usize,
     /// rows per band of the parallel labelling
     band_rows: usize,
-    /// union-find parent per pixel (a global pixel index, always `<=` the pixel's own
-    /// index); `NONE` for pixels without an estimate
-    parent: Vec<u32>,
-    /// pixels per region, indexed by the region's root pixel
-    count: Vec<u32>,
-    /// roots linked to another root across a band border (capacity: every border pixel)
-    linked: Vec<u32>,
     /// run scratch of each labelling band
     runs: Vec<RunScratch>,
+    /// union-find over the runs of every band (global run = the band's offset + its run):
+    /// after the bands, each run points at its band root; after the border merge, every
+    /// linked band root at its final root
+    gparent: Vec<u32>,
+    /// pixels per region, by global root run
+    gsize: Vec<u32>,
+    /// first global run of each band
+    offset: Vec<usize>,
+    /// band roots linked to another root across a band border (capacity: every border pixel)
+    linked: Vec<u32>,
 }
-
-/// Parent of a pixel without an estimate.
-const NONE: u32 = u32::MAX;
 
 /// Root of `p` (path halving). Every parent pointer goes to a smaller or equal index.
 #[inline(always)]
@@ -46,86 +46,276 @@ pub(crate) struct RunScratch {
     /// one past the last pixel of each run (band-local index)
     end: Vec<u32>,
     /// union-find parent per run (always `<=` the run's own index); after the resolve
-    /// pass, the run's root
+    /// pass, the run's band root
     parent: Vec<u32>,
     /// pixels per region, indexed by the region's root run
     size: Vec<u32>,
+    /// runs in use (`0..nr`); 0 when the band was not labelled
+    nr: usize,
+    /// the runs of the band's first row: `0..first_row_end`
+    first_row_end: usize,
+    /// the runs of the band's last row: `last_row_first..nr`
+    last_row_first: usize,
+    /// rows of the band
+    rows: usize,
+    /// bit x of the row: pixel x does not continue a run from x - 1 (x = 0, no estimate,
+    /// or too far from its left neighbour)
+    brk: Vec<u64>,
+    /// bit x: pixel x is near the pixel above (both with an estimate)
+    up: Vec<u64>,
+    /// bit x: pixel x has an estimate
+    fin: Vec<u64>,
 }
 
 impl RunScratch {
-    /// Scratch for bands of up to `pixels` pixels.
-    pub(crate) fn new(pixels: usize) -> Self {
+    /// Scratch for bands of up to `pixels` pixels in rows of `width`.
+    pub(crate) fn new(width: usize, pixels: usize) -> Self {
+        let words = width.div_ceil(64);
         Self {
-            start: Vec::with_capacity(pixels),
-            end: Vec::with_capacity(pixels),
-            parent: Vec::with_capacity(pixels),
-            size: Vec::with_capacity(pixels),
+            start: vec![0; pixels],
+            end: vec![0; pixels],
+            parent: vec![0; pixels],
+            size: vec![0; pixels],
+            nr: 0,
+            first_row_end: 0,
+            last_row_first: 0,
+            rows: 0,
+            brk: vec![0; words],
+            up: vec![0; words],
+            fin: vec![0; words],
         }
     }
 }
 
-/// Labels one band of rows (`disp`, `parent`, `count`: the band's pixels, the band's first
-/// pixel at global index `base`): every pixel's parent is set to its band root (as a global
-/// index: the region's first pixel in raster order) and `count[root - base]` to the root's
-/// pixel count; pixels without an estimate get `NONE`.
-///
-/// Run-based: each row is cut into runs of horizontally connected pixels; a run is joined
-/// (union-find over runs, the earlier run wins) with every run of the row above that it
-/// touches through at least one vertically connected pixel pair. Every overlap of a run and
-/// an upper run is scanned only up to its first connected pair, so a row costs one pass
-/// over its pixels plus one union per touching pair of runs, where a pixel-wise union-find
-/// branches on both neighbours of every pixel.
-pub(crate) fn label_band(
-    disp: &[f32],
-    parent: &mut [u32],
-    count: &mut [u32],
-    runs: &mut RunScratch,
-    w: usize,
-    base: usize,
+/// Whether `d` is a disparity (finite).
+#[inline(always)]
+fn finite(d: f32) -> bool {
+    d.is_finite()
+}
+
+/// The bit masks of one row `d` (and the row above, `above`, if any) for [`label_band`]:
+/// `brk`, `up` and `fin` as documented on [`RunScratch`]. Bits past the row are 0, except
+/// `brk` (set).
+fn row_masks(
+    d: &[f32],
+    above: Option<&[f32]>,
     range_px: f32,
+    brk: &mut [u64],
+    up: &mut [u64],
+    fin: &mut [u64],
 ) {
-    let n = disp.len().min(parent.len()).min(count.len());
-    if w == 0 || n == 0 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: AVX-512 F was detected just now
+            unsafe { row_masks_avx512(d, above, range_px, brk, up, fin) };
+            return;
+        }
+    }
+    row_masks_scalar(d, above, range_px, brk, up, fin);
+}
+
+fn row_masks_scalar(
+    d: &[f32],
+    above: Option<&[f32]>,
+    range_px: f32,
+    brk: &mut [u64],
+    up: &mut [u64],
+    fin: &mut [u64],
+) {
+    brk.fill(u64::MAX);
+    up.fill(0);
+    fin.fill(0);
+    for (x, &a) in d.iter().enumerate() {
+        let (k, bit) = (x / 64, 1u64 << (x % 64));
+        if !finite(a) {
+            continue;
+        }
+        fin[k] |= bit;
+        if x > 0 && finite(d[x - 1]) && (d[x - 1] - a).abs() <= range_px {
+            brk[k] &= !bit;
+        }
+        if let Some(u) = above {
+            if finite(u[x]) && (u[x] - a).abs() <= range_px {
+                up[k] |= bit;
+            }
+        }
+    }
+}
+
+/// [`row_masks_scalar`], 16 pixels a step (the same comparisons on the same values).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn row_masks_avx512(
+    d: &[f32],
+    above: Option<&[f32]>,
+    range_px: f32,
+    brk: &mut [u64],
+    up: &mut [u64],
+    fin: &mut [u64],
+) {
+    use std::arch::x86_64::*;
+    let w = d.len();
+    if brk.len() < w.div_ceil(64)
+        || up.len() < brk.len()
+        || fin.len() < brk.len()
+        || above.is_some_and(|u| u.len() < w)
+    {
+        return row_masks_scalar(d, above, range_px, brk, up, fin);
+    }
+    brk.fill(u64::MAX);
+    up.fill(0);
+    fin.fill(0);
+    let inf = _mm512_set1_ps(f32::INFINITY);
+    let r = _mm512_set1_ps(range_px);
+    let abs = |v: __m512| {
+        _mm512_castsi512_ps(_mm512_and_si512(
+            _mm512_castps_si512(v),
+            _mm512_set1_epi32(0x7FFF_FFFF),
+        ))
+    };
+    let mut x0 = 0usize;
+    while x0 < w {
+        let n = (w - x0).min(16);
+        let m: __mmask16 = if n == 16 { 0xFFFF } else { (1u16 << n) - 1 };
+        // SAFETY: lanes < n are inside d (and above); the left neighbours at x0 - 1 + lane
+        // are inside for x0 > 0, and lane 0 is masked off for x0 = 0
+        let (a, left) = unsafe {
+            let a = _mm512_maskz_loadu_ps(m, d.as_ptr().add(x0));
+            let left = if x0 == 0 {
+                _mm512_maskz_loadu_ps(m & !1, d.as_ptr().wrapping_add(x0).wrapping_sub(1))
+            } else {
+                _mm512_maskz_loadu_ps(m, d.as_ptr().add(x0 - 1))
+            };
+            (a, left)
+        };
+        // |v| < inf: finite (false for NaN too)
+        let fa = _mm512_mask_cmp_ps_mask::<_CMP_LT_OQ>(m, abs(a), inf);
+        let fl = _mm512_mask_cmp_ps_mask::<_CMP_LT_OQ>(
+            m & if x0 == 0 { !1 } else { !0 },
+            abs(left),
+            inf,
+        );
+        let near_l = _mm512_mask_cmp_ps_mask::<_CMP_LE_OQ>(fa & fl, abs(_mm512_sub_ps(left, a)), r);
+        let (k, sh) = (x0 / 64, x0 % 64);
+        fin[k] |= u64::from(fa) << sh;
+        brk[k] &= !(u64::from(near_l) << sh);
+        if let Some(u) = above {
+            // SAFETY: lanes < n are inside `above` (checked length)
+            let b = unsafe { _mm512_maskz_loadu_ps(m, u.as_ptr().add(x0)) };
+            let fb = _mm512_mask_cmp_ps_mask::<_CMP_LT_OQ>(fa, abs(b), inf);
+            let near_u = _mm512_mask_cmp_ps_mask::<_CMP_LE_OQ>(fb, abs(_mm512_sub_ps(b, a)), r);
+            up[k] |= u64::from(near_u) << sh;
+        }
+        x0 += n;
+    }
+}
+
+/// Whether any bit in `lo..hi` of `words` is set.
+#[inline]
+fn any_bit(words: &[u64], lo: usize, hi: usize) -> bool {
+    if lo >= hi {
+        return false;
+    }
+    let (k0, k1) = (lo / 64, (hi - 1) / 64);
+    let first = u64::MAX << (lo % 64);
+    let last = u64::MAX >> (63 - (hi - 1) % 64);
+    if k0 == k1 {
+        return words[k0] & first & last != 0;
+    }
+    words[k0] & first != 0 || words[k0 + 1..k1].iter().any(|&v| v != 0) || words[k1] & last != 0
+}
+
+/// Labels one band of rows (`disp`: the band's pixels, rows of `w`) into `runs`: every run
+/// of the band, each resolved to its band root (the region's first run in raster order) and
+/// each root's pixel count.
+///
+/// Run-based: each row is cut into runs of horizontally connected pixels (from bit masks of
+/// the row, 16 pixels a step where AVX-512 is there); a run is joined (union-find over
+/// runs, the earlier run wins) with every run of the row above that it touches through at
+/// least one vertically connected pixel pair. A row costs one pass over its masks, one step
+/// per break and one union per touching pair of runs, where a pixel-wise union-find
+/// branches on both neighbours of every pixel.
+pub(crate) fn label_band(disp: &[f32], runs: &mut RunScratch, w: usize, range_px: f32) {
+    runs.nr = 0;
+    runs.first_row_end = 0;
+    runs.last_row_first = 0;
+    runs.rows = 0;
+    let n = disp.len();
+    if w == 0
+        || n == 0
+        || !n.is_multiple_of(w)
+        || runs.start.len() < n
+        || runs.brk.len() < w.div_ceil(64)
+    {
+        // scratch for another size: by construction never; an unlabelled band is not
+        // filtered
         return;
     }
     let h = n / w;
-    let near = |a: f32, b: f32| b.is_finite() && (b - a).abs() <= range_px;
     let RunScratch {
         start,
         end,
         parent: rp,
         size,
+        nr,
+        first_row_end,
+        last_row_first,
+        rows,
+        brk,
+        up: upm,
+        fin,
     } = runs;
-    start.clear();
-    end.clear();
-    rp.clear();
-    size.clear();
     // runs of the previous row: indices up_first..up_last
     let (mut up_first, mut up_last) = (0usize, 0usize);
+    let mut k_run = 0usize;
     for y in 0..h {
         let row = y * w;
         let d = &disp[row..row + w];
-        let first = start.len();
-        let mut x = 0usize;
-        while x < w {
-            if !d[x].is_finite() {
-                x += 1;
-                continue;
+        let above = (y > 0).then(|| &disp[row - w..row]);
+        row_masks(d, above, range_px, brk, upm, fin);
+        let first = k_run;
+        // every break with an estimate starts a run; a run ends at the next break. Only
+        // the breaks that start or end a run are visited (not every pixel of a hole).
+        let mut open: Option<usize> = None;
+        let mut fin_prev = 0u64;
+        for (k, (&bw, &fw)) in brk.iter().zip(fin.iter()).enumerate() {
+            // a break matters where the pixel or its left neighbour has an estimate
+            let mut bits = bw & (fw | (fw << 1) | (fin_prev >> 63));
+            fin_prev = fw;
+            while bits != 0 {
+                let x = k * 64 + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                if x >= w {
+                    break;
+                }
+                if let Some(s0) = open.take() {
+                    // k_run < n: at most one run per pixel
+                    start[k_run] = (row + s0) as u32;
+                    end[k_run] = (row + x) as u32;
+                    rp[k_run] = k_run as u32;
+                    k_run += 1;
+                }
+                if fw >> (x % 64) & 1 != 0 {
+                    open = Some(x);
+                }
             }
-            let s = x;
-            x += 1;
-            while x < w && near(d[x - 1], d[x]) {
-                x += 1;
-            }
-            let r = start.len() as u32;
-            start.push((row + s) as u32);
-            end.push((row + x) as u32);
-            rp.push(r);
         }
-        let last = start.len();
+        if let Some(s0) = open {
+            start[k_run] = (row + s0) as u32;
+            end[k_run] = (row + w) as u32;
+            rp[k_run] = k_run as u32;
+            k_run += 1;
+        }
+        let last = k_run;
+        if y == 0 {
+            *first_row_end = last;
+        }
+        if y + 1 == h {
+            *last_row_first = first;
+        }
         if y > 0 {
             // two pointers over this row's runs and the row above's, both in x order
-            let up = &disp[row - w..row];
             let mut u = up_first;
             for r in first..last {
                 let (rs, re) = (start[r] as usize - row, end[r] as usize - row);
@@ -139,8 +329,7 @@ pub(crate) fn label_band(
                     if us >= re {
                         break;
                     }
-                    let (lo, hi) = (us.max(rs), ue.min(re));
-                    if (lo..hi).any(|x| near(d[x], up[x])) {
+                    if any_bit(upm, us.max(rs), ue.min(re)) {
                         let a = find(rp, r);
                         let b = find(rp, v);
                         if a != b {
@@ -161,28 +350,17 @@ pub(crate) fn label_band(
         up_last = last;
     }
     // resolve in index order: a parent precedes its child, so it already holds its root
-    let nr = start.len();
-    size.resize(nr, 0);
-    for r in 0..nr {
+    for r in 0..k_run {
         let q = rp[r] as usize;
         let root = if q == r { r } else { rp[q] as usize };
         rp[r] = root as u32;
+        if root == r {
+            size[r] = 0;
+        }
         size[root] += end[r] - start[r];
     }
-    // write every pixel: the gaps NONE, each run its root's first pixel (global)
-    let mut p = 0usize;
-    for r in 0..nr {
-        let (s, e) = (start[r] as usize, end[r] as usize);
-        parent[p..s].fill(NONE);
-        let root = rp[r] as usize;
-        let rs = start[root] as usize;
-        parent[s..e].fill((base + rs) as u32);
-        if root == r {
-            count[rs] = size[r];
-        }
-        p = e;
-    }
-    parent[p..n].fill(NONE);
+    *nr = k_run;
+    *rows = h;
 }
 
 impl SpeckleBuffers {
@@ -190,23 +368,25 @@ impl SpeckleBuffers {
     pub(crate) fn new(width: usize, height: usize, band_rows: usize) -> Self {
         let n = width * height;
         let band_rows = band_rows.clamp(1, height.max(1));
+        let bands = height.div_ceil(band_rows);
         Self {
             width,
             height,
             band_rows,
-            parent: vec![NONE; n],
-            count: vec![0; n],
-            linked: Vec::with_capacity(width * height.div_ceil(band_rows)),
-            runs: (0..height.div_ceil(band_rows))
-                .map(|_| RunScratch::new(band_rows * width))
+            runs: (0..bands)
+                .map(|_| RunScratch::new(width, band_rows * width))
                 .collect(),
+            gparent: vec![0; n],
+            gsize: vec![0; n],
+            offset: vec![0; bands],
+            linked: Vec::with_capacity(width * bands),
         }
     }
 
     /// Whether [`Self::filter`] does anything for a map of `len` pixels and `window_px`.
     pub(crate) fn active(&self, len: usize, window_px: usize) -> bool {
         let n = self.width * self.height;
-        window_px > 1 && len == n && n > 0 && n < NONE as usize
+        window_px > 1 && len == n && n > 0 && n < u32::MAX as usize
     }
 
     /// Rows per labelling band.
@@ -214,26 +394,24 @@ impl SpeckleBuffers {
         self.band_rows
     }
 
-    /// The union-find parents, the region counts and the run scratch of every band, to be
-    /// labelled band by band with [`label_band`] (chunks of `band_rows * width` pixels, band
-    /// `i` at global index `i * band_rows * width`, with scratch `i`) before
+    /// The run scratch of every band, to be labelled band by band with [`label_band`]
+    /// (band `i`: the `i`-th chunk of `band_rows * width` pixels) before
     /// [`Self::merge_and_clear`].
-    pub(crate) fn label_buffers(&mut self) -> (&mut [u32], &mut [u32], &mut [RunScratch]) {
-        let n = self.width * self.height;
-        (&mut self.parent[..n], &mut self.count[..n], &mut self.runs)
+    pub(crate) fn label_buffers(&mut self) -> &mut [RunScratch] {
+        &mut self.runs
     }
 
     /// Sets every pixel of a region with fewer than `window_px` pixels to +inf; a region
     /// is a 4-connected set of finite pixels whose neighbours differ by at most `range_px`.
     ///
-    /// Connected components by union-find, in parallel bands of rows (inside the caller's
-    /// rayon pool): each band labels its rows by one raster pass (links to the left and
-    /// upper neighbour, the smaller root wins) and resolves every pixel to its band root
-    /// with the root's pixel count. The band borders are then merged serially (one union
-    /// per border pixel, counts added to the surviving root) and the linked roots flattened;
-    /// a last parallel pass clears the pixels whose final root counts too few. The
-    /// components are those of a flood fill with the same neighbour rule (the rule is
-    /// symmetric). Returns the pixels left with an estimate (`None` when inactive).
+    /// Connected components by union-find over runs, in parallel bands of rows (inside the
+    /// caller's rayon pool): each band labels its runs ([`label_band`]) and resolves each
+    /// to its band root with the root's pixel count. The band borders are then merged
+    /// serially (one union per touching pair of runs across the border, counts added to the
+    /// surviving root) and the linked roots flattened; a last parallel pass clears the runs
+    /// whose final root counts too few. The components are those of a flood fill with the
+    /// same neighbour rule (the rule is symmetric). Returns the pixels left with an estimate
+    /// (`None` when inactive).
     pub(crate) fn filter(
         &mut self,
         disp: &mut [f32],
@@ -244,14 +422,9 @@ impl SpeckleBuffers {
             return None;
         }
         let (w, chunk) = (self.width, self.band_rows * self.width);
-        let (parent, count, runs) = self.label_buffers();
-        parent
-            .par_chunks_mut(chunk)
-            .zip(count.par_chunks_mut(chunk))
-            .zip(disp.par_chunks(chunk))
-            .zip(runs.par_iter_mut())
-            .enumerate()
-            .for_each(|(i, (((p, c), d), r))| label_band(d, p, c, r, w, i * chunk, range_px));
+        disp.par_chunks(chunk)
+            .zip(self.runs.par_iter_mut())
+            .for_each(|(d, r)| label_band(d, r, w, range_px));
         Some(self.merge_and_clear(disp, window_px, range_px))
     }
 
@@ -265,50 +438,100 @@ impl SpeckleBuffers {
         window_px: usize,
         range_px: f32,
     ) -> usize {
-        let (w, h) = (self.width, self.height);
-        let n = w * h;
+        let w = self.width;
         let chunk = self.band_rows * w;
-        let parent = &mut self.parent[..n];
-        let count = &mut self.count[..n];
-        // merge across the band borders
-        let near = |a: f32, b: f32| a.is_finite() && b.is_finite() && (b - a).abs() <= range_px;
-        self.linked.clear();
-        for y in (self.band_rows..h).step_by(self.band_rows) {
-            for x in 0..w {
-                let p = y * w + x;
-                if !near(disp[p], disp[p - w]) {
-                    continue;
-                }
-                let a = find(parent, p);
-                let b = find(parent, p - w);
-                if a != b {
-                    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                    parent[hi] = lo as u32;
-                    count[lo] += count[hi];
-                    // at most one link per border pixel: within the capacity
-                    self.linked.push(hi as u32);
+        let Self {
+            runs,
+            gparent,
+            gsize,
+            offset,
+            linked,
+            ..
+        } = self;
+        // the bands' runs in one union-find
+        let mut total = 0usize;
+        for (off, r) in offset.iter_mut().zip(runs.iter()) {
+            *off = total;
+            for i in 0..r.nr {
+                let root = r.parent[i] as usize;
+                gparent[total + i] = (total + root) as u32;
+                if root == i {
+                    gsize[total + i] = r.size[i];
                 }
             }
+            total += r.nr;
         }
-        // flatten: every linked root points at its final root, so for every pixel
-        // parent[parent[p]] is its final root
-        for &r in &self.linked {
-            let root = find(parent, r as usize);
-            parent[r as usize] = root as u32;
+        // merge across the band borders: the last row of band b - 1 and the first of band b
+        let near = |a: f32, b: f32| a.is_finite() && b.is_finite() && (b - a).abs() <= range_px;
+        linked.clear();
+        for b in 1..runs.len() {
+            let (upper, lower) = (&runs[b - 1], &runs[b]);
+            if upper.nr == 0 || lower.nr == 0 {
+                continue;
+            }
+            let y = b * self.band_rows;
+            let (row_u, row_l) = ((y - 1) * w, y * w);
+            let up_base = (upper.rows - 1) * w;
+            let mut u = upper.last_row_first;
+            for r in 0..lower.first_row_end {
+                let (rs, re) = (lower.start[r] as usize, lower.end[r] as usize);
+                while u < upper.nr && (upper.end[u] as usize - up_base) <= rs {
+                    u += 1;
+                }
+                let mut v = u;
+                while v < upper.nr {
+                    let (us, ue) = (
+                        upper.start[v] as usize - up_base,
+                        upper.end[v] as usize - up_base,
+                    );
+                    if us >= re {
+                        break;
+                    }
+                    let touch =
+                        (us.max(rs)..ue.min(re)).any(|x| near(disp[row_l + x], disp[row_u + x]));
+                    if touch {
+                        let a = find(gparent, offset[b] + r);
+                        let c = find(gparent, offset[b - 1] + v);
+                        if a != c {
+                            let (lo, hi) = if a < c { (a, c) } else { (c, a) };
+                            gparent[hi] = lo as u32;
+                            gsize[lo] += gsize[hi];
+                            // at most one link per border pixel: within the capacity
+                            linked.push(hi as u32);
+                        }
+                    }
+                    if ue > re {
+                        break;
+                    }
+                    v += 1;
+                }
+                u = v;
+            }
+        }
+        // flatten: every linked root points at its final root, so for every run
+        // gparent[gparent[r]] is its final root
+        for &r in linked.iter() {
+            let root = find(gparent, r as usize);
+            gparent[r as usize] = root as u32;
         }
         let limit = u32::try_from(window_px).unwrap_or(u32::MAX);
-        let (parent, count) = (&*parent, &*count);
+        let (gparent, gsize) = (&*gparent, &*gsize);
         disp.par_chunks_mut(chunk)
-            .zip(parent.par_chunks(chunk))
-            .map(|(d, p)| {
+            .zip(runs.par_iter())
+            .zip(offset.par_iter())
+            .map(|((d, r), &off)| {
+                if r.nr == 0 {
+                    // not labelled: left as it is
+                    return d.iter().filter(|v| v.is_finite()).count();
+                }
                 let mut kept = 0usize;
-                for (v, &q) in d.iter_mut().zip(p) {
-                    if q != NONE {
-                        if count[parent[q as usize] as usize] < limit {
-                            *v = f32::INFINITY;
-                        } else {
-                            kept += 1;
-                        }
+                for i in 0..r.nr {
+                    let root = gparent[gparent[off + i] as usize] as usize;
+                    let (s0, e0) = (r.start[i] as usize, r.end[i] as usize);
+                    if gsize[root] < limit {
+                        d[s0..e0].fill(f32::INFINITY);
+                    } else {
+                        kept += e0 - s0;
                     }
                 }
                 kept
@@ -443,6 +666,49 @@ mod tests {
                     "case {case} {w}x{h} window {window} range {range} bands {band_rows}"
                 );
                 assert!(same(&a2, &b), "case {case} (second call)");
+            }
+        }
+    }
+
+    /// The row masks of the vector path equal the scalar ones (holes, NaN, infinities, steps
+    /// at the range, every width up to 3 words).
+    #[test]
+    fn row_masks_fast_equal_scalar() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let pick = |r: u64| match r % 10 {
+            0 => f32::INFINITY,
+            1 => f32::NAN,
+            2 => f32::NEG_INFINITY,
+            k => (k as f32) * 0.5,
+        };
+        for w in 1usize..=190 {
+            let words = w.div_ceil(64);
+            let d: Vec<f32> = (0..w).map(|_| pick(rnd())).collect();
+            let u: Vec<f32> = (0..w).map(|_| pick(rnd())).collect();
+            for above in [None, Some(&u[..])] {
+                let mut a = (vec![0; words], vec![0; words], vec![0; words]);
+                let mut b = (vec![0; words], vec![0; words], vec![0; words]);
+                row_masks(&d, above, 1.0, &mut a.0, &mut a.1, &mut a.2);
+                row_masks_scalar(&d, above, 1.0, &mut b.0, &mut b.1, &mut b.2);
+                assert_eq!(a, b, "width {w}, above {}", above.is_some());
+            }
+        }
+    }
+
+    #[test]
+    fn any_bit_finds_exactly_the_bits_in_range() {
+        let words = [0u64, 1 << 5, 0, 1 << 63];
+        let set = [64 + 5, 192 + 63];
+        for lo in 0..256 {
+            for hi in lo..=256 {
+                let want = set.iter().any(|&b| (lo..hi).contains(&b));
+                assert_eq!(any_bit(&words, lo, hi), want, "{lo}..{hi}");
             }
         }
     }
