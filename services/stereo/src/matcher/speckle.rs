@@ -621,16 +621,20 @@ mod tests {
         assert_eq!(d.iter().filter(|v| v.is_finite()).count(), w * h - 4);
     }
 
-    /// Union-find equals the flood fill on random maps with holes, slopes and noise.
-    #[test]
-    fn union_find_equals_flood_fill() {
-        let mut state = 0x9E37_79B9_7F4A_7C15u64;
-        let mut rnd = move || {
+    /// A xorshift64 stream from `seed` (non-zero).
+    fn xorshift(mut state: u64) -> impl FnMut() -> u64 {
+        move || {
             state ^= state << 13;
             state ^= state >> 7;
             state ^= state << 17;
             state
-        };
+        }
+    }
+
+    /// Union-find equals the flood fill on random maps with holes, slopes and noise.
+    #[test]
+    fn union_find_equals_flood_fill() {
+        let mut rnd = xorshift(0x9E37_79B9_7F4A_7C15);
         for case in 0..60 {
             let w = 1 + (rnd() % 70) as usize;
             let h = 1 + (rnd() % 50) as usize;
@@ -674,13 +678,7 @@ mod tests {
     /// at the range, every width up to 3 words).
     #[test]
     fn row_masks_fast_equal_scalar() {
-        let mut state = 0x2545_F491_4F6C_DD1Du64;
-        let mut rnd = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        let mut rnd = xorshift(0x2545_F491_4F6C_DD1D);
         let pick = |r: u64| match r % 10 {
             0 => f32::INFINITY,
             1 => f32::NAN,
