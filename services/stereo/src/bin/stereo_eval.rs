@@ -709,8 +709,15 @@ fn benchmark_section(
     };
     let opencv = match ocv {
         Some(m) => format!(
-            "OpenCV {} (opencv-python-headless), numpy {}, Python {}, via `scripts/opencv_baseline.py` in the same run, just before the matcher on each pair",
-            m.opencv, m.numpy, m.python
+            "OpenCV {} (opencv-python-headless), numpy {}, Python {}, via `scripts/opencv_baseline.py` in the same run: on its own just before the matcher on each pair{}",
+            m.opencv,
+            m.numpy,
+            m.python,
+            if args.interleave > 0 {
+                ", then interleaved with the matcher's timed calls"
+            } else {
+                ""
+            }
         ),
         None => "not run (no `--opencv-python`)".to_string(),
     };
