@@ -480,10 +480,12 @@ impl StereoMatcher {
         let labelled = cfg.speckle
             && speckle.active(out_disparity_px.len(), window)
             && speckle.band_rows() == work.band_rows();
+        let avx512 = work.isa() == kernel::Isa::Avx512;
         let valid_px = self.pool.install(|| {
             let labels = if labelled {
                 Some(kernel::SpeckleLabels {
                     runs: speckle.label_buffers(),
+                    avx512,
                     range_px: cfg.speckle_range_px,
                 })
             } else {

@@ -327,6 +327,11 @@ impl Workspace {
         self.g.h
     }
 
+    /// The kernel chosen at construction.
+    pub(crate) fn isa(&self) -> Isa {
+        self.isa
+    }
+
     /// Rows per band.
     pub(crate) fn band_rows(&self) -> usize {
         self.band_rows
@@ -434,6 +439,8 @@ impl Workspace {
 pub(crate) struct SpeckleLabels<'a> {
     /// run scratch per band
     pub(crate) runs: &'a mut [RunScratch],
+    /// the labelling may use AVX-512 (the kernel's choice)
+    pub(crate) avx512: bool,
     /// largest disparity step inside one region, px
     pub(crate) range_px: f32,
 }
@@ -455,7 +462,7 @@ fn band_phase<T: Cost>(
             .zip(sp.runs.par_iter_mut())
             .for_each(|((band, o), r)| {
                 kernel(band, o);
-                label_band(o, r, w, sp.range_px);
+                label_band(o, r, w, sp.range_px, sp.avx512);
             }),
         None => bands
             .par_iter_mut()

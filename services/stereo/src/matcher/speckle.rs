@@ -96,7 +96,9 @@ fn finite(d: f32) -> bool {
 /// The bit masks of one row `d` (and the row above, `above`, if any) for [`label_band`]:
 /// `brk`, `up` and `fin` as documented on [`RunScratch`]. Bits past the row are 0, except
 /// `brk` (set).
+#[allow(clippy::too_many_arguments)]
 fn row_masks(
+    avx512: bool,
     d: &[f32],
     above: Option<&[f32]>,
     range_px: f32,
@@ -106,12 +108,13 @@ fn row_masks(
 ) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        if avx512 && std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: AVX-512 F was detected just now
             unsafe { row_masks_avx512(d, above, range_px, brk, up, fin) };
             return;
         }
     }
+    let _ = avx512;
     row_masks_scalar(d, above, range_px, brk, up, fin);
 }
 
@@ -236,7 +239,16 @@ fn any_bit(words: &[u64], lo: usize, hi: usize) -> bool {
 /// least one vertically connected pixel pair. A row costs one pass over its masks, one step
 /// per break and one union per touching pair of runs, where a pixel-wise union-find
 /// branches on both neighbours of every pixel.
-pub(crate) fn label_band(disp: &[f32], runs: &mut RunScratch, w: usize, range_px: f32) {
+///
+/// `avx512`: the masks may use AVX-512 (the matcher's kernel choice, so a capped
+/// `FREESPACE_STEREO_ISA` also caps this; used only when the CPU has it).
+pub(crate) fn label_band(
+    disp: &[f32],
+    runs: &mut RunScratch,
+    w: usize,
+    range_px: f32,
+    avx512: bool,
+) {
     runs.nr = 0;
     runs.first_row_end = 0;
     runs.last_row_first = 0;
@@ -273,7 +285,7 @@ pub(crate) fn label_band(disp: &[f32], runs: &mut RunScratch, w: usize, range_px
         let row = y * w;
         let d = &disp[row..row + w];
         let above = (y > 0).then(|| &disp[row - w..row]);
-        row_masks(d, above, range_px, brk, upm, fin);
+        row_masks(avx512, d, above, range_px, brk, upm, fin);
         let first = k_run;
         // every break with an estimate starts a run; a run ends at the next break. Only
         // the breaks that start or end a run are visited (not every pixel of a hole).
@@ -422,9 +434,10 @@ impl SpeckleBuffers {
             return None;
         }
         let (w, chunk) = (self.width, self.band_rows * self.width);
+        let avx512 = super::kernel::Isa::detect() == super::kernel::Isa::Avx512;
         disp.par_chunks(chunk)
             .zip(self.runs.par_iter_mut())
-            .for_each(|(d, r)| label_band(d, r, w, range_px));
+            .for_each(|(d, r)| label_band(d, r, w, range_px, avx512));
         Some(self.merge_and_clear(disp, window_px, range_px))
     }
 
@@ -692,7 +705,7 @@ mod tests {
             for above in [None, Some(&u[..])] {
                 let mut a = (vec![0; words], vec![0; words], vec![0; words]);
                 let mut b = (vec![0; words], vec![0; words], vec![0; words]);
-                row_masks(&d, above, 1.0, &mut a.0, &mut a.1, &mut a.2);
+                row_masks(true, &d, above, 1.0, &mut a.0, &mut a.1, &mut a.2);
                 row_masks_scalar(&d, above, 1.0, &mut b.0, &mut b.1, &mut b.2);
                 assert_eq!(a, b, "width {w}, above {}", above.is_some());
             }
