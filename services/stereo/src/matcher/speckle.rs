@@ -21,6 +21,8 @@ pub(crate) struct SpeckleBuffers {
     offset: Vec<usize>,
     /// band roots linked to another root across a band border (capacity: every border pixel)
     linked: Vec<u32>,
+    /// [`Self::filter`]'s labelling may use AVX-512 (the kernel choice at construction)
+    avx512: bool,
 }
 
 /// Root of `p` (path halving). Every parent pointer goes to a smaller or equal index.
@@ -392,6 +394,7 @@ impl SpeckleBuffers {
             gsize: vec![0; n],
             offset: vec![0; bands],
             linked: Vec::with_capacity(width * bands),
+            avx512: super::kernel::Isa::detect() == super::kernel::Isa::Avx512,
         }
     }
 
@@ -433,8 +436,7 @@ impl SpeckleBuffers {
         if !self.active(disp.len(), window_px) {
             return None;
         }
-        let (w, chunk) = (self.width, self.band_rows * self.width);
-        let avx512 = super::kernel::Isa::detect() == super::kernel::Isa::Avx512;
+        let (w, chunk, avx512) = (self.width, self.band_rows * self.width, self.avx512);
         disp.par_chunks(chunk)
             .zip(self.runs.par_iter_mut())
             .for_each(|(d, r)| label_band(d, r, w, range_px, avx512));
@@ -648,8 +650,13 @@ mod tests {
     #[test]
     fn union_find_equals_flood_fill() {
         let mut rnd = xorshift(0x9E37_79B9_7F4A_7C15);
-        for case in 0..60 {
-            let w = 1 + (rnd() % 70) as usize;
+        // random widths, and the word edges of the row masks
+        let edges = [63usize, 64, 65, 128, 129];
+        for case in 0usize..65 {
+            let w = edges
+                .get(case.wrapping_sub(60))
+                .copied()
+                .unwrap_or(1 + (rnd() % 70) as usize);
             let h = 1 + (rnd() % 50) as usize;
             let levels = 1 + rnd() % 8;
             let holes = rnd() % 4;

@@ -1,7 +1,11 @@
-//! Hand-written AVX-512 (F/BW) row step for `u16` costs: the window-sum update, the
-//! right-view minimum, the argmin, the second best for uniqueness and the subpixel
-//! neighbours in one pass over the d lanes, 32 lanes per vector, `NV` vectors per pixel
-//! (`NV = ceil(nd / 32)`), kept in registers across x.
+//! Hand-written AVX-512 (F/BW) kernels for `u16` costs:
+//! - [`row_u16`], one row step: the window-sum update, the right-view minimum, the argmin,
+//!   the second best for uniqueness and the subpixel neighbours in one pass over the d
+//!   lanes, 32 lanes per vector, `NV` vectors per pixel (`NV = ceil(nd / 32)`), kept in
+//!   registers across x;
+//! - [`band_fused`], a whole band with the column-sum update fused into the row step (the
+//!   path of every default and grey configuration), and its left-right check 16 pixels a
+//!   step (`lr_check_row`, a gather).
 //!
 //! Same semantics as the portable [`super::row`]; the fast == reference tests hold both.
 
@@ -790,7 +794,8 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
 
 /// The left-right check of one row, 16 pixels a step: pixel `x` with `d = dint[x] >= 0` is
 /// dropped (`orow[x] = +inf`) when the right view's winner `d_R` at `x - d` (stored at
-/// `right_disp[w - 1 - (x - d)]`, `u16::MAX` = none) is none or `|d - d_R| > lr_int`.
+/// `right_disp[w - 1 - (x - d)]`, `u16::MAX` = none) is none or `|d - d_R| > lr_int`; a
+/// pixel with `d > x` (never from the kernel) is left as it is.
 /// Requires `right_disp.len() > w = dint.len() = orow.len()` (the gather reads 4 bytes at an
 /// index of at most `w - 1`).
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2")]
@@ -812,11 +817,15 @@ fn lr_check_row(dint: &[i32], right_disp: &[u16], orow: &mut [f32], lr_int: u32)
         let m: __mmask16 = if n == 16 { 0xFFFF } else { (1u16 << n) - 1 };
         // SAFETY: lanes < n read and write dint[x0..x0 + n] / orow[x0..x0 + n], inside
         let d = unsafe { _mm512_maskz_loadu_epi32(m, dint.as_ptr().add(x0).cast()) };
-        let valid = _mm512_mask_cmpge_epi32_mask(m, d, _mm512_setzero_si512());
-        // k = w - 1 - (x - d), in [0, w - 1] for a valid lane (0 <= d <= x)
         let x = _mm512_add_epi32(_mm512_set1_epi32(x0 as i32), lanes);
+        // a valid lane has 0 <= d <= x (the kernel's winners always do; a lane outside is
+        // left as it is and gathers nothing)
+        let valid = _mm512_mask_cmpge_epi32_mask(m, d, _mm512_setzero_si512());
+        let valid = _mm512_mask_cmple_epi32_mask(valid, d, x);
+        // k = w - 1 - (x - d), in [0, w - 1] for a valid lane
         let k = _mm512_add_epi32(_mm512_sub_epi32(_mm512_set1_epi32(w as i32 - 1), x), d);
-        // SAFETY: only valid lanes gather, at byte 2k..2k + 4 <= 2w < 2 len
+        // SAFETY: only valid lanes gather, 4 bytes at byte 2k: 2k + 4 <= 2w + 2 <= 2 len
+        // (len > w checked above)
         let g = unsafe {
             _mm512_mask_i32gather_epi32::<2>(_mm512_setzero_si512(), valid, k, base.cast())
         };
