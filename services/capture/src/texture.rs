@@ -357,10 +357,11 @@ impl NoiseCache {
     }
 }
 
-/// `a + t * (b - a)` per lane, in the same IEEE single-precision operations as the scalar
-/// code (so the result is bit-identical); SSE2 on x86_64, where it is always present.
+/// `x + s * (y - z)` per lane, in the same IEEE single-precision operations (a subtract,
+/// a multiply, an add) as the scalar code, so the result is bit-identical; SSE2 on x86_64,
+/// where it is always present.
 #[inline(always)]
-fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
+fn add_scaled_diff4(x: [f32; 4], s: f32, y: [f32; 4], z: [f32; 4]) -> [f32; 4] {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{
@@ -370,9 +371,12 @@ fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
         // SAFETY: SSE2 is part of the x86_64 baseline; the loads and the store are of
         // four-f32 arrays that live on the stack (unaligned access is allowed).
         unsafe {
-            let va = _mm_loadu_ps(a.as_ptr());
-            let vb = _mm_loadu_ps(b.as_ptr());
-            let r = _mm_add_ps(va, _mm_mul_ps(_mm_set1_ps(t), _mm_sub_ps(vb, va)));
+            let (vx, vy, vz) = (
+                _mm_loadu_ps(x.as_ptr()),
+                _mm_loadu_ps(y.as_ptr()),
+                _mm_loadu_ps(z.as_ptr()),
+            );
+            let r = _mm_add_ps(vx, _mm_mul_ps(_mm_set1_ps(s), _mm_sub_ps(vy, vz)));
             _mm_storeu_ps(out.as_mut_ptr(), r);
         }
         out
@@ -381,41 +385,22 @@ fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
     {
         let mut out = [0.0f32; 4];
         for c in 0..4 {
-            out[c] = a[c] + t * (b[c] - a[c]);
+            out[c] = x[c] + s * (y[c] - z[c]);
         }
         out
     }
 }
 
-/// `acc + w * (n - 0.5)` per lane, bit-identical to the scalar code (see [`lerp4`]).
+/// `a + t * (b - a)` per lane, bit-identical to the scalar code.
+#[inline(always)]
+fn lerp4(a: [f32; 4], b: [f32; 4], t: f32) -> [f32; 4] {
+    add_scaled_diff4(a, t, b, a)
+}
+
+/// `acc + w * (n - 0.5)` per lane, bit-identical to the scalar code.
 #[inline(always)]
 fn accumulate4(acc: [f32; 4], n: [f32; 4], w: f32) -> [f32; 4] {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{
-            _mm_add_ps, _mm_loadu_ps, _mm_mul_ps, _mm_set1_ps, _mm_storeu_ps, _mm_sub_ps,
-        };
-        let mut out = [0.0f32; 4];
-        // SAFETY: as in `lerp4`.
-        unsafe {
-            let va = _mm_loadu_ps(acc.as_ptr());
-            let vn = _mm_loadu_ps(n.as_ptr());
-            let r = _mm_add_ps(
-                va,
-                _mm_mul_ps(_mm_set1_ps(w), _mm_sub_ps(vn, _mm_set1_ps(0.5))),
-            );
-            _mm_storeu_ps(out.as_mut_ptr(), r);
-        }
-        out
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let mut out = acc;
-        for c in 0..4 {
-            out[c] += w * (n[c] - 0.5);
-        }
-        out
-    }
+    add_scaled_diff4(acc, w, n, [0.5; 4])
 }
 
 impl SurfaceTexture {

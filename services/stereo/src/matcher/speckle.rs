@@ -89,12 +89,6 @@ impl RunScratch {
     }
 }
 
-/// Whether `d` is a disparity (finite).
-#[inline(always)]
-fn finite(d: f32) -> bool {
-    d.is_finite()
-}
-
 /// The bit masks of one row `d` (and the row above, `above`, if any) for [`label_band`]:
 /// `brk`, `up` and `fin` as documented on [`RunScratch`]. Bits past the row are 0, except
 /// `brk` (set).
@@ -108,6 +102,9 @@ fn row_masks(
     up: &mut [u64],
     fin: &mut [u64],
 ) {
+    brk.fill(u64::MAX);
+    up.fill(0);
+    fin.fill(0);
     #[cfg(target_arch = "x86_64")]
     {
         if avx512 && std::arch::is_x86_feature_detected!("avx512f") {
@@ -120,6 +117,7 @@ fn row_masks(
     row_masks_scalar(d, above, range_px, brk, up, fin);
 }
 
+/// [`row_masks`]' bits, set into the masks it reset.
 fn row_masks_scalar(
     d: &[f32],
     above: Option<&[f32]>,
@@ -128,27 +126,25 @@ fn row_masks_scalar(
     up: &mut [u64],
     fin: &mut [u64],
 ) {
-    brk.fill(u64::MAX);
-    up.fill(0);
-    fin.fill(0);
     for (x, &a) in d.iter().enumerate() {
         let (k, bit) = (x / 64, 1u64 << (x % 64));
-        if !finite(a) {
+        if !a.is_finite() {
             continue;
         }
         fin[k] |= bit;
-        if x > 0 && finite(d[x - 1]) && (d[x - 1] - a).abs() <= range_px {
+        if x > 0 && d[x - 1].is_finite() && (d[x - 1] - a).abs() <= range_px {
             brk[k] &= !bit;
         }
         if let Some(u) = above {
-            if finite(u[x]) && (u[x] - a).abs() <= range_px {
+            if u[x].is_finite() && (u[x] - a).abs() <= range_px {
                 up[k] |= bit;
             }
         }
     }
 }
 
-/// [`row_masks_scalar`], 16 pixels a step (the same comparisons on the same values).
+/// [`row_masks_scalar`], 16 pixels a step (the same comparisons on the same values), into
+/// the masks [`row_masks`] reset.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn row_masks_avx512(
@@ -168,9 +164,6 @@ fn row_masks_avx512(
     {
         return row_masks_scalar(d, above, range_px, brk, up, fin);
     }
-    brk.fill(u64::MAX);
-    up.fill(0);
-    fin.fill(0);
     let inf = _mm512_set1_ps(f32::INFINITY);
     let r = _mm512_set1_ps(range_px);
     let abs = |v: __m512| {
@@ -713,7 +706,7 @@ mod tests {
                 let mut a = (vec![0; words], vec![0; words], vec![0; words]);
                 let mut b = (vec![0; words], vec![0; words], vec![0; words]);
                 row_masks(true, &d, above, 1.0, &mut a.0, &mut a.1, &mut a.2);
-                row_masks_scalar(&d, above, 1.0, &mut b.0, &mut b.1, &mut b.2);
+                row_masks(false, &d, above, 1.0, &mut b.0, &mut b.1, &mut b.2);
                 assert_eq!(a, b, "width {w}, above {}", above.is_some());
             }
         }
