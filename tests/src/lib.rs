@@ -8,6 +8,7 @@
 
 pub mod intention;
 pub mod joystick_emulator;
+pub mod lockstep;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};

@@ -8,13 +8,18 @@
 //! `control/drive` (mode, reason), and prints the trace when a scenario fails, so a failure
 //! says what the chair did.
 //!
-//! They are `#[ignore]`d in the default suite (`scripts/test-all.sh`, CI) and run with
-//! `./scripts/test-realtime.sh`. A real closed loop in real time can fail on a starved
-//! machine for reasons that are not the chair's decisions: the watchdog restarts a stage
-//! that missed its heartbeat, or the actuator stops on stale inputs. On this 2-core machine
-//! the pipeline alone (renderer, matcher, mapper and the rest at 15 Hz) nearly fills it, and
-//! an idle-machine run of all 13 on 2026-12-12 needed a second run for 5 of them, which is
-//! too often for a CI gate. A failed run is run once more when, and only when, it shows
+//! In the default suite (`scripts/test-all.sh`, CI) two of them run: the default run
+//! (`corridor`) and `low-bar`, whose criteria leave room for a loaded machine (the corridor
+//! asks for no contact and the goal within 40 s, where 18 s is usual; low-bar for a
+//! standstill before the bar, which a starved run's stop also gives). The others are
+//! `#[ignore]`d there and run with `./scripts/test-realtime.sh` (all 13, the release build);
+//! every scenario's decisions are in CI through `tests/tests/lockstep.rs` (simulated time,
+//! the same libraries, the same referee). A real closed loop in real time can fail on a
+//! starved machine for reasons that are not the chair's decisions: the watchdog restarts a
+//! stage that missed its heartbeat, or the actuator stops on stale inputs. On this 2-core
+//! machine the pipeline alone (renderer, matcher, mapper and the rest at 15 Hz) nearly
+//! fills it, and an idle-machine run of all 13 on 2026-12-12 needed a second run for 5 of
+//! them, which is too often for a CI gate. A failed run is run once more when, and only when, it shows
 //! such starvation and no contact (the test says so, with the first run's figures); a
 //! collision, or a failure of a run that was not starved, fails at once, and so does a
 //! second failure.
@@ -294,7 +299,6 @@ fn too_narrow_a_075_m_gap_stops_the_chair() {
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn low_bar_a_bar_at_125_m_stops_the_chair() {
     passes("low-bar");
 }
@@ -335,7 +339,6 @@ fn head_only_the_user_drives_the_corridor_by_head() {
 /// between the boxes, past the crossing person, to the goal; the run measured its latency
 /// and frame rate on the way.
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn corridor_the_default_run_reaches_its_goal_through_the_gap() {
     let o = passes("corridor");
     let v = &o.verdict;

@@ -174,6 +174,11 @@ pub struct EstimationConfig {
     pub passage_aim_m: f32,
     /// a committed freespace is passed once the base is this far beyond its centre, metres
     pub passage_clear_m: f32,
+    /// the committed freespace's centre follows its track until the base is this near the
+    /// centre (along the direction of passage), and is kept from then on: nearer, the
+    /// camera no longer sees the mouth's edges and the track slides deeper into the gap and
+    /// sideways, metres (0: it follows the track to the end)
+    pub passage_freeze_m: f32,
     /// drop-offs seen earlier are put back into the scan nearer than this to the base (the
     /// camera's blind zone for the floor, which starts about 1.7 m ahead), metres
     pub drop_memory_range_m: f32,
@@ -276,6 +281,7 @@ impl Default for EstimationConfig {
             commit_distance_m: 2.0,
             passage_aim_m: 1.5,
             passage_clear_m: 0.6,
+            passage_freeze_m: 1.4,
             drop_memory_range_m: 2.0,
             steer_gain_per_s: 1.5,
             max_yaw_rate_radps: 0.8,
@@ -442,6 +448,7 @@ impl EstimationConfig {
             ("corridor_margin_m", self.corridor_margin_m, 0.0, 2.0),
             ("mouth_tolerance_m", self.mouth_tolerance_m, 0.0, 5.0),
             ("gap_depth_m", self.gap_depth_m, 0.0, 10.0),
+            ("passage_freeze_m", self.passage_freeze_m, 0.0, 100.0),
             (
                 "max_reverse_speed_mps",
                 self.max_reverse_speed_mps,

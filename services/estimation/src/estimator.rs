@@ -527,7 +527,13 @@ impl Estimator {
             let same = passage_track.is_some_and(|t| t.id == e.id);
             if near || same {
                 let (cx, cyb) = (f64::from(e.centre_x_m), f64::from(e.centre_y_m));
-                let centre_w = to_world(pose, e.centre_x_m, e.centre_y_m);
+                // the centre follows the track until the mouth's edges leave the view
+                let centre_w = match self.passage {
+                    Some(p) if same && -p.progress_m(pose) < f64::from(cfg.passage_freeze_m) => {
+                        p.centre_w
+                    }
+                    _ => to_world(pose, e.centre_x_m, e.centre_y_m),
+                };
                 // the direction of passage is the approach's, frozen close to the mouth
                 // where the bearing to the centre turns unsteady
                 let freeze = f64::from(cfg.commit_distance_m) * 0.75;
@@ -1106,6 +1112,42 @@ mod tests {
         (out.unwrap(), pose)
     }
 
+    /// World point `(wx, wy)` in the base frame of the chair at `p`.
+    fn to_base_at(p: (f64, f64, f64), wx: f64, wy: f64) -> (f32, f32) {
+        let (s, c) = p.2.sin_cos();
+        let (dx, dy) = (wx - p.0, wy - p.1);
+        ((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32)
+    }
+
+    /// Drives 150 frames (10 s) from the origin toward a goal far to the right behind the
+    /// wall line x = `centre.0`: the y where the base crosses that line, and how far the
+    /// committed passage's centre ever was from `centre`.
+    fn cross_wall_line(
+        est: &mut Estimator,
+        centre: (f64, f64),
+        map_at: &dyn Fn((f64, f64, f64)) -> DistanceMap,
+    ) -> (Option<f64>, f64) {
+        est.set_goal(Goal::PointInWorld {
+            x_m: 6.0,
+            y_m: -2.0,
+        });
+        let mut pose = (0.0, 0.0, 0.0);
+        let mut crossed_at = None;
+        let mut centre_error = 0.0f64;
+        for k in 0..150 {
+            let before = pose.0;
+            pose = drive(est, pose, k, 1, map_at).1;
+            if before < centre.0 && pose.0 >= centre.0 {
+                crossed_at = Some(pose.1);
+            }
+            if let Some(p) = est.passage {
+                let e = (p.centre_w.0 - centre.0).hypot(p.centre_w.1 - centre.1);
+                centre_error = centre_error.max(e);
+            }
+        }
+        (crossed_at, centre_error)
+    }
+
     #[test]
     fn a_committed_freespace_is_driven_through_after_its_track_is_lost() {
         // a 1.0 m gap centred at world (3.0, 0.6) in a wall along y; the goal lies far to
@@ -1114,11 +1156,7 @@ mod tests {
         let (gx, gy) = (3.0f64, 0.6f64);
         let map_at = |p: (f64, f64, f64)| {
             let mut m = open_map();
-            let (s, c) = p.2.sin_cos();
-            let to_base = |wx: f64, wy: f64| {
-                let (dx, dy) = (wx - p.0, wy - p.1);
-                ((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32)
-            };
+            let to_base = |wx: f64, wy: f64| to_base_at(p, wx, wy);
             let (bx, by) = to_base(gx, gy);
             if bx > 1.2 {
                 for k in 0..=400 {
@@ -1133,23 +1171,8 @@ mod tests {
             }
             m
         };
-        // the y where the base crosses the wall line, driving 150 frames (10 s)
-        let crossing = |est: &mut Estimator| {
-            est.set_goal(Goal::PointInWorld {
-                x_m: 6.0,
-                y_m: -2.0,
-            });
-            let mut pose = (0.0, 0.0, 0.0);
-            let mut crossed_at = None;
-            for k in 0..150 {
-                let before = pose.0;
-                pose = drive(est, pose, k, 1, &map_at).1;
-                if before < gx && pose.0 >= gx {
-                    crossed_at = Some(pose.1);
-                }
-            }
-            crossed_at
-        };
+        // the y where the base crosses the wall line
+        let crossing = |est: &mut Estimator| cross_wall_line(est, (gx, gy), &map_at).0;
         // through the gap (its edges at y = 0.1 and 1.1: the 0.64 m chair's centre must
         // stay within 0.18 m of the gap's), not cut toward the goal
         let committed = crossing(&mut estimator());
@@ -1166,6 +1189,48 @@ mod tests {
         .unwrap();
         let loose = crossing(&mut loose);
         assert!(loose.is_none_or(|y| (y - gy).abs() > 0.18), "{loose:?}");
+    }
+
+    #[test]
+    fn the_committed_centre_is_kept_once_the_mouths_edges_leave_the_view() {
+        // a 1.0 m gap centred at world (3.0, 0.6); the goal far to the right behind the
+        // wall. Nearer than 1.3 m the mapper's measurement of it slides 0.3 m deeper and
+        // 0.25 m toward the goal side (as the real track does once the mouth's edges are
+        // out of view) until the mouth is 0.8 m ahead, then it is gone
+        let (gx, gy) = (3.0f64, 0.6f64);
+        let map_at = |p: (f64, f64, f64)| {
+            let mut m = open_map();
+            let to_base = |wx: f64, wy: f64| to_base_at(p, wx, wy);
+            let (bx, _) = to_base(gx, gy);
+            if bx > 0.8 {
+                let (cx, cy) = if bx > 1.3 {
+                    (gx, gy)
+                } else {
+                    (gx + 0.3, gy - 0.25)
+                };
+                let (bx, by) = to_base(cx, cy);
+                m.freespace_count = 1;
+                m.freespaces[0] = gap(bx, by, 1.0, f32::MAX);
+            }
+            m
+        };
+        let crossing = |est: &mut Estimator| cross_wall_line(est, (gx, gy), &map_at);
+        let (kept, kept_error) = crossing(&mut estimator());
+        assert!(kept_error < 0.05, "{kept_error}");
+        assert!(kept.is_some_and(|y| (y - gy).abs() < 0.15), "{kept:?}");
+        // following the sliding measurement to the end moves the centre and pulls the
+        // chair toward the edge
+        let mut following = Estimator::new(EstimationConfig {
+            passage_freeze_m: 0.0,
+            ..EstimationConfig::default()
+        })
+        .unwrap();
+        let (followed, followed_error) = crossing(&mut following);
+        assert!(followed_error > 0.3, "{followed_error}");
+        assert!(
+            followed.is_some_and(|y| (y - gy).abs() > (kept.unwrap_or(gy) - gy).abs() + 0.05),
+            "{followed:?} against {kept:?}"
+        );
     }
 
     #[test]

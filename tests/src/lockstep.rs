@@ -1,0 +1,532 @@
+//! One scenario's closed loop in one process, in simulated time, judged by the launcher's
+//! referee.
+//!
+//! Each frame the sim renders the pair from the chair's pose, the matcher (or the
+//! renderer's ground-truth disparity) and the mapper build the distance map, the head
+//! script goes through the head processor, the estimator decides, and the chair follows the
+//! command with the actuator's ramps (the `[actuation.gate]` limits of the config) for one
+//! frame period, as a unicycle integrated in exact arcs. Every stage is the service's own
+//! library with the run config's sections (`[stereo]`, `[mapping]`, `[estimation]`,
+//! `[capture.camera]`, `[actuation.gate]`, `[referee]`), without processes, IPC or a
+//! clock: a loaded machine makes it slower, not different, so its verdict is deterministic.
+//! The referee ([`launcher::referee::Referee`]) is the one that judges `freespace run`.
+//!
+//! What it leaves out of the real loop: the pipeline's latency (the command of frame k is
+//! applied from frame k + `command_delay_frames`, 0 by default, instead of 40-200 ms later
+//! at a time the machine decides), the actuator's watchdog and health checks, and the
+//! processes' restarts. The real loop is `freespace run --scenario NAME`
+//! (`tests/tests/scenarios.rs`, `scripts/test-realtime.sh`).
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+
+use actuation::gate::GateConfig;
+use capture::render::{ChairPose, Renderer};
+use capture::scenario::load_scenario;
+use capture::service::CameraConfig;
+use estimation::{EstimationConfig, Estimator, EstimatorOutput, Goal};
+use ipc_types::{ChairState, DistanceMap, DriveMode, GateState, Header, StopReason};
+use launcher::config::RunConfig;
+use launcher::referee::{ChairSample, Footprint, Pose, Referee, RefereeReport, Verdict};
+use mapping::{DisparityView, Mapper, MappingConfig};
+use stereo::matcher::{MatcherConfig, StereoMatcher};
+use user_input::{HeadCalibration, HeadProcessor, HeadScript, HeadSimulator, QualityConfig};
+
+/// How a lockstep run goes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LockstepOptions {
+    /// frames per second of simulated time
+    pub fps: f64,
+    /// simulated seconds at most; `None`: the scenario's time limit plus one second (the
+    /// run ends earlier once the referee has decided)
+    pub seconds: Option<f64>,
+    /// map the renderer's ground-truth disparity instead of the matcher's
+    pub truth: bool,
+    /// frames between a frame and the first chair step that applies its command (0: the
+    /// command acts during the frame period that follows the frame)
+    pub command_delay_frames: u32,
+    /// keep running after the referee's verdict, until `seconds`
+    pub run_past_verdict: bool,
+}
+
+impl Default for LockstepOptions {
+    fn default() -> Self {
+        Self {
+            fps: 15.0,
+            seconds: None,
+            truth: false,
+            command_delay_frames: 0,
+            run_past_verdict: false,
+        }
+    }
+}
+
+/// Why a lockstep run could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepError {
+    /// the run config could not be loaded
+    #[error("run config {path}: {message}")]
+    Config {
+        /// the file
+        path: PathBuf,
+        /// what is wrong
+        message: String,
+    },
+    /// the scenario could not be loaded
+    #[error("scenario {path}: {message}")]
+    Scenario {
+        /// the file
+        path: PathBuf,
+        /// what is wrong
+        message: String,
+    },
+    /// an option is out of range
+    #[error("lockstep option {name} = {value}: {why}")]
+    Option {
+        /// the option
+        name: &'static str,
+        /// its value
+        value: f64,
+        /// the rule
+        why: &'static str,
+    },
+    /// a stage failed on a frame
+    #[error("frame {frame} (t = {t_s:.2} s), {stage}: {message}")]
+    Stage {
+        /// the frame index
+        frame: u64,
+        /// scenario time, seconds
+        t_s: f64,
+        /// the stage
+        stage: &'static str,
+        /// its error
+        message: String,
+    },
+}
+
+/// What one frame of the loop saw and decided, for a caller that prints or checks it.
+#[derive(Debug)]
+pub struct FrameRecord<'a> {
+    /// frame index
+    pub frame: u64,
+    /// scenario time of the frame, seconds
+    pub t_s: f64,
+    /// the chair's pose when the frame was taken (x m, y m, yaw rad, world frame)
+    pub pose: (f64, f64, f64),
+    /// the chair's forward speed then, m/s
+    pub speed_mps: f64,
+    /// the distance map of the frame
+    pub map: &'a DistanceMap,
+    /// the estimator's decision on it
+    pub output: &'a EstimatorOutput,
+}
+
+/// The end of a lockstep run.
+#[derive(Debug, Clone)]
+pub struct LockstepResult {
+    /// the scenario's name
+    pub scenario: String,
+    /// the referee's verdict
+    pub verdict: Verdict,
+    /// everything the referee found
+    pub report: RefereeReport,
+    /// frames run
+    pub frames: u64,
+    /// the last scenario time, seconds
+    pub last_t_s: f64,
+    /// the chair's pose at the end (x m, y m, yaw rad)
+    pub final_pose: (f64, f64, f64),
+}
+
+impl LockstepResult {
+    /// One line: verdict, clearance, time to goal, frames.
+    pub fn summary(&self) -> String {
+        let verdict = match &self.verdict {
+            Verdict::Success => "success".to_owned(),
+            Verdict::Failure(why) => format!("failure ({})", why.join("; ")),
+            Verdict::Undecided => "undecided".to_owned(),
+        };
+        let clearance = self.report.min_clearance.as_ref().map_or_else(
+            || "-".to_owned(),
+            |c| format!("{:.3} m to '{}' at {:.1} s", c.distance_m, c.item, c.t_s),
+        );
+        let goal = self
+            .report
+            .time_to_goal_s
+            .map_or_else(|| "-".to_owned(), |t| format!("{t:.1} s"));
+        format!(
+            "{}: {verdict} | min clearance {clearance} | time to goal {goal} | contact {} | {} frames, {:.1} s | final pose ({:.2}, {:.2}, {:.1} deg)",
+            self.scenario,
+            if self.report.first_contact.is_some() { "yes" } else { "none" },
+            self.frames,
+            self.last_t_s,
+            self.final_pose.0,
+            self.final_pose.1,
+            self.final_pose.2.to_degrees(),
+        )
+    }
+}
+
+/// Advances a unicycle by `dt_s` at constant speed and yaw rate, along the exact arc.
+fn arc(pose: &mut (f64, f64, f64), v_mps: f64, w_radps: f64, dt_s: f64) {
+    let dyaw = w_radps * dt_s;
+    if dyaw.abs() < 1e-9 {
+        let (s, c) = (pose.2 + 0.5 * dyaw).sin_cos();
+        pose.0 += v_mps * dt_s * c;
+        pose.1 += v_mps * dt_s * s;
+    } else {
+        let r = v_mps / w_radps;
+        pose.0 += r * ((pose.2 + dyaw).sin() - pose.2.sin());
+        pose.1 -= r * ((pose.2 + dyaw).cos() - pose.2.cos());
+    }
+    pose.2 += dyaw;
+}
+
+/// Moves `x` toward `target` by at most `step`.
+fn ramp(x: f64, target: f64, step: f64) -> f64 {
+    x + (target - x).clamp(-step, step)
+}
+
+/// Runs `scenario_path` in lockstep with the services' sections of `config_path`, calling
+/// `on_frame` after every frame's decision.
+pub fn run_lockstep(
+    config_path: &Path,
+    scenario_path: &Path,
+    opts: &LockstepOptions,
+    mut on_frame: impl FnMut(&FrameRecord<'_>),
+) -> Result<LockstepResult, LockstepError> {
+    if !(opts.fps.is_finite() && opts.fps >= 1.0 && opts.fps <= 1000.0) {
+        return Err(LockstepError::Option {
+            name: "fps",
+            value: opts.fps,
+            why: "must be between 1 and 1000",
+        });
+    }
+    if let Some(s) = opts.seconds {
+        if !(s.is_finite() && s > 0.0 && s <= 3600.0) {
+            return Err(LockstepError::Option {
+                name: "seconds",
+                value: s,
+                why: "must be more than 0 and at most 3600",
+            });
+        }
+    }
+    let cfg = RunConfig::load(config_path).map_err(|e| LockstepError::Config {
+        path: config_path.to_owned(),
+        message: e.to_string(),
+    })?;
+    let scenario_err = |message: String| LockstepError::Scenario {
+        path: scenario_path.to_owned(),
+        message,
+    };
+    let scenario = load_scenario(scenario_path).map_err(|e| scenario_err(e.to_string()))?;
+    let head = HeadScript::from_scenario_file(scenario_path)
+        .map_err(|e| scenario_err(e.to_string()))?
+        .unwrap_or_default();
+    let setup = |stage: &'static str, message: String| LockstepError::Stage {
+        frame: 0,
+        t_s: 0.0,
+        stage,
+        message,
+    };
+    // a section the config leaves out is the library's default, as in the service
+    let camera_cfg = cfg
+        .capture
+        .as_ref()
+        .map_or_else(CameraConfig::default, |c| c.camera.clone());
+    let matcher_cfg = cfg
+        .stereo
+        .as_ref()
+        .map_or_else(MatcherConfig::default, |s| s.matcher.clone());
+    let map_cfg = cfg
+        .mapping
+        .as_ref()
+        .map_or_else(MappingConfig::default, |m| m.map.clone());
+    let est_cfg = cfg
+        .estimation
+        .as_ref()
+        .map_or_else(EstimationConfig::default, |e| e.estimator.clone());
+    let gate = cfg
+        .actuation
+        .as_ref()
+        .map_or_else(GateConfig::default, |a| a.gate.clone());
+
+    let cal = HeadCalibration::default();
+    let mut head_sim = HeadSimulator::new(head, cal.sensor_model());
+    let mut head_proc = HeadProcessor::new(&cal, QualityConfig::default());
+    let renderer = Renderer::new(camera_cfg.model(), camera_cfg.mount())
+        .map_err(|e| setup("renderer", e.to_string()))?;
+    let camera = *renderer.camera();
+    let (w, h) = (camera.width_px, camera.height_px);
+    let n = camera.pixel_count();
+    let geometry = camera.stereo_geometry();
+    let mut matcher =
+        StereoMatcher::new(matcher_cfg, w, h).map_err(|e| setup("stereo", e.to_string()))?;
+    let mut mapper = Mapper::new(map_cfg, w, h).map_err(|e| setup("mapping", e.to_string()))?;
+    let mut est = Estimator::new(est_cfg).map_err(|e| setup("estimation", e.to_string()))?;
+    if let Some(g) = scenario.goal {
+        est.set_goal(Goal::PointInWorld {
+            x_m: g.x_m,
+            y_m: g.y_m,
+        });
+    }
+    let mut referee = Referee::new(scenario.clone(), Footprint::from_config(&cfg.referee));
+    let seconds = opts.seconds.unwrap_or_else(|| {
+        referee
+            .criteria()
+            .map_or(30.0, |c| c.time_limit_s + 1.0)
+            .min(3600.0)
+    });
+
+    let (mut left, mut right, mut q4) = (vec![0u8; n * 3], vec![0u8; n * 3], vec![0u16; n]);
+    let (mut disp, mut depth) = (vec![0f32; n], vec![0f32; n]);
+    let mut pose = (
+        scenario.start.x_m,
+        scenario.start.y_m,
+        scenario.start.yaw_rad,
+    );
+    let (mut v, mut wz) = (0.0f64, 0.0f64);
+    let dt = 1.0 / opts.fps;
+    let frames = (seconds * opts.fps).ceil() as u64;
+    let base_ns = 1_000_000_000u64;
+    let head_step_s = 0.02;
+    let mut head_t = 0.0;
+    // commands waiting to be applied (speed, yaw rate, stopped)
+    let mut pending: VecDeque<(f64, f64, bool)> = VecDeque::new();
+    let mut applied = (0.0f64, 0.0f64, true);
+    let mut frame = 0;
+    let mut t = 0.0;
+    // the start, standing: a box in the start footprint is a contact at t = 0
+    referee
+        .observe(&ChairSample {
+            t_s: 0.0,
+            pose: Pose {
+                x_m: pose.0,
+                y_m: pose.1,
+                yaw_rad: pose.2,
+            },
+            speed_mps: 0.0,
+            gate: GateState::Stopped,
+            stop_reason: StopReason::Startup,
+            drive_reason: None,
+        })
+        .map_err(|e| setup("referee", e.to_string()))?;
+    let stage_err = |frame: u64, t_s: f64, stage: &'static str| {
+        move |message: String| LockstepError::Stage {
+            frame,
+            t_s,
+            stage,
+            message,
+        }
+    };
+    while frame < frames {
+        t = frame as f64 * dt;
+        let cp = ChairPose {
+            x_m: pose.0,
+            y_m: pose.1,
+            yaw_rad: pose.2,
+        };
+        if opts.truth {
+            renderer
+                .ground_truth_into(&scenario, cp, t, &mut disp, &mut depth)
+                .map_err(|e| stage_err(frame, t, "render")(e.to_string()))?;
+            for (q, d) in q4.iter_mut().zip(&disp) {
+                *q = if d.is_finite() && *d >= 0.0 && *d < 4000.0 {
+                    (d * 16.0).round() as u16
+                } else {
+                    0xFFFF
+                };
+            }
+        } else {
+            renderer
+                .render_into(&scenario, cp, t, &mut left, &mut right)
+                .map_err(|e| stage_err(frame, t, "render")(e.to_string()))?;
+            matcher
+                .compute_u16_into(&left, &right, &mut q4)
+                .map_err(|e| stage_err(frame, t, "stereo")(e.to_string()))?;
+        }
+        let mut map = DistanceMap::default();
+        mapper
+            .process_into(DisparityView::q4(&q4, w, h, geometry), &mut map)
+            .map_err(|e| stage_err(frame, t, "mapping")(e.to_string()))?;
+        let src = base_ns + (t * 1e9) as u64;
+        let now = src + 40_000_000;
+        map.header = Header::new(frame, now - 1_000_000, src);
+        while head_t <= t + 0.04 {
+            let stamp = base_ns + (head_t * 1e9) as u64;
+            // a dropout sends nothing; a rejected reading is the processor's to count
+            if let Some(volts) = head_sim.sample(head_t) {
+                let _ = head_proc.push(stamp, volts);
+            }
+            head_t += head_step_s;
+        }
+        let head_msg = user_input::service::to_message(&head_proc.output(now), frame, now);
+        let chair = ChairState {
+            header: Header::new(frame, now - 2_000_000, 0),
+            x_m: pose.0,
+            y_m: pose.1,
+            yaw_rad: pose.2,
+            applied_speed_mps: v as f32,
+            applied_yaw_rate_radps: wz as f32,
+            ..ChairState::default()
+        };
+        let out = est
+            .step(&map, &chair, Some(&head_msg), now)
+            .map_err(|e| stage_err(frame, t, "estimation")(e.to_string()))?;
+        on_frame(&FrameRecord {
+            frame,
+            t_s: t,
+            pose,
+            speed_mps: v,
+            map: &map,
+            output: &out,
+        });
+
+        // the gate's limits and ramps, for one frame period
+        let stop = out.mode == DriveMode::Stop;
+        let (max_fwd, max_rev) = match out.mode {
+            DriveMode::User => (gate.max_forward_user_mps, gate.max_reverse_mps),
+            _ => (gate.max_forward_auto_mps, gate.max_reverse_mps),
+        };
+        let target = if stop {
+            (0.0, 0.0, true)
+        } else {
+            (
+                f64::from(out.speed_mps.clamp(-max_rev, max_fwd)),
+                f64::from(
+                    out.yaw_rate_radps
+                        .clamp(-gate.max_yaw_rate_radps, gate.max_yaw_rate_radps),
+                ),
+                false,
+            )
+        };
+        pending.push_back(target);
+        if pending.len() > opts.command_delay_frames as usize {
+            if let Some(c) = pending.pop_front() {
+                applied = c;
+            }
+        }
+        let (tv, tw, stopped) = applied;
+        let dv = if tv.abs() > v.abs() && tv * v >= 0.0 {
+            f64::from(gate.accel_mps2) * dt
+        } else {
+            f64::from(gate.decel_mps2) * dt
+        };
+        let v0 = v;
+        let w0 = wz;
+        v = ramp(v, tv, dv);
+        wz = ramp(wz, tw, f64::from(gate.yaw_accel_radps2) * dt);
+        // the ramp's mean over the period (linear in time)
+        arc(&mut pose, 0.5 * (v0 + v), 0.5 * (w0 + wz), dt);
+
+        let sample = ChairSample {
+            t_s: t + dt,
+            pose: Pose {
+                x_m: pose.0,
+                y_m: pose.1,
+                yaw_rad: pose.2,
+            },
+            speed_mps: v,
+            gate: if !stopped {
+                GateState::Driving
+            } else if v != 0.0 || wz != 0.0 {
+                GateState::Stopping
+            } else {
+                GateState::Stopped
+            },
+            stop_reason: if stopped {
+                StopReason::CommandedStop
+            } else {
+                StopReason::None
+            },
+            drive_reason: Some(out.reason),
+        };
+        let verdict = referee
+            .observe(&sample)
+            .map_err(|e| stage_err(frame, t, "referee")(e.to_string()))?;
+        frame += 1;
+        if verdict.is_decided() && !opts.run_past_verdict {
+            break;
+        }
+    }
+    let last_t_s = t + dt;
+    referee.finish(last_t_s);
+    Ok(LockstepResult {
+        scenario: scenario.info.name.clone(),
+        verdict: referee.verdict().clone(),
+        report: referee.report().clone(),
+        frames: frame,
+        last_t_s,
+        final_pose: pose,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_arc_of_zero_yaw_rate_is_a_straight_line_and_a_turn_keeps_the_radius() {
+        let mut p = (0.0, 0.0, 0.0);
+        arc(&mut p, 1.0, 0.0, 2.0);
+        assert!((p.0 - 2.0).abs() < 1e-12 && p.1.abs() < 1e-12);
+        // a quarter circle of radius 1 about (0, 1)
+        let mut q = (0.0, 0.0, 0.0);
+        arc(&mut q, 1.0, 1.0, std::f64::consts::FRAC_PI_2);
+        assert!(
+            (q.0 - 1.0).abs() < 1e-9 && (q.1 - 1.0).abs() < 1e-9,
+            "{q:?}"
+        );
+        assert!((q.2 - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_box_in_the_start_footprint_is_a_contact_at_once() {
+        let here = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let text = std::fs::read_to_string(here.join("config/scenarios/exp4-1.toml")).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let scn = dir.path().join("boxed.toml");
+        let boxed = format!(
+            "{text}\n[[world.boxes]]\nname = \"in-the-way\"\ncentre = [0.5, 0.0]\nsize_m = [0.2, 0.2, 1.0]\ntexture_seed = 9\n"
+        );
+        std::fs::write(&scn, boxed).unwrap();
+        let r = run_lockstep(
+            &here.join("config/freespace.toml"),
+            &scn,
+            &LockstepOptions::default(),
+            |_| {},
+        )
+        .unwrap();
+        let contact = r.report.first_contact.as_ref().expect("a contact");
+        assert_eq!(contact.t_s, 0.0, "{contact:?}");
+        assert!(matches!(r.verdict, Verdict::Failure(_)), "{}", r.summary());
+        assert_eq!(r.frames, 1, "the run ends once the referee has decided");
+    }
+
+    #[test]
+    fn bad_options_are_named() {
+        let here = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let cfg = here.join("config/freespace.toml");
+        let scn = here.join("config/scenarios/exp4-1.toml");
+        let opts = LockstepOptions {
+            fps: f64::NAN,
+            ..LockstepOptions::default()
+        };
+        let e = run_lockstep(&cfg, &scn, &opts, |_| {}).unwrap_err();
+        assert!(e.to_string().contains("fps = NaN"), "{e}");
+        let opts = LockstepOptions {
+            seconds: Some(-1.0),
+            ..LockstepOptions::default()
+        };
+        let e = run_lockstep(&cfg, &scn, &opts, |_| {}).unwrap_err();
+        assert!(e.to_string().contains("seconds = -1"), "{e}");
+        let e = run_lockstep(
+            &cfg,
+            &here.join("no/such.toml"),
+            &LockstepOptions::default(),
+            |_| {},
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("no/such.toml"), "{e}");
+    }
+}
