@@ -8,11 +8,14 @@
 //! `control/drive` (mode, reason), and prints the trace when a scenario fails, so a failure
 //! says what the chair did.
 //!
-//! In the default suite (`scripts/test-all.sh`, CI) two of them run: the default run
-//! (`corridor`) and `low-bar`, whose criteria leave room for a loaded machine (the corridor
-//! asks for no contact and the goal within 40 s, where 18 s is usual; low-bar for a
-//! standstill before the bar, which a starved run's stop also gives). The others are
-//! `#[ignore]`d there and run with `./scripts/test-realtime.sh` (all 13, the release build);
+//! In the default suite (`scripts/test-all.sh`, CI) seven of them run: the default run
+//! (`corridor`), `exp4-3`, `exp5-1`, `head-only` and the three stops (`too-narrow`,
+//! `low-bar`, `step-down`), whose criteria leave room for a loaded machine (clearances of
+//! 0.18-0.55 m against limits of 0-0.2 m, times to goal of 10-26 s against limits of 25-40 s, and a
+//! starved run's stop is still a standstill before the obstacle). The six whose clearance
+//! sits within a few centimetres of its limit (doorway, exp4-1, exp4-2, exp4-4, exp5-2,
+//! exp5-3) are `#[ignore]`d there and run with `./scripts/test-realtime.sh` (all 13, the
+//! release build);
 //! every scenario's decisions are in CI through `tests/tests/lockstep.rs` (simulated time,
 //! the same libraries, the same referee). A real closed loop in real time can fail on a
 //! starved machine for reasons that are not the chair's decisions: the watchdog restarts a
@@ -245,55 +248,52 @@ fn passes(name: &str) -> Outcome {
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
+#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp4_1_one_freespace_is_passed() {
     passes("exp4-1");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
+#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp4_2_the_passable_of_two_freespaces_is_chosen() {
     passes("exp4-2");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp4_3_a_freespace_under_a_high_bar_is_passed() {
     passes("exp4-3");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
+#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp4_4_the_lower_of_two_freespaces_is_refused() {
     passes("exp4-4");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn exp5_1_the_chair_waits_for_a_crossing_person_then_passes() {
     passes("exp5-1");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
+#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp5_2_the_first_of_two_freespaces_is_passed_autonomously() {
     passes("exp5-2");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
+#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp5_3_a_head_turn_chooses_the_second_freespace() {
     passes("exp5-3");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
+#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn doorway_a_085_m_door_is_passed() {
     passes("doorway");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn too_narrow_a_075_m_gap_stops_the_chair() {
     passes("too-narrow");
 }
@@ -304,13 +304,11 @@ fn low_bar_a_bar_at_125_m_stops_the_chair() {
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn step_down_a_010_m_drop_stops_the_chair() {
     passes("step-down");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores: the pipeline itself nearly fills the machine (watchdog restarts, stale-input stops with nothing else running); ./scripts/test-realtime.sh runs these"]
 fn head_only_the_user_drives_the_corridor_by_head() {
     let o = passes("head-only");
     // the chair moved in the user mode: of the commands that drove it once the head had
