@@ -182,6 +182,22 @@ fn arc(pose: &mut (f64, f64, f64), v_mps: f64, w_radps: f64, dt_s: f64) {
     pose.2 += dyaw;
 }
 
+/// The error of `stage` on frame `frame` (scenario time `t_s`; frame 0 at 0 s while setting
+/// up).
+fn stage_error(
+    frame: u64,
+    t_s: f64,
+    stage: &'static str,
+    e: impl std::fmt::Display,
+) -> LockstepError {
+    LockstepError::Stage {
+        frame,
+        t_s,
+        stage,
+        message: e.to_string(),
+    }
+}
+
 /// Moves `x` toward `target` by at most `step`.
 fn ramp(x: f64, target: f64, step: f64) -> f64 {
     x + (target - x).clamp(-step, step)
@@ -223,12 +239,6 @@ pub fn run_lockstep(
     let head = HeadScript::from_scenario_file(scenario_path)
         .map_err(|e| scenario_err(e.to_string()))?
         .unwrap_or_default();
-    let setup = |stage: &'static str, message: String| LockstepError::Stage {
-        frame: 0,
-        t_s: 0.0,
-        stage,
-        message,
-    };
     // a section the config leaves out is the library's default, as in the service
     let camera_cfg = cfg
         .capture
@@ -255,15 +265,15 @@ pub fn run_lockstep(
     let mut head_sim = HeadSimulator::new(head, cal.sensor_model());
     let mut head_proc = HeadProcessor::new(&cal, QualityConfig::default());
     let renderer = Renderer::new(camera_cfg.model(), camera_cfg.mount())
-        .map_err(|e| setup("renderer", e.to_string()))?;
+        .map_err(|e| stage_error(0, 0.0, "renderer", e))?;
     let camera = *renderer.camera();
     let (w, h) = (camera.width_px, camera.height_px);
     let n = camera.pixel_count();
     let geometry = camera.stereo_geometry();
     let mut matcher =
-        StereoMatcher::new(matcher_cfg, w, h).map_err(|e| setup("stereo", e.to_string()))?;
-    let mut mapper = Mapper::new(map_cfg, w, h).map_err(|e| setup("mapping", e.to_string()))?;
-    let mut est = Estimator::new(est_cfg).map_err(|e| setup("estimation", e.to_string()))?;
+        StereoMatcher::new(matcher_cfg, w, h).map_err(|e| stage_error(0, 0.0, "stereo", e))?;
+    let mut mapper = Mapper::new(map_cfg, w, h).map_err(|e| stage_error(0, 0.0, "mapping", e))?;
+    let mut est = Estimator::new(est_cfg).map_err(|e| stage_error(0, 0.0, "estimation", e))?;
     if let Some(g) = scenario.goal {
         est.set_goal(Goal::PointInWorld {
             x_m: g.x_m,
@@ -310,15 +320,7 @@ pub fn run_lockstep(
             stop_reason: StopReason::Startup,
             drive_reason: None,
         })
-        .map_err(|e| setup("referee", e.to_string()))?;
-    let stage_err = |frame: u64, t_s: f64, stage: &'static str| {
-        move |message: String| LockstepError::Stage {
-            frame,
-            t_s,
-            stage,
-            message,
-        }
-    };
+        .map_err(|e| stage_error(0, 0.0, "referee", e))?;
     while frame < frames {
         t = frame as f64 * dt;
         let cp = ChairPose {
@@ -329,7 +331,7 @@ pub fn run_lockstep(
         if opts.truth {
             renderer
                 .ground_truth_into(&scenario, cp, t, &mut disp, &mut depth)
-                .map_err(|e| stage_err(frame, t, "render")(e.to_string()))?;
+                .map_err(|e| stage_error(frame, t, "render", e))?;
             for (q, d) in q4.iter_mut().zip(&disp) {
                 *q = if d.is_finite() && *d >= 0.0 && *d < 4000.0 {
                     (d * 16.0).round() as u16
@@ -340,15 +342,15 @@ pub fn run_lockstep(
         } else {
             renderer
                 .render_into(&scenario, cp, t, &mut left, &mut right)
-                .map_err(|e| stage_err(frame, t, "render")(e.to_string()))?;
+                .map_err(|e| stage_error(frame, t, "render", e))?;
             matcher
                 .compute_u16_into(&left, &right, &mut q4)
-                .map_err(|e| stage_err(frame, t, "stereo")(e.to_string()))?;
+                .map_err(|e| stage_error(frame, t, "stereo", e))?;
         }
         let mut map = DistanceMap::default();
         mapper
             .process_into(DisparityView::q4(&q4, w, h, geometry), &mut map)
-            .map_err(|e| stage_err(frame, t, "mapping")(e.to_string()))?;
+            .map_err(|e| stage_error(frame, t, "mapping", e))?;
         let src = base_ns + (t * 1e9) as u64;
         let now = src + 40_000_000;
         map.header = Header::new(frame, now - 1_000_000, src);
@@ -372,7 +374,7 @@ pub fn run_lockstep(
         };
         let out = est
             .step(&map, &chair, Some(&head_msg), now)
-            .map_err(|e| stage_err(frame, t, "estimation")(e.to_string()))?;
+            .map_err(|e| stage_error(frame, t, "estimation", e))?;
         on_frame(&FrameRecord {
             frame,
             t_s: t,
@@ -384,15 +386,15 @@ pub fn run_lockstep(
 
         // the gate's limits and ramps, for one frame period
         let stop = out.mode == DriveMode::Stop;
-        let (max_fwd, max_rev) = match out.mode {
-            DriveMode::User => (gate.max_forward_user_mps, gate.max_reverse_mps),
-            _ => (gate.max_forward_auto_mps, gate.max_reverse_mps),
+        let max_fwd = match out.mode {
+            DriveMode::User => gate.max_forward_user_mps,
+            _ => gate.max_forward_auto_mps,
         };
         let target = if stop {
             (0.0, 0.0, true)
         } else {
             (
-                f64::from(out.speed_mps.clamp(-max_rev, max_fwd)),
+                f64::from(out.speed_mps.clamp(-gate.max_reverse_mps, max_fwd)),
                 f64::from(
                     out.yaw_rate_radps
                         .clamp(-gate.max_yaw_rate_radps, gate.max_yaw_rate_radps),
@@ -443,7 +445,7 @@ pub fn run_lockstep(
         };
         let verdict = referee
             .observe(&sample)
-            .map_err(|e| stage_err(frame, t, "referee")(e.to_string()))?;
+            .map_err(|e| stage_error(frame, t, "referee", e))?;
         frame += 1;
         if verdict.is_decided() && !opts.run_past_verdict {
             break;

@@ -11,18 +11,18 @@
 //! In the default suite (`scripts/test-all.sh`, CI) seven of them run: the default run
 //! (`corridor`), `exp4-3`, `exp5-1`, `head-only` and the three stops (`too-narrow`,
 //! `low-bar`, `step-down`), whose criteria leave room for a loaded machine (clearances of
-//! 0.18-0.55 m against limits of 0-0.2 m, times to goal of 10-26 s against limits of 25-40 s, and a
-//! starved run's stop is still a standstill before the obstacle). The six whose clearance
-//! sits within a few centimetres of its limit (doorway, exp4-1, exp4-2, exp4-4, exp5-2,
-//! exp5-3) are `#[ignore]`d there and run with `./scripts/test-realtime.sh` (all 13, the
-//! release build);
-//! every scenario's decisions are in CI through `tests/tests/lockstep.rs` (simulated time,
-//! the same libraries, the same referee). A real closed loop in real time can fail on a
-//! starved machine for reasons that are not the chair's decisions: the watchdog restarts a
-//! stage that missed its heartbeat, or the actuator stops on stale inputs. On this 2-core
-//! machine the pipeline alone (renderer, matcher, mapper and the rest at 15 Hz) nearly
-//! fills it, and an idle-machine run of all 13 on 2026-12-12 needed a second run for 5 of
-//! them, which is too often for a CI gate. A failed run is run once more when, and only when, it shows
+//! 0.18-0.55 m against limits of 0-0.2 m, times to goal of 10-26 s against limits of
+//! 25-40 s, and a starved run's stop is still a standstill before the obstacle). The six
+//! whose clearance sits within a few centimetres of its limit (doorway, exp4-1, exp4-2,
+//! exp4-4, exp5-2, exp5-3) are `#[ignore]`d there and run with `./scripts/test-realtime.sh`
+//! (all 13, the release build); every scenario's decisions are in CI through
+//! `tests/tests/lockstep.rs` (simulated time, the same libraries, the same referee). A real
+//! closed loop in real time can fail on a starved machine for reasons that are not the
+//! chair's decisions: the watchdog restarts a stage that missed its heartbeat, or the
+//! actuator stops on stale inputs. On this 2-core machine the pipeline alone (renderer,
+//! matcher, mapper and the rest at 15 Hz) nearly fills it, and an idle-machine run of all
+//! 13 on 2026-12-12 needed a second run for 5 of them, which is too often for a CI gate. A
+//! failed run is run once more when, and only when, it shows
 //! such starvation and no contact (the test says so, with the first run's figures); a
 //! collision, or a failure of a run that was not starved, fails at once, and so does a
 //! second failure.
