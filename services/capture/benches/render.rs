@@ -1,8 +1,9 @@
 //! Renderer benchmarks: one 640x480 stereo pair, and the left camera's ground truth, of the
 //! default corridor scenario from the default camera mount, with the mover in view; and the
-//! texture lookup the renderer uses (`albedo_cached`) side by side with the plain reference
-//! (`albedo`, what the renderer used before), on one row of floor pixels at 3 mm to 3 cm
-//! footprints.
+//! texture pass: the plain reference (`albedo`), the per-pixel cached lookup
+//! (`albedo_cached`) and the batch pass to bytes (`shade_rgb`, portable and vector), on one
+//! row of floor pixels at 3 mm and one at 3 cm footprints. The pair is rendered with the
+//! portable texture pass and with the product's, side by side in one run.
 //!
 //! Run: `cargo bench -p capture --bench render`.
 
@@ -11,7 +12,7 @@ use std::path::Path;
 
 use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
 use capture::scenario::{load_scenario, Scenario};
-use capture::texture::{NoiseCache, SurfaceTexture};
+use capture::texture::{shade_rgb_with, Lookup, NoiseCache, ShadeIsa, SurfaceTexture};
 use criterion::{criterion_group, criterion_main, Criterion};
 
 /// Scenario time at which the corridor's person is crossing in front of the chair.
@@ -47,12 +48,23 @@ fn bench_render(c: &mut Criterion) {
     let n = renderer.camera().rgb_len();
     let mut left = vec![0u8; n];
     let mut right = vec![0u8; n];
-    c.bench_function("render_pair_640x480", |b| {
-        b.iter(|| {
-            let r = renderer.render_into(&scenario, black_box(pose), T_S, &mut left, &mut right);
-            black_box(r.is_ok());
-        })
-    });
+    // the product's texture pass (the best this CPU runs) and the portable one it replaced,
+    // side by side in one run; both render the same bytes
+    let best = ShadeIsa::detect();
+    let mut group = c.benchmark_group("render_pair_640x480");
+    for (name, isa) in [
+        ("portable texture pass", ShadeIsa::Portable),
+        ("product", best),
+    ] {
+        let r = renderer.clone().with_shade_isa(isa);
+        group.bench_function(format!("{name} ({isa:?})"), |b| {
+            b.iter(|| {
+                let ok = r.render_into(&scenario, black_box(pose), T_S, &mut left, &mut right);
+                black_box(ok.is_ok());
+            })
+        });
+    }
+    group.finish();
     let n = renderer.camera().pixel_count();
     let mut disparity = vec![0f32; n];
     let mut depth = vec![0f32; n];
@@ -87,7 +99,7 @@ fn bench_texture(c: &mut Criterion) {
             black_box(sum)
         })
     });
-    group.bench_function("albedo_cached (renderer)", |b| {
+    group.bench_function("albedo_cached (portable pass, per pixel)", |b| {
         b.iter(|| {
             let mut cache = NoiseCache::new();
             let mut sum = 0.0;
@@ -97,6 +109,25 @@ fn bench_texture(c: &mut Criterion) {
             black_box(sum)
         })
     });
+    let lookups: Vec<Lookup<'_>> = rows
+        .iter()
+        .map(|&(x, y, fp)| Lookup {
+            tex: &tex,
+            uv_m: [x, y],
+            footprint_m: fp,
+            gain: 230.0,
+        })
+        .collect();
+    let mut out = vec![0u8; 3 * lookups.len()];
+    for isa in [ShadeIsa::Portable, ShadeIsa::detect()] {
+        group.bench_function(format!("shade_rgb {isa:?} (to bytes)"), |b| {
+            b.iter(|| {
+                let mut cache = NoiseCache::new();
+                shade_rgb_with(isa, black_box(&lookups), &mut out, &mut cache);
+                black_box(out[0])
+            })
+        });
+    }
     group.finish();
 }
 

@@ -37,7 +37,7 @@ use rayon::prelude::*;
 use crate::calibration::{CameraCalibration, StereoCalibration};
 use crate::rectify::{distort_normalized, fold_radius2};
 use crate::scenario::{OrientedBox, Scenario, MAX_DROPS, MAX_OBSTACLES};
-use crate::texture::{NoiseCache, SurfaceTexture};
+use crate::texture::{shade_rgb_with, Lookup, NoiseCache, ShadeIsa, SurfaceTexture};
 
 /// The largest image side the renderer accepts, pixels.
 pub const MAX_SIDE_PX: u32 = 4096;
@@ -339,6 +339,8 @@ pub struct Renderer {
     raw: Option<RawRays>,
     /// the range of ideal pixel coordinates box rectangles are clipped to
     bounds: CullBounds,
+    /// the code of the texture pass (the best the CPU runs unless set otherwise)
+    shade_isa: ShadeIsa,
 }
 
 /// Inclusive ideal-pixel ranges the per-frame box rectangles are clipped to: the image in
@@ -436,6 +438,7 @@ struct View {
     /// one texture per cube face of the sky
     sky_tex: [SurfaceTexture; 6],
     fx: f64,
+    shade_isa: ShadeIsa,
 }
 
 impl Renderer {
@@ -512,7 +515,15 @@ impl Renderer {
                 u: (0, camera.width_px as i32 - 1),
                 v: (0, camera.height_px as i32 - 1),
             },
+            shade_isa: ShadeIsa::detect(),
         })
+    }
+
+    /// The same renderer with its texture pass on `isa` (for comparisons: every choice
+    /// renders the same bytes; `Avx2` on a CPU without it runs the portable code).
+    pub fn with_shade_isa(mut self, isa: ShadeIsa) -> Self {
+        self.shade_isa = isa;
+        self
     }
 
     /// Switches raw-camera mode on (or, with [`RawOptics::default`], off): the images get
@@ -822,11 +833,11 @@ impl Renderer {
         let Some(&[bx, bz]) = self.row_xz.get(v) else {
             return;
         };
-        let mut samples = [Sample {
+        let mut samples = [Lookup {
             tex: &view.floor_tex,
-            uv: [0.0; 2],
-            footprint: 0.0,
-            light: 0.0,
+            uv_m: [0.0; 2],
+            footprint_m: 0.0,
+            gain: 0.0,
         }; CHUNK];
         let mut cache = NoiseCache::new();
         for (c, (out_chunk, col_chunk)) in out
@@ -840,9 +851,12 @@ impl Renderer {
                 let (t, surface) = view.trace(cand, (u0 + k) as i32, d);
                 *sample = view.sample(t, surface, d);
             }
-            for (px, sample) in out_chunk.chunks_exact_mut(3).zip(&samples) {
-                px.copy_from_slice(&sample.colour(&mut cache));
-            }
+            shade_rgb_with(
+                view.shade_isa,
+                &samples[..col_chunk.len()],
+                out_chunk,
+                &mut cache,
+            );
         }
     }
 
@@ -884,6 +898,7 @@ impl Renderer {
                 SurfaceTexture::new(w.ceiling_texture_seed ^ (face + 1).wrapping_mul(0x9E37_79B9))
             }),
             fx: self.camera.fx_px,
+            shade_isa: self.shade_isa,
         };
         let projector = Projector {
             origin,
@@ -1216,7 +1231,7 @@ impl View {
 
     /// The texture lookup and light of a hit (the geometric half of shading).
     #[inline]
-    fn sample(&self, t: f64, surface: Surface, d: [f64; 3]) -> Sample<'_> {
+    fn sample(&self, t: f64, surface: Surface, d: [f64; 3]) -> Lookup<'_> {
         let p = [
             self.origin[0] + t * d[0],
             self.origin[1] + t * d[1],
@@ -1272,18 +1287,18 @@ impl View {
         // by 1 / sqrt(|d . n|) (geometric mean of the two axes) when inclined
         let footprint = t / (self.fx * dn.max(MIN_INCIDENCE).sqrt());
         let lambert = (n[0] * LIGHT_DIR[0] + n[1] * LIGHT_DIR[1] + n[2] * LIGHT_DIR[2]).max(0.0);
-        Sample {
+        Lookup {
             tex,
-            uv,
-            footprint,
-            light: (AMBIENT + DIFFUSE * lambert) * 255.0,
+            uv_m: uv,
+            footprint_m: footprint,
+            gain: (AMBIENT + DIFFUSE * lambert) * 255.0,
         }
     }
 
     /// The sky at infinity: a cube map of the direction, so both cameras see the same
     /// colour for the same direction (zero disparity).
     #[inline]
-    fn sky(&self, d: [f64; 3]) -> Sample<'_> {
+    fn sky(&self, d: [f64; 3]) -> Lookup<'_> {
         let a = d.map(f64::abs);
         let (face, uv) = if a[2] >= a[0] && a[2] >= a[1] {
             (if d[2] > 0.0 { 4 } else { 5 }, [d[0] / a[2], d[1] / a[2]])
@@ -1292,11 +1307,11 @@ impl View {
         } else {
             (if d[1] > 0.0 { 2 } else { 3 }, [d[0] / a[1], d[2] / a[1]])
         };
-        Sample {
+        Lookup {
             tex: self.sky_tex.get(face).unwrap_or(&self.ceiling_tex),
-            uv: [uv[0] * SKY_DISTANCE_M, uv[1] * SKY_DISTANCE_M],
-            footprint: SKY_DISTANCE_M / self.fx,
-            light: 0.9 * 255.0,
+            uv_m: [uv[0] * SKY_DISTANCE_M, uv[1] * SKY_DISTANCE_M],
+            footprint_m: SKY_DISTANCE_M / self.fx,
+            gain: 0.9 * 255.0,
         }
     }
 }
@@ -1308,11 +1323,11 @@ fn render_row_raw(view: &View, pixels: &[RawPixel], rows: (i32, i32), out: &mut 
     let mut cand = [0u16; MAX_OBSTACLES];
     let n = view.span_candidates(rows, &mut cand);
     let cand = &cand[..n];
-    let black = Sample {
+    let black = Lookup {
         tex: &view.floor_tex,
-        uv: [0.0; 2],
-        footprint: 1.0,
-        light: 0.0,
+        uv_m: [0.0; 2],
+        footprint_m: 1.0,
+        gain: 0.0,
     };
     let mut samples = [black; CHUNK];
     let mut cache = NoiseCache::new();
@@ -1326,38 +1341,13 @@ fn render_row_raw(view: &View, pixels: &[RawPixel], rows: (i32, i32), out: &mut 
             let (t, surface) = view.trace(cand, p.u, d);
             *sample = view.sample(t, surface, d);
         }
-        for (px, sample) in out_chunk.chunks_exact_mut(3).zip(&samples) {
-            px.copy_from_slice(&sample.colour(&mut cache));
-        }
+        shade_rgb_with(
+            view.shade_isa,
+            &samples[..px_chunk.len()],
+            out_chunk,
+            &mut cache,
+        );
     }
-}
-
-/// What the texture pass needs for one pixel.
-#[derive(Debug, Clone, Copy)]
-struct Sample<'a> {
-    tex: &'a SurfaceTexture,
-    /// surface-local texture coordinates, metres
-    uv: [f64; 2],
-    /// size of the pixel on the surface, metres
-    footprint: f64,
-    /// shading factor times 255
-    light: f64,
-}
-
-impl Sample<'_> {
-    #[inline]
-    fn colour(&self, cache: &mut NoiseCache) -> [u8; 3] {
-        let albedo = self
-            .tex
-            .albedo_cached(self.uv[0], self.uv[1], self.footprint, cache);
-        albedo.map(|a| to_u8(a * self.light))
-    }
-}
-
-#[inline]
-fn to_u8(x: f64) -> u8 {
-    // clamp then round; NaN becomes 0
-    (x.clamp(0.0, 255.0) + 0.5) as u8
 }
 
 #[cfg(test)]
@@ -1782,6 +1772,50 @@ mod tests {
         assert!(problems
             .iter()
             .any(|p| p.starts_with("mount.pitch_down_rad: 2")));
+    }
+
+    #[test]
+    fn the_vector_texture_pass_renders_the_same_bytes() {
+        // every scenario (boxes, bars, movers, the drop, the ceiling-less sky), ideal and raw
+        // cameras: the AVX2 pass against the portable one, byte for byte (on a CPU without
+        // AVX2 both run the portable code and this only checks the fallback)
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios");
+        let raw = RawOptics {
+            left_lens: LensModel {
+                k1: -0.05,
+                k2: 0.01,
+                p1: 0.001,
+                p2: -0.001,
+                k3: 0.0,
+            },
+            right_lens: LensModel::default(),
+            right_rotation_rad: [0.002, -0.003, 0.004],
+        };
+        let renderers = [
+            default_renderer(),
+            default_renderer().with_raw_optics(raw).unwrap(),
+        ];
+        let mut scenarios = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let s = crate::scenario::load_scenario(&path).unwrap();
+            scenarios += 1;
+            let pose = ChairPose {
+                x_m: s.start.x_m,
+                y_m: s.start.y_m,
+                yaw_rad: s.start.yaw_rad + 0.05,
+            };
+            for r in &renderers {
+                let portable = r.clone().with_shade_isa(ShadeIsa::Portable);
+                let vector = r.clone().with_shade_isa(ShadeIsa::Avx2);
+                assert!(
+                    render(&portable, &s, pose, 3.0) == render(&vector, &s, pose, 3.0),
+                    "{}",
+                    path.display()
+                );
+            }
+        }
+        assert!(scenarios >= 13, "{scenarios}");
     }
 
     #[test]

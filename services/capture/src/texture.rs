@@ -19,6 +19,9 @@
 //! Everything here is a pure, allocation-free function of its arguments: the same seed and
 //! point give the same colour in both cameras and in every run.
 
+mod batch;
+pub use batch::{shade_rgb, shade_rgb_with, to_u8, Lookup, ShadeIsa};
+
 /// Cell sizes of the octaves, metres, coarse to fine.
 pub const OCTAVE_CELLS_M: [f64; 5] = [0.4, 0.12, 0.04, 0.02, 0.01];
 const INV_CELLS_M: [f64; 5] = [1.0 / 0.4, 1.0 / 0.12, 1.0 / 0.04, 1.0 / 0.02, 1.0 / 0.01];
@@ -66,6 +69,35 @@ static LATTICE: Lattice = Lattice(make_lattice());
 
 #[repr(align(16))]
 struct Lattice([[f32; 4]; TABLE]);
+
+/// [`PERM`] widened to i32, the layout the vector path gathers from.
+static PERM32: [i32; TABLE] = {
+    let mut out = [0i32; TABLE];
+    let mut i = 0;
+    while i < TABLE {
+        out[i] = PERM[i] as i32;
+        i += 1;
+    }
+    out
+};
+/// The lattice colour reached through the second permutation step, one table per channel:
+/// `LATTICE_PLANES[c][j] == LATTICE[PERM[j]][c]`, so a corner is one gather per channel.
+static LATTICE_PLANES: Planes = {
+    let mut out = [[0.0f32; TABLE]; 3];
+    let mut j = 0;
+    while j < TABLE {
+        let mut c = 0;
+        while c < 3 {
+            out[c][j] = LATTICE.0[PERM[j] as usize][c];
+            c += 1;
+        }
+        j += 1;
+    }
+    Planes(out)
+};
+
+#[repr(align(32))]
+struct Planes([[f32; TABLE]; 3]);
 
 const fn splitmix(state: u64) -> (u64, u64) {
     let next = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -290,26 +322,33 @@ impl SurfaceTexture {
     /// and tint.
     #[inline(always)]
     fn tinted(&self, acc: [f32; 4]) -> [f64; 3] {
-        const NORM: f32 = {
-            let mut s = 0.0;
-            let mut i = 0;
-            while i < OCTAVE_WEIGHTS.len() {
-                s += OCTAVE_WEIGHTS[i] * OCTAVE_WEIGHTS[i];
-                i += 1;
-            }
-            s
-        };
-        // sqrt is not const; the compiler folds it
-        let inv_norm = 1.0 / NORM.sqrt();
+        let gain = tint_gain();
         let luma = (acc[0] + acc[1] + acc[2]) * (1.0 / 3.0);
         let mut out = [0.0; 3];
         for c in 0..3 {
             let mixed = LUMA_SHARE * luma + (1.0 - LUMA_SHARE) * acc[c];
-            let v = MEAN + CONTRAST * inv_norm * mixed;
+            let v = MEAN + gain * mixed;
             out[c] = (self.tint[c] * f64::from(v)).clamp(0.0, 1.0);
         }
         out
     }
+}
+
+/// The factor from summed octaves to brightness: the contrast over the norm of the octave
+/// weights (so the sum has unit spread before the contrast).
+#[inline(always)]
+fn tint_gain() -> f32 {
+    const NORM: f32 = {
+        let mut s = 0.0;
+        let mut i = 0;
+        while i < OCTAVE_WEIGHTS.len() {
+            s += OCTAVE_WEIGHTS[i] * OCTAVE_WEIGHTS[i];
+            i += 1;
+        }
+        s
+    };
+    // sqrt is not const; the compiler folds it
+    CONTRAST * (1.0 / NORM.sqrt())
 }
 
 /// 1 / footprint; a zero, negative or NaN footprint means no filtering (infinity).
