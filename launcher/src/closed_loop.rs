@@ -69,10 +69,17 @@ pub struct RateReport {
     pub disparities: u64,
     /// mean disparity rate between the first and the last map, Hz
     pub disparity_rate_hz: Option<f64>,
-    /// frames that never got a disparity map (within [`DROP_AFTER_NS`])
+    /// frames that never got a disparity map (within [`DROP_AFTER_NS`]); frames still in
+    /// flight when the run was decided are not counted (see [`LoopStats::freeze`])
     pub stereo_drops: u64,
+    /// run time of each dropped frame's capture stamp, s (the first [`KEEP_DROP_TIMES`])
+    pub stereo_drop_times_s: Vec<f64>,
     /// frames the launcher itself missed (gaps in stereo/frame's seq; not stereo drops)
     pub frames_unseen: u64,
+    /// frames published before the one the stereo stage's first map is of (the stereo
+    /// service was still starting and never received them; not drops, unless older than
+    /// [`DROP_AFTER_NS`] by then)
+    pub frames_before_stereo_start: u64,
 }
 
 /// One frame's end-to-end sample (`latency.csv`).
@@ -104,6 +111,13 @@ pub struct LoopStats {
     first_disparity_ns: Option<u64>,
     last_disparity_ns: u64,
     drops: u64,
+    /// capture stamps of the dropped frames (the first [`KEEP_DROP_TIMES`])
+    drop_stamps_ns: Vec<u64>,
+    /// the run's start, CLOCK_MONOTONIC ns (drop times are given from it)
+    run_start_ns: u64,
+    /// set when the run is decided: no new frames are counted, nor are frames in flight
+    frozen: bool,
+    before_start: u64,
     unseen: u64,
     /// every end-to-end sample in order, with its stage split when every stage was seen
     samples: Vec<LatencySample>,
@@ -124,9 +138,36 @@ fn ms(ns: u64) -> f64 {
     ns as f64 * 1e-6
 }
 
+/// How many drop times a report keeps.
+pub const KEEP_DROP_TIMES: usize = 1000;
+
 impl LoopStats {
+    /// Empty statistics of a run that started at `run_start_ns` (CLOCK_MONOTONIC).
+    pub fn new(run_start_ns: u64) -> Self {
+        Self {
+            run_start_ns,
+            ..Self::default()
+        }
+    }
+
+    /// The run is decided (the launcher is stopping the services): from now on frames are
+    /// not counted, and a frame still waiting for its disparity is in flight, not dropped.
+    pub fn freeze(&mut self) {
+        self.frozen = true;
+    }
+
+    fn dropped(&mut self, stamp_ns: u64) {
+        self.drops += 1;
+        if self.drop_stamps_ns.len() < KEEP_DROP_TIMES {
+            self.drop_stamps_ns.push(stamp_ns);
+        }
+    }
+
     /// A stereo/frame seen at `seen_ns`.
     pub fn frame(&mut self, seq: u64, stamp_ns: u64, seen_ns: u64) {
+        if self.frozen {
+            return;
+        }
         if let Some(last) = self.last_frame_seq {
             if seq > last + 1 {
                 self.unseen += seq - last - 1;
@@ -140,6 +181,7 @@ impl LoopStats {
     /// A stereo/disparity map.
     pub fn disparity(&mut self, stamp_ns: u64, source_stamp_ns: u64) {
         self.disparity_count += 1;
+        let first = self.first_disparity_ns.is_none();
         self.first_disparity_ns.get_or_insert(stamp_ns);
         self.last_disparity_ns = stamp_ns;
         push_bounded(&mut self.disparities, (source_stamp_ns, stamp_ns));
@@ -148,10 +190,16 @@ impl LoopStats {
             .iter()
             .position(|(s, _)| *s == source_stamp_ns)
         {
-            // frames before it that are still pending were skipped by stereo
+            // frames before it that are still pending were skipped by stereo, or, before its
+            // first map, published while it was starting
             for _ in 0..i {
-                self.pending_frames.pop_front();
-                self.drops += 1;
+                if let Some((stamp, _)) = self.pending_frames.pop_front() {
+                    if first {
+                        self.before_start += 1;
+                    } else {
+                        self.dropped(stamp);
+                    }
+                }
             }
             if let Some(f) = self.pending_frames.pop_front() {
                 push_bounded(&mut self.frames, f);
@@ -244,12 +292,12 @@ impl LoopStats {
 
     /// Frames older than [`DROP_AFTER_NS`] without a disparity count as dropped.
     pub fn expire(&mut self, now_ns: u64) {
-        while let Some(&(_, seen)) = self.pending_frames.front() {
-            if now_ns.saturating_sub(seen) < DROP_AFTER_NS {
+        while let Some(&(stamp, seen)) = self.pending_frames.front() {
+            if self.frozen || now_ns.saturating_sub(seen) < DROP_AFTER_NS {
                 break;
             }
             self.pending_frames.pop_front();
-            self.drops += 1;
+            self.dropped(stamp);
         }
         while self
             .recent_disparities
@@ -306,7 +354,13 @@ impl LoopStats {
             disparity_rate_hz: (span_ns > 0 && self.disparity_count > 1)
                 .then(|| (self.disparity_count - 1) as f64 / (span_ns as f64 * 1e-9)),
             stereo_drops: self.drops,
+            stereo_drop_times_s: self
+                .drop_stamps_ns
+                .iter()
+                .map(|&t| t.saturating_sub(self.run_start_ns) as f64 * 1e-9)
+                .collect(),
             frames_unseen: self.unseen,
+            frames_before_stereo_start: self.before_start,
         }
     }
 }
@@ -390,6 +444,62 @@ mod tests {
             (r.frames, r.disparities, r.stereo_drops, r.frames_unseen),
             (4, 2, 2, 2)
         );
+        // frame 1 skipped, frame 5 expired: their capture stamps, as run time
+        let ms_of = |t: &[f64]| t.iter().map(|t| (t * 1e3).round()).collect::<Vec<_>>();
+        assert_eq!(ms_of(&r.stereo_drop_times_s), vec![1066.0, 1333.0]);
         assert!(r.disparity_rate_hz.unwrap() > 0.0);
+    }
+
+    #[test]
+    fn frames_in_flight_when_the_run_is_decided_are_not_drops() {
+        let mut s = LoopStats::new(500 * MS);
+        let t0 = 1_000 * MS;
+        s.frame(0, t0, t0 + 20 * MS);
+        s.disparity(t0 + 50 * MS, t0);
+        // frame 1 is being matched when the referee decides; the services then stop
+        s.frame(1, t0 + 66 * MS, t0 + 86 * MS);
+        s.freeze();
+        // frames published while the services shut down are not counted
+        s.frame(2, t0 + 133 * MS, t0 + 150 * MS);
+        s.expire(t0 + 5_000 * MS);
+        let r = s.rates();
+        assert_eq!((r.frames, r.stereo_drops), (2, 0));
+        assert!(r.stereo_drop_times_s.is_empty());
+        // a frame stereo skipped before the decision still counts when a later map shows it
+        let mut s = LoopStats::new(0);
+        s.frame(0, t0, t0 + 20 * MS);
+        s.disparity(t0 + 50 * MS, t0);
+        s.frame(1, t0 + 66 * MS, t0 + 86 * MS);
+        s.frame(2, t0 + 133 * MS, t0 + 153 * MS);
+        s.freeze();
+        s.disparity(t0 + 180 * MS, t0 + 133 * MS);
+        assert_eq!(s.rates().stereo_drop_times_s, vec![1.066]);
+    }
+
+    #[test]
+    fn frames_before_the_first_map_are_startup_unless_they_expired() {
+        let mut s = LoopStats::new(0);
+        let t0 = 1_000 * MS;
+        // three frames while the stereo service is still starting, then its first map
+        for k in 0..3 {
+            s.frame(k, t0 + k * 66 * MS, t0 + k * 66 * MS + 20 * MS);
+        }
+        s.frame(3, t0 + 200 * MS, t0 + 220 * MS);
+        s.disparity(t0 + 250 * MS, t0 + 200 * MS);
+        // a later skip is a drop
+        s.frame(4, t0 + 266 * MS, t0 + 286 * MS);
+        s.frame(5, t0 + 333 * MS, t0 + 353 * MS);
+        s.disparity(t0 + 380 * MS, t0 + 333 * MS);
+        let r = s.rates();
+        assert_eq!((r.frames_before_stereo_start, r.stereo_drops), (3, 1));
+        // a stereo stage that starts more than a second late has dropped what expired
+        let mut s = LoopStats::new(0);
+        s.frame(0, t0, t0 + 20 * MS);
+        s.expire(t0 + 1_500 * MS);
+        s.frame(1, t0 + 1_500 * MS, t0 + 1_520 * MS);
+        s.frame(2, t0 + 1_566 * MS, t0 + 1_586 * MS);
+        s.disparity(t0 + 1_600 * MS, t0 + 1_566 * MS);
+        let r = s.rates();
+        assert_eq!((r.frames_before_stereo_start, r.stereo_drops), (1, 1));
     }
 }

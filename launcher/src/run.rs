@@ -627,7 +627,6 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         let name = c.through?;
         s.scenario.passage(&name).cloned()
     });
-    let mut stats = LoopStats::default();
     let mut series = Series::new(through);
     let mut last_drive: Option<DriveCommand> = None;
     let mut snapshots = opts.out.as_ref().map(|dir| {
@@ -639,6 +638,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         crate::verdict::Snapshots::new(dir, mapping)
     });
     let run_start_ns = monotonic_ns();
+    let mut stats = LoopStats::new(run_start_ns);
     let mut ex = Executor {
         supervisor: Supervisor::new(specs),
         cfg,
@@ -767,6 +767,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
         if stop_requested && shutdown_started.is_none() {
             tracing::info!("stopping the run");
             shutdown_started = Some(now);
+            // what happens while the services stop is not part of the run's figures
+            stats.freeze();
             inputs.push(Input::Shutdown);
         }
         inputs.push(Input::Tick);

@@ -194,10 +194,19 @@ impl RunVerdict {
         row(
             "stereo drops",
             format!(
-                "{} frame(s) without a disparity map{}",
+                "{} frame(s) without a disparity map{}{}{}",
                 q.stereo_drops,
+                drop_times(&q.stereo_drop_times_s),
                 if q.frames_unseen > 0 {
                     format!(" ({} frame(s) not seen by the launcher)", q.frames_unseen)
+                } else {
+                    String::new()
+                },
+                if q.frames_before_stereo_start > 0 {
+                    format!(
+                        "; {} frame(s) before the stereo service's first map",
+                        q.frames_before_stereo_start
+                    )
                 } else {
                     String::new()
                 }
@@ -210,6 +219,21 @@ impl RunVerdict {
         }
         out
     }
+}
+
+/// " (at 0.13, 0.20 s ...)": the first few drop times, for the verdict table.
+fn drop_times(times_s: &[f64]) -> String {
+    const SHOWN: usize = 6;
+    if times_s.is_empty() {
+        return String::new();
+    }
+    let shown: Vec<String> = times_s
+        .iter()
+        .take(SHOWN)
+        .map(|t| format!("{t:.2}"))
+        .collect();
+    let more = if times_s.len() > SHOWN { ", ..." } else { "" };
+    format!(" (at {}{more} s)", shown.join(", "))
 }
 
 /// One row of the time series.

@@ -213,7 +213,7 @@ fn passes(name: &str) -> Outcome {
         let r = &v["referee"];
         println!(
             "{name} (run {attempt}): outcome {} | min clearance {} m | time to goal {} s | \
-             stops {} | restarts {} | end to end p50 {} / p99 {} ms | rate {} Hz | stereo drops {}",
+             stops {} | restarts {} | end to end p50 {} / p99 {} ms | rate {} Hz | stereo drops {} at {} s | frames before stereo's first map {}",
             r["verdict"]["outcome"],
             r["min_clearance"]["distance_m"],
             r["time_to_goal_s"],
@@ -223,6 +223,8 @@ fn passes(name: &str) -> Outcome {
             v["latency"]["end_to_end"]["p99_ms"],
             v["rates"]["disparity_rate_hz"],
             v["rates"]["stereo_drops"],
+            v["rates"]["stereo_drop_times_s"],
+            v["rates"]["frames_before_stereo_start"],
         );
         let contact = v["collisions"] != 0;
         let ok = r["verdict"]["outcome"] == "success" && !contact && o.code == Some(0);
