@@ -178,6 +178,9 @@ fn run_scenario(name: &str) -> Outcome {
     }
 }
 
+/// Stops before this scenario time are the start-up's, not starvation, s.
+const STARTUP_S: f64 = 0.5;
+
 /// Why a run says more about the machine than about the chair, if it does: no fault is
 /// injected in these runs, so a watchdog restart or a stop on stale inputs means a stage
 /// did not get the CPU in time.
@@ -188,12 +191,14 @@ fn starvation(o: &Outcome) -> Option<String> {
         stops
             .iter()
             .filter(|s| {
-                s["reason"].as_str().is_some_and(|r| {
-                    ["stale_source", "health_stale", "service_down", "deadman"]
-                        .iter()
-                        .any(|k| r.starts_with(k))
-                        || r.ends_with("stale_inputs")
-                })
+                // the start-up stop (t = 0, before every service is up) is every run's
+                s["t_s"].as_f64().is_some_and(|t| t > STARTUP_S)
+                    && s["reason"].as_str().is_some_and(|r| {
+                        ["stale_source", "health_stale", "service_down", "deadman"]
+                            .iter()
+                            .any(|k| r.starts_with(k))
+                            || r.ends_with("stale_inputs")
+                    })
             })
             .count()
     });
