@@ -18,6 +18,10 @@
 //!
 //! Everything here is a pure, allocation-free function of its arguments: the same seed and
 //! point give the same colour in both cameras and in every run.
+//!
+//! The renderer's texture pass is [`shade_rgb`]: a run of pixels to RGB bytes, eight at a
+//! time in AVX2 where the CPU has it, in the same operations as [`SurfaceTexture::albedo`]
+//! (so the bytes do not depend on the CPU).
 
 mod batch;
 pub use batch::{shade_rgb, shade_rgb_with, to_u8, Lookup, ShadeIsa};
