@@ -3,29 +3,31 @@
 //!
 //! Each frame the sim renders the pair from the chair's pose, the matcher (or the
 //! renderer's ground-truth disparity) and the mapper build the distance map, the head
-//! script goes through the head processor, the estimator decides, and the chair follows the
-//! command with the actuator's ramps (the `[actuation.gate]` limits of the config) for one
-//! frame period, as a unicycle integrated in exact arcs. Every stage is the service's own
-//! library with the run config's sections (`[stereo]`, `[mapping]`, `[estimation]`,
-//! `[capture.camera]`, `[actuation.gate]`, `[referee]`), without processes, IPC or a
-//! clock: a loaded machine makes it slower, not different, so its verdict is deterministic.
-//! The referee ([`launcher::referee::Referee`]) is the one that judges `freespace run`.
+//! script goes through the head processor, the estimator decides, and its drive command
+//! goes to the actuator's own safety gate ([`SafetyGate`], with a fresh system health) and
+//! the sim's drive ([`SimDrive`]), stepped at the actuator's loop rate through the frame
+//! period; the referee sees the chair after every gate step. Every stage is the service's
+//! own library with the run config's sections (`[stereo]`, `[mapping]`, `[estimation]`,
+//! `[capture.camera]`, `[actuation]`, `[referee]`), without processes, IPC or a clock: a
+//! loaded machine makes it slower, not different, so its verdict is deterministic. The
+//! referee ([`launcher::referee::Referee`]) is the one that judges `freespace run`.
 //!
-//! What it leaves out of the real loop: the pipeline's latency (the command of frame k is
-//! applied from frame k + `command_delay_frames`, 0 by default, instead of 40-200 ms later
-//! at a time the machine decides), the actuator's watchdog and health checks, and the
-//! processes' restarts. The real loop is `freespace run --scenario NAME`
-//! (`tests/tests/scenarios.rs`, `scripts/test-realtime.sh`).
+//! What it leaves out of the real loop: the pipeline's latency (the command of frame k
+//! reaches the actuator at the start of frame k + `command_delay_frames`, 0 by default,
+//! instead of 40-200 ms later at a time the machine decides), the services' health (always
+//! fresh here) and the processes' restarts. The real loop is `freespace run --scenario
+//! NAME` (`tests/tests/scenarios.rs`, `scripts/test-realtime.sh`).
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
-use actuation::gate::GateConfig;
+use actuation::drivers::{DriveDriver, Pose2, SimDrive};
+use actuation::gate::{CommandView, GateConfig, GateInputs, HealthView, SafetyGate};
 use capture::render::{ChairPose, Renderer};
 use capture::scenario::load_scenario;
 use capture::service::CameraConfig;
 use estimation::{EstimationConfig, Estimator, EstimatorOutput, Goal};
-use ipc_types::{ChairState, DistanceMap, DriveMode, GateState, Header, StopReason};
+use ipc_types::{ChairState, DistanceMap, GateState, Header, StopReason, SystemHealth};
 use launcher::config::RunConfig;
 use launcher::referee::{ChairSample, Footprint, Pose, Referee, RefereeReport, Verdict};
 use mapping::{DisparityView, Mapper, MappingConfig};
@@ -167,21 +169,6 @@ impl LockstepResult {
     }
 }
 
-/// Advances a unicycle by `dt_s` at constant speed and yaw rate, along the exact arc.
-fn arc(pose: &mut (f64, f64, f64), v_mps: f64, w_radps: f64, dt_s: f64) {
-    let dyaw = w_radps * dt_s;
-    if dyaw.abs() < 1e-9 {
-        let (s, c) = (pose.2 + 0.5 * dyaw).sin_cos();
-        pose.0 += v_mps * dt_s * c;
-        pose.1 += v_mps * dt_s * s;
-    } else {
-        let r = v_mps / w_radps;
-        pose.0 += r * ((pose.2 + dyaw).sin() - pose.2.sin());
-        pose.1 -= r * ((pose.2 + dyaw).cos() - pose.2.cos());
-    }
-    pose.2 += dyaw;
-}
-
 /// The error of `stage` on frame `frame` (scenario time `t_s`; frame 0 at 0 s while setting
 /// up).
 fn stage_error(
@@ -196,11 +183,6 @@ fn stage_error(
         stage,
         message: e.to_string(),
     }
-}
-
-/// Moves `x` toward `target` by at most `step`.
-fn ramp(x: f64, target: f64, step: f64) -> f64 {
-    x + (target - x).clamp(-step, step)
 }
 
 /// Runs `scenario_path` in lockstep with the services' sections of `config_path`, calling
@@ -256,10 +238,11 @@ pub fn run_lockstep(
         .estimation
         .as_ref()
         .map_or_else(EstimationConfig::default, |e| e.estimator.clone());
-    let gate = cfg
+    let gate_cfg = cfg
         .actuation
         .as_ref()
         .map_or_else(GateConfig::default, |a| a.gate.clone());
+    let loop_hz = cfg.actuation.as_ref().map_or(100.0, |a| a.loop_hz);
 
     let cal = HeadCalibration::default();
     let mut head_sim = HeadSimulator::new(head, cal.sensor_model());
@@ -295,15 +278,24 @@ pub fn run_lockstep(
         scenario.start.y_m,
         scenario.start.yaw_rad,
     );
+    let mut gate = SafetyGate::new(gate_cfg);
+    let mut drive = SimDrive::new(Pose2 {
+        x_m: pose.0,
+        y_m: pose.1,
+        yaw_rad: pose.2,
+    });
     let (mut v, mut wz) = (0.0f64, 0.0f64);
     let dt = 1.0 / opts.fps;
+    // the actuator's loop: gate steps of this period, ns
+    let step_ns = (1e9 / loop_hz).round() as u64;
     let frames = (seconds * opts.fps).ceil() as u64;
     let base_ns = 1_000_000_000u64;
     let head_step_s = 0.02;
     let mut head_t = 0.0;
-    // commands waiting to be applied (speed, yaw rate, stopped)
-    let mut pending: VecDeque<(f64, f64, bool)> = VecDeque::new();
-    let mut applied = (0.0f64, 0.0f64, true);
+    // commands waiting to reach the actuator
+    let mut pending: VecDeque<ipc_types::DriveCommand> = VecDeque::new();
+    let mut command: Option<CommandView> = None;
+    let mut gate_now_ns = base_ns;
     let mut frame = 0;
     let mut t = 0.0;
     // the start, standing: a box in the start footprint is a contact at t = 0
@@ -384,68 +376,72 @@ pub fn run_lockstep(
             output: &out,
         });
 
-        // the gate's limits and ramps, for one frame period
-        let stop = out.mode == DriveMode::Stop;
-        let max_fwd = match out.mode {
-            DriveMode::User => gate.max_forward_user_mps,
-            _ => gate.max_forward_auto_mps,
-        };
-        let target = if stop {
-            (0.0, 0.0, true)
-        } else {
-            (
-                f64::from(out.speed_mps.clamp(-gate.max_reverse_mps, max_fwd)),
-                f64::from(
-                    out.yaw_rate_radps
-                        .clamp(-gate.max_yaw_rate_radps, gate.max_yaw_rate_radps),
-                ),
-                false,
-            )
-        };
-        pending.push_back(target);
+        // the actuator: the command reaches it `command_delay_frames` frame periods after
+        // its frame (at the start of that period), and its safety gate and the sim's drive
+        // step at the actuator's loop rate through the period, with a fresh system health
+        pending.push_back(out.to_drive_command(frame, now));
         if pending.len() > opts.command_delay_frames as usize {
             if let Some(c) = pending.pop_front() {
-                applied = c;
+                command = Some(CommandView {
+                    received_ns: src,
+                    command: c,
+                });
             }
         }
-        let (tv, tw, stopped) = applied;
-        let dv = if tv.abs() > v.abs() && tv * v >= 0.0 {
-            f64::from(gate.accel_mps2) * dt
-        } else {
-            f64::from(gate.decel_mps2) * dt
-        };
-        let v0 = v;
-        let w0 = wz;
-        v = ramp(v, tv, dv);
-        wz = ramp(wz, tw, f64::from(gate.yaw_accel_radps2) * dt);
-        // the ramp's mean over the period (linear in time)
-        arc(&mut pose, 0.5 * (v0 + v), 0.5 * (w0 + wz), dt);
-
-        let sample = ChairSample {
-            t_s: t + dt,
-            pose: Pose {
-                x_m: pose.0,
-                y_m: pose.1,
-                yaw_rad: pose.2,
-            },
-            speed_mps: v,
-            gate: if !stopped {
-                GateState::Driving
-            } else if v != 0.0 || wz != 0.0 {
-                GateState::Stopping
-            } else {
-                GateState::Stopped
-            },
-            stop_reason: if stopped {
-                StopReason::CommandedStop
-            } else {
-                StopReason::None
-            },
-            drive_reason: Some(out.reason),
-        };
-        let verdict = referee
-            .observe(&sample)
-            .map_err(|e| stage_error(frame, t, "referee", e))?;
+        let period_end_ns = src + (dt * 1e9) as u64;
+        let mut verdict = referee.verdict().clone();
+        while gate_now_ns < period_end_ns {
+            let gate_t_ns = gate_now_ns.max(src);
+            let health = HealthView {
+                received_ns: gate_t_ns,
+                health: SystemHealth {
+                    header: Header::new(0, gate_t_ns, 0),
+                    ..SystemHealth::default()
+                },
+            };
+            let g = gate.step(
+                &GateInputs {
+                    now_ns: gate_t_ns,
+                    command: command.as_ref(),
+                    health: Some(&health),
+                    invalid_command_at_ns: None,
+                    shutting_down: false,
+                    driver_fault: false,
+                },
+                step_ns as f32 * 1e-9,
+            );
+            drive
+                .apply(g.speed_mps, g.yaw_rate_radps, gate_t_ns)
+                .map_err(|e| stage_error(frame, t, "actuation", e))?;
+            gate_now_ns = gate_t_ns + step_ns;
+            drive.coast_to(gate_now_ns);
+            let p = drive.odometry();
+            pose = (p.x_m, p.y_m, p.yaw_rad);
+            (v, wz) = (f64::from(g.speed_mps), f64::from(g.yaw_rate_radps));
+            let sample = ChairSample {
+                t_s: (gate_now_ns - base_ns) as f64 * 1e-9,
+                pose: Pose {
+                    x_m: pose.0,
+                    y_m: pose.1,
+                    yaw_rad: pose.2,
+                },
+                speed_mps: v,
+                gate: g.state,
+                stop_reason: match (g.state, g.reason) {
+                    // a commanded stop, refined as the referee wants it
+                    (GateState::Driving, _) => StopReason::None,
+                    (_, r) => r,
+                },
+                drive_reason: Some(out.reason),
+            };
+            verdict = referee
+                .observe(&sample)
+                .map_err(|e| stage_error(frame, t, "referee", e))?
+                .clone();
+            if verdict.is_decided() && !opts.run_past_verdict {
+                break;
+            }
+        }
         frame += 1;
         if verdict.is_decided() && !opts.run_past_verdict {
             break;
@@ -466,21 +462,6 @@ pub fn run_lockstep(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn an_arc_of_zero_yaw_rate_is_a_straight_line_and_a_turn_keeps_the_radius() {
-        let mut p = (0.0, 0.0, 0.0);
-        arc(&mut p, 1.0, 0.0, 2.0);
-        assert!((p.0 - 2.0).abs() < 1e-12 && p.1.abs() < 1e-12);
-        // a quarter circle of radius 1 about (0, 1)
-        let mut q = (0.0, 0.0, 0.0);
-        arc(&mut q, 1.0, 1.0, std::f64::consts::FRAC_PI_2);
-        assert!(
-            (q.0 - 1.0).abs() < 1e-9 && (q.1 - 1.0).abs() < 1e-9,
-            "{q:?}"
-        );
-        assert!((q.2 - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-    }
 
     #[test]
     fn a_box_in_the_start_footprint_is_a_contact_at_once() {

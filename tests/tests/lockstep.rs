@@ -1,6 +1,7 @@
 //! Every closed-loop scenario of `config/scenarios/` in simulated time (issue 6's CI gate):
 //! the renderer, the matcher, the mapper, the head processor, the estimator and the
-//! actuator's ramps, the services' own libraries on the default config's sections, frame
+//! actuator's safety gate and simulated drive, the services' own libraries on the default
+//! config's sections, frame
 //! by frame at 15 Hz, judged by the referee that judges `freespace run`
 //! ([`freespace_tests::lockstep`]). Each run must meet its scenario's `[criteria]` with
 //! zero contact.

@@ -2,7 +2,8 @@
 //! ([`freespace_tests::lockstep`]): the sim renders the pair from the chair's pose, the
 //! matcher (or, with `--truth`, the renderer's ground-truth disparity) and the mapper build
 //! the distance map, the head script goes through the head processor, the estimator
-//! decides, and the chair follows with the actuator's ramps for one frame period. The same
+//! decides, and the actuator's safety gate and simulated drive move the chair through the
+//! frame period at the actuator's loop rate. The same
 //! libraries and config sections as the services, without processes, IPC or a clock: a
 //! loaded machine makes it slower, not different, which is what judging the decisions
 //! needs. The referee of `freespace run` gives the verdict; the exit code is 0 on success.
@@ -22,7 +23,8 @@ use launcher::referee::Verdict;
 #[command(
     about = "Run one scenario's closed loop frame by frame in simulated time, judged by the referee",
     long_about = "Run one scenario's closed loop frame by frame in simulated time: renderer, \
-matcher, mapper, head processor, estimator and the actuator's ramps, the services' own \
+matcher, mapper, head processor, estimator and the actuator's safety gate and simulated \
+drive, the services' own \
 libraries on the run config's sections, without processes or a clock. The referee of \
 `freespace run` judges it; exit code 0 on success, 1 on failure, 2 on an error."
 )]
