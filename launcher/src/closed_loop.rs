@@ -117,6 +117,7 @@ pub struct LoopStats {
     run_start_ns: u64,
     /// set when the run is decided: no new frames are counted, nor are frames in flight
     frozen: bool,
+    /// frames before the one the stereo service's first map is of
     before_start: u64,
     unseen: u64,
     /// every end-to-end sample in order, with its stage split when every stage was seen

@@ -242,7 +242,10 @@ pub fn run_lockstep(
         .actuation
         .as_ref()
         .map_or_else(GateConfig::default, |a| a.gate.clone());
-    let loop_hz = cfg.actuation.as_ref().map_or(100.0, |a| a.loop_hz);
+    let loop_hz = cfg
+        .actuation
+        .as_ref()
+        .map_or(actuation::service::DEFAULT_LOOP_HZ, |a| a.loop_hz);
 
     let cal = HeadCalibration::default();
     let mut head_sim = HeadSimulator::new(head, cal.sensor_model());
@@ -389,7 +392,7 @@ pub fn run_lockstep(
             }
         }
         let period_end_ns = src + (dt * 1e9) as u64;
-        let mut verdict = referee.verdict().clone();
+        let mut decided = referee.verdict().is_decided();
         while gate_now_ns < period_end_ns {
             let gate_t_ns = gate_now_ns.max(src);
             let health = HealthView {
@@ -427,23 +430,19 @@ pub fn run_lockstep(
                 },
                 speed_mps: v,
                 gate: g.state,
-                stop_reason: match (g.state, g.reason) {
-                    // a commanded stop, refined as the referee wants it
-                    (GateState::Driving, _) => StopReason::None,
-                    (_, r) => r,
-                },
+                stop_reason: g.reason,
                 drive_reason: Some(out.reason),
             };
-            verdict = referee
+            decided = referee
                 .observe(&sample)
                 .map_err(|e| stage_error(frame, t, "referee", e))?
-                .clone();
-            if verdict.is_decided() && !opts.run_past_verdict {
+                .is_decided();
+            if decided && !opts.run_past_verdict {
                 break;
             }
         }
         frame += 1;
-        if verdict.is_decided() && !opts.run_past_verdict {
+        if decided && !opts.run_past_verdict {
             break;
         }
     }

@@ -65,8 +65,11 @@ pub struct ActuationConfig {
     pub sim_start: [f64; 3],
 }
 
+/// The gate and driver loop rate when the config does not set one, Hz.
+pub const DEFAULT_LOOP_HZ: f64 = 100.0;
+
 fn default_loop_hz() -> f64 {
-    100.0
+    DEFAULT_LOOP_HZ
 }
 
 impl Validate for ActuationConfig {

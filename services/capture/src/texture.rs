@@ -494,6 +494,16 @@ impl SurfaceTexture {
     }
 }
 
+/// A deterministic stream of numbers in [0, 1) from `seed`, for the tests.
+#[cfg(test)]
+fn unit_random(seed: u64) -> impl FnMut() -> f64 {
+    let mut state = seed;
+    move || {
+        state = hash_u64(state);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -504,11 +514,7 @@ mod tests {
         // random walks along rows (the renderer's access pattern), jumps between surfaces,
         // every footprint from "no filtering" to "only the coarsest octave", and far
         // coordinates; one cache across all of it
-        let mut state = 0x5EED_u64;
-        let mut next = || {
-            state = hash_u64(state);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = unit_random(0x5EED);
         let textures: Vec<SurfaceTexture> = (0..6).map(SurfaceTexture::new).collect();
         let mut cache = NoiseCache::new();
         let (mut u, mut v) = (0.0f64, 0.0f64);

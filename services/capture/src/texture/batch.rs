@@ -365,18 +365,19 @@ mod avx2 {
             for (c, t) in tint.iter_mut().enumerate() {
                 t[k] = l.tex.tint[c];
             }
-            if !same || k == 0 {
-                for (o, lanes) in off.iter_mut().enumerate() {
-                    let (ox, oy) = octave_offsets(l.tex.h1, l.tex.h2, o);
-                    // offsets are below TABLE: exact in i32
-                    let (ox, oy) = (ox as i32, oy as i32);
-                    if same {
-                        lanes[0] = [ox; 8];
-                        lanes[1] = [oy; 8];
-                    } else {
-                        lanes[0][k] = ox;
-                        lanes[1][k] = oy;
-                    }
+        }
+        // each lane's lattice offsets per octave (below TABLE: exact in i32); one surface
+        // for all eight, the usual case, computes them once
+        let lanes: &[Lookup<'_>] = if same { &group[..1] } else { group };
+        for (k, l) in lanes.iter().enumerate() {
+            for (o, lane_off) in off.iter_mut().enumerate() {
+                let (ox, oy) = octave_offsets(l.tex.h1, l.tex.h2, o);
+                let (ox, oy) = (ox as i32, oy as i32);
+                if same {
+                    *lane_off = [[ox; 8], [oy; 8]];
+                } else {
+                    lane_off[0][k] = ox;
+                    lane_off[1][k] = oy;
                 }
             }
         }
@@ -474,7 +475,7 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
-    use super::super::hash_u64;
+    use super::super::unit_random;
     use super::*;
 
     /// Random batches in the renderer's access patterns (runs along a surface, jumps, mixed
@@ -483,11 +484,7 @@ mod tests {
     /// infinite and NaN.
     #[test]
     fn the_vector_pass_is_the_portable_one_byte_for_byte() {
-        let mut state = 0xBA7C_u64;
-        let mut next = || {
-            state = hash_u64(state);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = unit_random(0xBA7C);
         let textures: Vec<SurfaceTexture> = (0..5).map(|s| SurfaceTexture::new(s * 77)).collect();
         let mut vector_cache = NoiseCache::new();
         let mut portable_cache = NoiseCache::new();
