@@ -14,8 +14,11 @@
 //!
 //! What it leaves out of the real loop: the pipeline's latency (the command of frame k
 //! reaches the actuator at the start of frame k + `command_delay_frames`, 0 by default,
-//! instead of 40-200 ms later at a time the machine decides), the services' health (always
-//! fresh here) and the processes' restarts. The real loop is `freespace run --scenario
+//! instead of 40-200 ms later at a time the machine decides; or, with a [`Latency`] model,
+//! a drawn time under a frame period after the capture, the chair moving on meanwhile and
+//! the estimator seeing the chair state of its decision's moment, which is the real loop's
+//! timing without its stalls), the services' health (always fresh here) and the
+//! processes' restarts. The real loop is `freespace run --scenario
 //! NAME` (`tests/tests/scenarios.rs`, `scripts/test-realtime.sh`).
 
 use std::collections::VecDeque;
@@ -27,7 +30,9 @@ use capture::render::{ChairPose, Renderer};
 use capture::scenario::load_scenario;
 use capture::service::CameraConfig;
 use estimation::{EstimationConfig, Estimator, EstimatorOutput, Goal};
-use ipc_types::{ChairState, DistanceMap, GateState, Header, StopReason, SystemHealth};
+use ipc_types::{
+    ChairState, DistanceMap, DriveReason, GateState, Header, StopReason, SystemHealth,
+};
 use launcher::config::RunConfig;
 use launcher::referee::{ChairSample, Footprint, Pose, Referee, RefereeReport, Verdict};
 use mapping::{DisparityView, Mapper, MappingConfig};
@@ -49,6 +54,24 @@ pub struct LockstepOptions {
     pub command_delay_frames: u32,
     /// keep running after the referee's verdict, until `seconds`
     pub run_past_verdict: bool,
+    /// the pipeline's latency drawn frame by frame (instead of `command_delay_frames`):
+    /// the estimator decides on frame k's map with the chair state of its decision time,
+    /// and the command acts from then on, as in the real loop
+    pub latency: Option<Latency>,
+}
+
+/// A model of the real loop's timing: each frame's decision comes `min_ms..max_ms`
+/// (uniform, drawn per frame from `seed`) after its capture, with the chair state of that
+/// moment, and its command reaches the actuator then. The chair keeps moving on the
+/// previous command in between.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Latency {
+    /// seed of the draws: the same seed gives the same run
+    pub seed: u64,
+    /// the shortest time from a frame's capture to its command at the actuator, ms
+    pub min_ms: f64,
+    /// the longest, ms (less than a frame period)
+    pub max_ms: f64,
 }
 
 impl Default for LockstepOptions {
@@ -59,6 +82,7 @@ impl Default for LockstepOptions {
             truth: false,
             command_delay_frames: 0,
             run_past_verdict: false,
+            latency: None,
         }
     }
 }
@@ -169,6 +193,90 @@ impl LockstepResult {
     }
 }
 
+/// The actuator of the loop: its safety gate and the sim's drive, stepped at the loop rate.
+struct Actuator {
+    gate: SafetyGate,
+    drive: SimDrive,
+    /// the drive command the gate holds
+    command: Option<CommandView>,
+    /// the next gate step's time, ns
+    now_ns: u64,
+    /// the gate's period, ns
+    step_ns: u64,
+    /// the chair after the last step (x m, y m, yaw rad, world frame)
+    pose: (f64, f64, f64),
+    /// what the gate applied at the last step
+    speed_mps: f64,
+    yaw_rate_radps: f64,
+}
+
+impl Actuator {
+    /// Steps the gate and the drive until `until_ns` (no step before `floor_ns`), the
+    /// referee seeing the chair after every step with the decision's `reason`. Returns
+    /// whether the referee has decided; with `stop_at_verdict` it stops stepping then.
+    fn run_until(
+        &mut self,
+        until_ns: u64,
+        floor_ns: u64,
+        referee: &mut Referee,
+        reason: Option<DriveReason>,
+        stop_at_verdict: bool,
+    ) -> Result<bool, String> {
+        let base_ns = 1_000_000_000u64;
+        let mut decided = referee.verdict().is_decided();
+        while self.now_ns < until_ns {
+            let t_ns = self.now_ns.max(floor_ns);
+            let health = HealthView {
+                received_ns: t_ns,
+                health: SystemHealth {
+                    header: Header::new(0, t_ns, 0),
+                    ..SystemHealth::default()
+                },
+            };
+            let g = self.gate.step(
+                &GateInputs {
+                    now_ns: t_ns,
+                    command: self.command.as_ref(),
+                    health: Some(&health),
+                    invalid_command_at_ns: None,
+                    shutting_down: false,
+                    driver_fault: false,
+                },
+                self.step_ns as f32 * 1e-9,
+            );
+            self.drive
+                .apply(g.speed_mps, g.yaw_rate_radps, t_ns)
+                .map_err(|e| e.to_string())?;
+            self.now_ns = t_ns + self.step_ns;
+            self.drive.coast_to(self.now_ns);
+            let p = self.drive.odometry();
+            self.pose = (p.x_m, p.y_m, p.yaw_rad);
+            (self.speed_mps, self.yaw_rate_radps) =
+                (f64::from(g.speed_mps), f64::from(g.yaw_rate_radps));
+            let sample = ChairSample {
+                t_s: (self.now_ns - base_ns) as f64 * 1e-9,
+                pose: Pose {
+                    x_m: self.pose.0,
+                    y_m: self.pose.1,
+                    yaw_rad: self.pose.2,
+                },
+                speed_mps: self.speed_mps,
+                gate: g.state,
+                stop_reason: g.reason,
+                drive_reason: reason,
+            };
+            decided = referee
+                .observe(&sample)
+                .map_err(|e| e.to_string())?
+                .is_decided();
+            if decided && stop_at_verdict {
+                break;
+            }
+        }
+        Ok(decided)
+    }
+}
+
 /// The error of `stage` on frame `frame` (scenario time `t_s`; frame 0 at 0 s while setting
 /// up).
 fn stage_error(
@@ -206,6 +314,30 @@ pub fn run_lockstep(
                 name: "seconds",
                 value: s,
                 why: "must be more than 0 and at most 3600",
+            });
+        }
+    }
+    if let Some(l) = opts.latency {
+        let period_ms = 1e3 / opts.fps;
+        if !(l.min_ms.is_finite() && l.min_ms >= 0.0) {
+            return Err(LockstepError::Option {
+                name: "latency min_ms",
+                value: l.min_ms,
+                why: "must be 0 or more",
+            });
+        }
+        if !(l.max_ms.is_finite() && l.max_ms >= l.min_ms && l.max_ms < period_ms) {
+            return Err(LockstepError::Option {
+                name: "latency max_ms",
+                value: l.max_ms,
+                why: "must be at least min_ms and less than a frame period",
+            });
+        }
+        if opts.command_delay_frames != 0 {
+            return Err(LockstepError::Option {
+                name: "command_delay_frames",
+                value: f64::from(opts.command_delay_frames),
+                why: "must be 0 with a latency model (they are two models of the same delay)",
             });
         }
     }
@@ -281,26 +413,31 @@ pub fn run_lockstep(
         scenario.start.y_m,
         scenario.start.yaw_rad,
     );
-    let mut gate = SafetyGate::new(gate_cfg);
-    let mut drive = SimDrive::new(Pose2 {
-        x_m: pose.0,
-        y_m: pose.1,
-        yaw_rad: pose.2,
-    });
-    let (mut v, mut wz) = (0.0f64, 0.0f64);
+    let mut act = Actuator {
+        gate: SafetyGate::new(gate_cfg),
+        drive: SimDrive::new(Pose2 {
+            x_m: pose.0,
+            y_m: pose.1,
+            yaw_rad: pose.2,
+        }),
+        command: None,
+        now_ns: 1_000_000_000,
+        step_ns: (1e9 / loop_hz).round() as u64,
+        pose,
+        speed_mps: 0.0,
+        yaw_rate_radps: 0.0,
+    };
     let dt = 1.0 / opts.fps;
-    // the actuator's loop: gate steps of this period, ns
-    let step_ns = (1e9 / loop_hz).round() as u64;
     let frames = (seconds * opts.fps).ceil() as u64;
     let base_ns = 1_000_000_000u64;
     let head_step_s = 0.02;
     let mut head_t = 0.0;
     // commands waiting to reach the actuator
     let mut pending: VecDeque<ipc_types::DriveCommand> = VecDeque::new();
-    let mut command: Option<CommandView> = None;
-    let mut gate_now_ns = base_ns;
+    let mut rng = opts.latency.map_or(0, |l| l.seed);
     let mut frame = 0;
     let mut t = 0.0;
+    let mut reason = None;
     // the start, standing: a box in the start footprint is a contact at t = 0
     referee
         .observe(&ChairSample {
@@ -316,8 +453,18 @@ pub fn run_lockstep(
             drive_reason: None,
         })
         .map_err(|e| stage_error(0, 0.0, "referee", e))?;
+    let stop_at_verdict = !opts.run_past_verdict;
     while frame < frames {
         t = frame as f64 * dt;
+        let src = base_ns + (t * 1e9) as u64;
+        let period_end_ns = src + (dt * 1e9) as u64;
+        let mut decided = act
+            .run_until(src, src, &mut referee, reason, stop_at_verdict)
+            .map_err(|e| stage_error(frame, t, "actuation", e))?;
+        if decided && stop_at_verdict {
+            break;
+        }
+        pose = act.pose;
         let cp = ChairPose {
             x_m: pose.0,
             y_m: pose.1,
@@ -346,10 +493,30 @@ pub fn run_lockstep(
         mapper
             .process_into(DisparityView::q4(&q4, w, h, geometry), &mut map)
             .map_err(|e| stage_error(frame, t, "mapping", e))?;
-        let src = base_ns + (t * 1e9) as u64;
-        let now = src + 40_000_000;
+        // the decision: with a latency model the chair moves on until its moment and the
+        // estimator sees the chair state of then; without, it decides on the frame's pose
+        // 40 ms "later" (the stamps' ages only)
+        let now = match opts.latency {
+            Some(l) => {
+                let lat_ms = l.min_ms + (l.max_ms - l.min_ms) * crate::intention::uniform(&mut rng);
+                let decide_ns = src + (lat_ms * 1e6) as u64;
+                decided = act
+                    .run_until(decide_ns, src, &mut referee, reason, stop_at_verdict)
+                    .map_err(|e| stage_error(frame, t, "actuation", e))?;
+                if decided && stop_at_verdict {
+                    break;
+                }
+                decide_ns
+            }
+            None => src + 40_000_000,
+        };
         map.header = Header::new(frame, now - 1_000_000, src);
-        while head_t <= t + 0.04 {
+        let chair_pose = if opts.latency.is_some() {
+            act.pose
+        } else {
+            pose
+        };
+        while head_t <= (now - base_ns) as f64 * 1e-9 {
             let stamp = base_ns + (head_t * 1e9) as u64;
             // a dropout sends nothing; a rejected reading is the processor's to count
             if let Some(volts) = head_sim.sample(head_t) {
@@ -360,11 +527,11 @@ pub fn run_lockstep(
         let head_msg = user_input::service::to_message(&head_proc.output(now), frame, now);
         let chair = ChairState {
             header: Header::new(frame, now - 2_000_000, 0),
-            x_m: pose.0,
-            y_m: pose.1,
-            yaw_rad: pose.2,
-            applied_speed_mps: v as f32,
-            applied_yaw_rate_radps: wz as f32,
+            x_m: chair_pose.0,
+            y_m: chair_pose.1,
+            yaw_rad: chair_pose.2,
+            applied_speed_mps: act.speed_mps as f32,
+            applied_yaw_rate_radps: act.yaw_rate_radps as f32,
             ..ChairState::default()
         };
         let out = est
@@ -374,78 +541,42 @@ pub fn run_lockstep(
             frame,
             t_s: t,
             pose,
-            speed_mps: v,
+            speed_mps: act.speed_mps,
             map: &map,
             output: &out,
         });
+        reason = Some(out.reason);
 
-        // the actuator: the command reaches it `command_delay_frames` frame periods after
-        // its frame (at the start of that period), and its safety gate and the sim's drive
-        // step at the actuator's loop rate through the period, with a fresh system health
-        pending.push_back(out.to_drive_command(frame, now));
-        if pending.len() > opts.command_delay_frames as usize {
-            if let Some(c) = pending.pop_front() {
-                command = Some(CommandView {
-                    received_ns: src,
-                    command: c,
-                });
+        // the actuator: without a latency model the command reaches it
+        // `command_delay_frames` frame periods after its frame (at the start of that
+        // period); its safety gate and the sim's drive step at the actuator's loop rate
+        // through the period, with a fresh system health
+        let cmd = out.to_drive_command(frame, now);
+        if opts.latency.is_some() {
+            act.command = Some(CommandView {
+                received_ns: now,
+                command: cmd,
+            });
+        } else {
+            pending.push_back(cmd);
+            if pending.len() > opts.command_delay_frames as usize {
+                if let Some(c) = pending.pop_front() {
+                    act.command = Some(CommandView {
+                        received_ns: src,
+                        command: c,
+                    });
+                }
             }
         }
-        let period_end_ns = src + (dt * 1e9) as u64;
-        let mut decided = referee.verdict().is_decided();
-        while gate_now_ns < period_end_ns {
-            let gate_t_ns = gate_now_ns.max(src);
-            let health = HealthView {
-                received_ns: gate_t_ns,
-                health: SystemHealth {
-                    header: Header::new(0, gate_t_ns, 0),
-                    ..SystemHealth::default()
-                },
-            };
-            let g = gate.step(
-                &GateInputs {
-                    now_ns: gate_t_ns,
-                    command: command.as_ref(),
-                    health: Some(&health),
-                    invalid_command_at_ns: None,
-                    shutting_down: false,
-                    driver_fault: false,
-                },
-                step_ns as f32 * 1e-9,
-            );
-            drive
-                .apply(g.speed_mps, g.yaw_rate_radps, gate_t_ns)
-                .map_err(|e| stage_error(frame, t, "actuation", e))?;
-            gate_now_ns = gate_t_ns + step_ns;
-            drive.coast_to(gate_now_ns);
-            let p = drive.odometry();
-            pose = (p.x_m, p.y_m, p.yaw_rad);
-            (v, wz) = (f64::from(g.speed_mps), f64::from(g.yaw_rate_radps));
-            let sample = ChairSample {
-                t_s: (gate_now_ns - base_ns) as f64 * 1e-9,
-                pose: Pose {
-                    x_m: pose.0,
-                    y_m: pose.1,
-                    yaw_rad: pose.2,
-                },
-                speed_mps: v,
-                gate: g.state,
-                stop_reason: g.reason,
-                drive_reason: Some(out.reason),
-            };
-            decided = referee
-                .observe(&sample)
-                .map_err(|e| stage_error(frame, t, "referee", e))?
-                .is_decided();
-            if decided && !opts.run_past_verdict {
-                break;
-            }
-        }
+        decided = act
+            .run_until(period_end_ns, src, &mut referee, reason, stop_at_verdict)
+            .map_err(|e| stage_error(frame, t, "actuation", e))?;
         frame += 1;
-        if decided && !opts.run_past_verdict {
+        if decided && stop_at_verdict {
             break;
         }
     }
+    pose = act.pose;
     let last_t_s = t + dt;
     referee.finish(last_t_s);
     Ok(LockstepResult {
@@ -482,7 +613,44 @@ mod tests {
         let contact = r.report.first_contact.as_ref().expect("a contact");
         assert_eq!(contact.t_s, 0.0, "{contact:?}");
         assert!(matches!(r.verdict, Verdict::Failure(_)), "{}", r.summary());
-        assert_eq!(r.frames, 1, "the run ends once the referee has decided");
+        assert_eq!(
+            r.frames, 0,
+            "the run ends once the referee has decided: here before the first frame"
+        );
+    }
+
+    #[test]
+    fn a_latency_model_is_deterministic_per_seed_and_moves_the_chair_differently() {
+        let here = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let cfg = here.join("config/freespace.toml");
+        let scn = here.join("config/scenarios/exp4-1.toml");
+        let run = |seed| {
+            let opts = LockstepOptions {
+                seconds: Some(2.5),
+                latency: Some(Latency {
+                    seed,
+                    min_ms: 30.0,
+                    max_ms: 60.0,
+                }),
+                ..LockstepOptions::default()
+            };
+            run_lockstep(&cfg, &scn, &opts, |_| {}).unwrap()
+        };
+        let (a, b, c) = (run(7), run(7), run(8));
+        assert_eq!(a.final_pose, b.final_pose);
+        assert!(a.final_pose.0 > 0.5, "the chair drove: {}", a.summary());
+        assert_ne!(a.final_pose, c.final_pose, "another seed, other timings");
+        let plain = run_lockstep(
+            &cfg,
+            &scn,
+            &LockstepOptions {
+                seconds: Some(2.5),
+                ..LockstepOptions::default()
+            },
+            |_| {},
+        )
+        .unwrap();
+        assert_ne!(a.final_pose, plain.final_pose);
     }
 
     #[test]
@@ -502,6 +670,26 @@ mod tests {
         };
         let e = run_lockstep(&cfg, &scn, &opts, |_| {}).unwrap_err();
         assert!(e.to_string().contains("seconds = -1"), "{e}");
+        let latency = |min_ms, max_ms| LockstepOptions {
+            latency: Some(Latency {
+                seed: 1,
+                min_ms,
+                max_ms,
+            }),
+            ..LockstepOptions::default()
+        };
+        let e = run_lockstep(&cfg, &scn, &latency(30.0, 70.0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("latency max_ms = 70"), "{e}");
+        let e = run_lockstep(&cfg, &scn, &latency(f64::NAN, 50.0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("latency min_ms = NaN"), "{e}");
+        let e = run_lockstep(&cfg, &scn, &latency(40.0, 30.0), |_| {}).unwrap_err();
+        assert!(e.to_string().contains("latency max_ms = 30"), "{e}");
+        let both = LockstepOptions {
+            command_delay_frames: 1,
+            ..latency(30.0, 50.0)
+        };
+        let e = run_lockstep(&cfg, &scn, &both, |_| {}).unwrap_err();
+        assert!(e.to_string().contains("command_delay_frames = 1"), "{e}");
         let e = run_lockstep(
             &cfg,
             &here.join("no/such.toml"),

@@ -172,7 +172,9 @@ pub struct EstimationConfig {
     /// driving through a committed freespace whose track is lost, the chair steers to the
     /// point this far beyond its centre along the direction of approach, metres
     pub passage_aim_m: f32,
-    /// a committed freespace is passed once the base is this far beyond its centre, metres
+    /// a committed freespace is passed once the base is this far beyond its centre (the
+    /// rear, 0.25 m behind the base, out of a 0.5 m deep mouth before the chair turns on),
+    /// metres
     pub passage_clear_m: f32,
     /// the committed freespace's centre follows its track until the base is this near the
     /// centre (along the direction of passage), and is kept from then on: nearer, the
@@ -280,7 +282,7 @@ impl Default for EstimationConfig {
             free_distance_cap_m: 8.0,
             commit_distance_m: 2.0,
             passage_aim_m: 1.5,
-            passage_clear_m: 0.6,
+            passage_clear_m: 0.75,
             passage_freeze_m: 1.4,
             drop_memory_range_m: 2.0,
             steer_gain_per_s: 1.5,

@@ -199,6 +199,10 @@ pub struct Estimator {
 const RELEASE_BEFORE_MOUTH_M: f64 = 0.2;
 /// ... and only when its way ends within this of the safe distance k_s, metres.
 const RELEASE_BLOCKED_MARGIN_M: f32 = 0.25;
+/// A committed passage whose way is so blocked is passed once the base is this far beyond
+/// the mouth's centre (the rear, 0.25 m behind the base, is then out of a shallow mouth),
+/// metres.
+const RELEASE_PAST_CENTRE_M: f64 = 0.4;
 
 /// A freespace the chair has come within `commit_distance_m` of while steering to it: kept
 /// in the odometry (world) frame, so that the chair still drives through it after the
@@ -525,14 +529,31 @@ impl Estimator {
         if let Some(e) = &chosen {
             let near = e.distance_m <= cfg.commit_distance_m;
             let same = passage_track.is_some_and(|t| t.id == e.id);
-            if near || same {
+            let measured_w = to_world(pose, e.centre_x_m, e.centre_y_m);
+            // a measurement of the passage's track farther than the association gate from
+            // the committed centre is of something else (the track took another gap's
+            // mouth, or a far one, near the mouth where its edges leave the view): it
+            // moves neither the centre nor the direction of passage
+            let strays = self.passage.is_some_and(|p| {
+                same && (measured_w.0 - p.centre_w.0).hypot(measured_w.1 - p.centre_w.1)
+                    > f64::from(cfg.gate_m)
+            });
+            if strays {
+                tracing::debug!(
+                    track = e.id,
+                    x_m = measured_w.0,
+                    y_m = measured_w.1,
+                    "a measurement of the committed passage's track far from its centre: ignored"
+                );
+            }
+            if (near || same) && !strays {
                 let (cx, cyb) = (f64::from(e.centre_x_m), f64::from(e.centre_y_m));
                 // the centre follows the track until the mouth's edges leave the view
                 let centre_w = match self.passage {
                     Some(p) if same && -p.progress_m(pose) < f64::from(cfg.passage_freeze_m) => {
                         p.centre_w
                     }
-                    _ => to_world(pose, e.centre_x_m, e.centre_y_m),
+                    _ => measured_w,
                 };
                 // the direction of passage is the approach's, frozen close to the mouth
                 // where the bearing to the centre turns unsteady
@@ -662,13 +683,26 @@ impl Estimator {
             // creeping ever slower toward k_s), so it is given up and the next frame
             // chooses freely. Never once the front is near the mouth: turning then sweeps
             // the chair's sides into its edges.
-            if let (None, Some(p)) = (&chosen, through_passage) {
+            // Past its centre, a passage whose line runs into an obstacle (a wall beyond a
+            // deep mouth, at an angle) is passed as soon as its way ends within the margin
+            // of k_s: the chair would otherwise creep ever slower along the line and stand
+            // there for good, short of `passage_clear_m`. The base is then far enough past
+            // the mouth's centre for the chair's rear to be out of it.
+            if let Some(p) = through_passage {
+                let progress_m = p.progress_m(pose);
                 let before_mouth_m = -(f64::from(cfg.chair_front_m) + RELEASE_BEFORE_MOUTH_M);
-                if d_f <= cfg.safe_distance_m + RELEASE_BLOCKED_MARGIN_M
-                    && p.progress_m(pose) < before_mouth_m
-                {
+                let blocked = d_f <= cfg.safe_distance_m + RELEASE_BLOCKED_MARGIN_M;
+                if blocked && chosen.is_none() && progress_m < before_mouth_m {
                     tracing::debug!(track = p.id, "committed passage blocked and gone: released");
                     self.passage = None;
+                } else if blocked && progress_m >= RELEASE_PAST_CENTRE_M {
+                    tracing::debug!(
+                        track = p.id,
+                        progress_m,
+                        "committed passage blocked beyond its mouth: passed"
+                    );
+                    self.passage = None;
+                    self.user_bearing_w = None;
                 }
             }
             if !dynamic.passing && d_f <= cfg.safe_distance_m {
@@ -1231,6 +1265,115 @@ mod tests {
             followed.is_some_and(|y| (y - gy).abs() > (kept.unwrap_or(gy) - gy).abs() + 0.05),
             "{followed:?} against {kept:?}"
         );
+    }
+
+    #[test]
+    fn measurements_far_from_the_committed_centre_move_nothing() {
+        // a 1.0 m gap centred at world (3.0, 0.6); the goal far to the right behind the
+        // wall. After the committed centre is kept (1.4 m before it), the track's
+        // measurement creeps, each step within the track's own gate, as the real-time
+        // loop's did near the mouth: 0.3 m deeper from 1.35 m, then 0.3 m deeper still and
+        // 0.35 m to the left from 1.2 m (0.69 m from the centre: another gap taken for
+        // this one); gone from 0.9 m
+        let (gx, gy) = (3.0f64, 0.6f64);
+        let map_at = |p: (f64, f64, f64)| {
+            let mut m = open_map();
+            let to_base = |wx: f64, wy: f64| to_base_at(p, wx, wy);
+            let (bx, _) = to_base(gx, gy);
+            let offset = match bx {
+                b if b > 1.35 => Some((0.0, 0.0)),
+                b if b > 1.2 => Some((0.3, 0.0)),
+                b if b > 0.9 => Some((0.6, 0.35)),
+                _ => None,
+            };
+            if let Some((ox, oy)) = offset {
+                let (bx, by) = to_base(gx + ox, gy + oy);
+                m.freespace_count = 1;
+                m.freespaces[0] = gap(bx, by, 1.0, f32::MAX);
+            }
+            m
+        };
+        // the passage when the last step starts, and the last one before it was passed
+        let run = |est: &mut Estimator| {
+            est.set_goal(Goal::PointInWorld {
+                x_m: 6.0,
+                y_m: -2.0,
+            });
+            let mut pose = (0.0, 0.0, 0.0);
+            let (mut before_step, mut last) = (None, None);
+            for k in 0..150 {
+                pose = drive(est, pose, k, 1, &map_at).1;
+                if before_step.is_none() && to_base_at(pose, gx, gy).0 <= 1.2 {
+                    before_step = Some(last);
+                }
+                last = est.passage.or(last);
+            }
+            (before_step.flatten(), last)
+        };
+        let (before, end) = run(&mut estimator());
+        let (before, end) = (before.expect("committed by then"), end.expect("a passage"));
+        assert_eq!(before.centre_w, end.centre_w);
+        assert!(
+            (end.dir_w - before.dir_w).abs() < 0.5f64.to_radians(),
+            "{before:?} -> {end:?}"
+        );
+        // taking every measurement of the track (a gate wider than the creep) turns the
+        // direction of passage toward the other gap
+        let mut credulous = Estimator::new(EstimationConfig {
+            gate_m: 5.0,
+            ..EstimationConfig::default()
+        })
+        .unwrap();
+        let (before, end) = run(&mut credulous);
+        let (before, end) = (before.unwrap(), end.unwrap());
+        assert!(
+            (end.dir_w - before.dir_w).abs() > 3f64.to_radians(),
+            "{before:?} -> {end:?}"
+        );
+    }
+
+    #[test]
+    fn a_passage_whose_line_runs_into_a_wall_is_passed_not_stood_in() {
+        // a 1.0 m gap centred at world (3.0, 0.6) in a wall along y, a second wall 2 m
+        // beyond it across the way, the goal to the right between the two. The line of
+        // passage (the approach's bearing, about 11 deg left) meets the far wall before
+        // the base is passage_clear_m past the mouth: holding it, the chair would creep
+        // toward k_s and stand there
+        let (gx, gy) = (3.0f64, 0.6f64);
+        let map_at = |p: (f64, f64, f64)| {
+            let mut m = open_map();
+            let to_base = |wx: f64, wy: f64| to_base_at(p, wx, wy);
+            for k in 0..=400 {
+                let wy = -2.0 + f64::from(k) * 0.01;
+                if (wy - gy).abs() > 0.5 {
+                    let (x, y) = to_base(gx, wy);
+                    put_point(&mut m, x, y);
+                }
+                let (x, y) = to_base(5.0, wy);
+                put_point(&mut m, x, y);
+            }
+            let (bx, by) = to_base(gx, gy);
+            if bx > 1.2 {
+                m.freespace_count = 1;
+                m.freespaces[0] = gap(bx, by, 1.0, f32::MAX);
+            }
+            m
+        };
+        let mut est = estimator();
+        est.set_goal(Goal::PointInWorld {
+            x_m: 4.0,
+            y_m: -1.5,
+        });
+        let mut pose = (0.0, 0.0, 0.0);
+        let mut through = false;
+        for k in 0..300 {
+            pose = drive(&mut est, pose, k, 1, &map_at).1;
+            through |= pose.0 > gx + 0.3;
+        }
+        assert!(through, "never through the gap: {pose:?}");
+        // on toward the goal, not standing before the far wall on the passage's line
+        assert!(pose.1 < 0.0, "{pose:?}");
+        assert!(est.passage.is_none());
     }
 
     #[test]

@@ -16,7 +16,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use freespace_tests::lockstep::{run_lockstep, LockstepOptions};
+use freespace_tests::lockstep::{run_lockstep, Latency, LockstepOptions};
 use launcher::referee::Verdict;
 
 #[derive(Debug, Parser)]
@@ -49,6 +49,15 @@ struct Cli {
     /// model of the pipeline's latency; 0: the next frame period).
     #[arg(long, default_value_t = 0)]
     delay_frames: u32,
+    /// The pipeline's latency drawn per frame, uniform between MIN and MAX ms (less than a
+    /// frame period): the chair moves on under the previous command until each frame's
+    /// decision, which sees the chair state of that moment (the real loop's timing;
+    /// instead of --delay-frames).
+    #[arg(long, value_name = "MIN,MAX", value_parser = parse_range_ms)]
+    latency_ms: Option<(f64, f64)>,
+    /// Seed of the latency draws (the same seed gives the same run).
+    #[arg(long, default_value_t = 1)]
+    latency_seed: u64,
     /// Keep running after the referee's verdict until --seconds.
     #[arg(long)]
     run_past_verdict: bool,
@@ -56,6 +65,15 @@ struct Cli {
     /// and the drop-off cells of every map.
     #[arg(long)]
     debug: bool,
+}
+
+/// `MIN,MAX` in milliseconds.
+fn parse_range_ms(text: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("'{text}' is not MIN,MAX in milliseconds (say 35,65)");
+    let (a, b) = text.split_once(',').ok_or_else(bad)?;
+    let a: f64 = a.trim().parse().map_err(|_| bad())?;
+    let b: f64 = b.trim().parse().map_err(|_| bad())?;
+    Ok((a, b))
 }
 
 fn main() -> ExitCode {
@@ -66,6 +84,11 @@ fn main() -> ExitCode {
         truth: cli.truth,
         command_delay_frames: cli.delay_frames,
         run_past_verdict: cli.run_past_verdict,
+        latency: cli.latency_ms.map(|(min_ms, max_ms)| Latency {
+            seed: cli.latency_seed,
+            min_ms,
+            max_ms,
+        }),
     };
     let mut last_print = -1.0;
     let result = run_lockstep(&cli.config, &cli.scenario, &opts, |f| {
