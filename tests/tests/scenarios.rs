@@ -8,27 +8,21 @@
 //! `control/drive` (mode, reason), and prints the trace when a scenario fails, so a failure
 //! says what the chair did.
 //!
-//! In the default suite (`scripts/test-all.sh`, CI) seven of them run: the default run
-//! (`corridor`), `exp4-3`, `exp5-1`, `head-only` and the three stops (`too-narrow`,
-//! `low-bar`, `step-down`), whose criteria leave room for a loaded machine (clearances of
-//! 0.18-0.55 m against limits of 0-0.2 m, times to goal of 10-26 s against limits of
-//! 25-40 s, and a starved run's stop is still a standstill before the obstacle). The six
-//! whose clearance sits within a few centimetres of its limit (doorway, exp4-1, exp4-2,
-//! exp4-4, exp5-2, exp5-3) are `#[ignore]`d there and run with `./scripts/test-realtime.sh`
-//! (all 13, the release build); every scenario's decisions are in CI through
-//! `tests/tests/lockstep.rs` (simulated time, the same libraries, the same referee). A real
-//! closed loop in real time can fail on a starved machine for reasons that are not the
-//! chair's decisions: the watchdog restarts a stage that missed its heartbeat, or the
-//! actuator stops on stale inputs. On this 2-core machine the pipeline alone (renderer,
-//! matcher, mapper and the rest at 15 Hz) nearly fills it, and an idle-machine run of all
-//! 13 on 2026-12-12 needed a second run for 5 of them, which is too often for a CI gate. A
-//! failed run without contact is run once more (the test prints the first run's verdict,
-//! its trace and whether the machine was starved); a collision fails at once, and so does a
-//! second failure. Until 2026-12-13 the rule was "only a starved run", but the start-up
-//! stop at t = 0 counted as starvation, so in practice every failure without contact had a
-//! second run; the first CI run with the rule as written failed the default corridor once
-//! (the chair slowed to a standstill 3.4 m before the goal: BENCHMARKS.md), so the second
-//! run is now the stated rule, not an accident.
+//! All 13 run in the default suite (`scripts/test-all.sh`, CI), and with
+//! `./scripts/test-realtime.sh` (the release build). Until 2026-12-13 only seven did (the
+//! corridor, exp4-3, exp5-1, head-only and the three stops): the six tight passages
+//! (doorway, exp4-1, exp4-2, exp4-4, exp5-2, exp5-3) ended 0.05-0.12 m from an edge
+//! against a 0.05 m limit (0.03 m for the doorway), because the committed passage's line
+//! turned near the mouth when its track took a far gap for it. With that measurement
+//! ignored they end 0.09-0.14 m from the edges in the test build (BENCHMARKS.md). Every
+//! scenario's decisions are also in CI through `tests/tests/lockstep.rs` (simulated time,
+//! the same libraries, the same referee). A real closed loop in real time can fail on a
+//! starved machine for reasons that are not the chair's decisions: the watchdog restarts
+//! a stage that missed its heartbeat, or the actuator stops on stale inputs; on this
+//! 2-core machine the pipeline alone (renderer, matcher, mapper and the rest at 15 Hz)
+//! nearly fills it. So a failed run without contact is run once more (the test prints the
+//! first run's verdict, its trace and whether the machine was starved); a collision fails
+//! at once, and so does a second failure.
 //!
 //! The runs go one after another (a shared lock): scenario time is real time, and two
 //! closed loops on a 2-core machine would test the scheduler. No test asserts a maximum
@@ -263,13 +257,11 @@ fn passes(name: &str) -> Outcome {
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp4_1_one_freespace_is_passed() {
     passes("exp4-1");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp4_2_the_passable_of_two_freespaces_is_chosen() {
     passes("exp4-2");
 }
@@ -280,7 +272,6 @@ fn exp4_3_a_freespace_under_a_high_bar_is_passed() {
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp4_4_the_lower_of_two_freespaces_is_refused() {
     passes("exp4-4");
 }
@@ -291,19 +282,16 @@ fn exp5_1_the_chair_waits_for_a_crossing_person_then_passes() {
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp5_2_the_first_of_two_freespaces_is_passed_autonomously() {
     passes("exp5-2");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn exp5_3_a_head_turn_chooses_the_second_freespace() {
     passes("exp5-3");
 }
 
 #[test]
-#[ignore = "real-time closed loop on 2 cores with a clearance 1.5-6 cm above its limit in the release build (the test build is slower): too likely to fail on a loaded machine for a CI gate; ./scripts/test-realtime.sh runs these, tests/tests/lockstep.rs checks its decisions in CI"]
 fn doorway_a_085_m_door_is_passed() {
     passes("doorway");
 }
