@@ -196,7 +196,7 @@ fn play(
 }
 
 /// A SplitMix64 step: the per-trial seeds and draws (same seed, same figures).
-pub(crate) fn mix(state: &mut u64) -> u64 {
+fn mix(state: &mut u64) -> u64 {
     *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
     let mut z = *state;
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -204,8 +204,7 @@ pub(crate) fn mix(state: &mut u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// A draw in [0, 1) from the SplitMix64 stream `state`.
-pub(crate) fn uniform(state: &mut u64) -> f64 {
+fn uniform(state: &mut u64) -> f64 {
     (mix(state) >> 11) as f64 / (1u64 << 53) as f64
 }
 

@@ -29,6 +29,7 @@ use actuation::gate::{CommandView, GateConfig, GateInputs, HealthView, SafetyGat
 use capture::render::{ChairPose, Renderer};
 use capture::scenario::load_scenario;
 use capture::service::CameraConfig;
+use estimation::rng::SplitMix64;
 use estimation::{EstimationConfig, Estimator, EstimatorOutput, Goal};
 use ipc_types::{
     ChairState, DistanceMap, DriveReason, GateState, Header, StopReason, SystemHealth,
@@ -193,6 +194,9 @@ impl LockstepResult {
     }
 }
 
+/// The stamp of scenario time 0, ns.
+const BASE_NS: u64 = 1_000_000_000;
+
 /// The actuator of the loop: its safety gate and the sim's drive, stepped at the loop rate.
 struct Actuator {
     gate: SafetyGate,
@@ -222,7 +226,6 @@ impl Actuator {
         reason: Option<DriveReason>,
         stop_at_verdict: bool,
     ) -> Result<bool, String> {
-        let base_ns = 1_000_000_000u64;
         let mut decided = referee.verdict().is_decided();
         while self.now_ns < until_ns {
             let t_ns = self.now_ns.max(floor_ns);
@@ -254,7 +257,7 @@ impl Actuator {
             (self.speed_mps, self.yaw_rate_radps) =
                 (f64::from(g.speed_mps), f64::from(g.yaw_rate_radps));
             let sample = ChairSample {
-                t_s: (self.now_ns - base_ns) as f64 * 1e-9,
+                t_s: (self.now_ns - BASE_NS) as f64 * 1e-9,
                 pose: Pose {
                     x_m: self.pose.0,
                     y_m: self.pose.1,
@@ -421,7 +424,7 @@ pub fn run_lockstep(
             yaw_rad: pose.2,
         }),
         command: None,
-        now_ns: 1_000_000_000,
+        now_ns: BASE_NS,
         step_ns: (1e9 / loop_hz).round() as u64,
         pose,
         speed_mps: 0.0,
@@ -429,12 +432,11 @@ pub fn run_lockstep(
     };
     let dt = 1.0 / opts.fps;
     let frames = (seconds * opts.fps).ceil() as u64;
-    let base_ns = 1_000_000_000u64;
     let head_step_s = 0.02;
     let mut head_t = 0.0;
     // commands waiting to reach the actuator
     let mut pending: VecDeque<ipc_types::DriveCommand> = VecDeque::new();
-    let mut rng = opts.latency.map_or(0, |l| l.seed);
+    let mut rng = SplitMix64::new(opts.latency.map_or(0, |l| l.seed));
     let mut frame = 0;
     let mut t = 0.0;
     let mut reason = None;
@@ -456,7 +458,7 @@ pub fn run_lockstep(
     let stop_at_verdict = !opts.run_past_verdict;
     while frame < frames {
         t = frame as f64 * dt;
-        let src = base_ns + (t * 1e9) as u64;
+        let src = BASE_NS + (t * 1e9) as u64;
         let period_end_ns = src + (dt * 1e9) as u64;
         let mut decided = act
             .run_until(src, src, &mut referee, reason, stop_at_verdict)
@@ -498,7 +500,7 @@ pub fn run_lockstep(
         // 40 ms "later" (the stamps' ages only)
         let now = match opts.latency {
             Some(l) => {
-                let lat_ms = l.min_ms + (l.max_ms - l.min_ms) * crate::intention::uniform(&mut rng);
+                let lat_ms = l.min_ms + (l.max_ms - l.min_ms) * rng.uniform();
                 let decide_ns = src + (lat_ms * 1e6) as u64;
                 decided = act
                     .run_until(decide_ns, src, &mut referee, reason, stop_at_verdict)
@@ -511,13 +513,10 @@ pub fn run_lockstep(
             None => src + 40_000_000,
         };
         map.header = Header::new(frame, now - 1_000_000, src);
-        let chair_pose = if opts.latency.is_some() {
-            act.pose
-        } else {
-            pose
-        };
-        while head_t <= (now - base_ns) as f64 * 1e-9 {
-            let stamp = base_ns + (head_t * 1e9) as u64;
+        // the chair state of the decision's moment (the frame's pose without a latency model)
+        let chair_pose = act.pose;
+        while head_t <= (now - BASE_NS) as f64 * 1e-9 {
+            let stamp = BASE_NS + (head_t * 1e9) as u64;
             // a dropout sends nothing; a rejected reading is the processor's to count
             if let Some(volts) = head_sim.sample(head_t) {
                 let _ = head_proc.push(stamp, volts);

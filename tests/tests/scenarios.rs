@@ -14,7 +14,8 @@
 //! (doorway, exp4-1, exp4-2, exp4-4, exp5-2, exp5-3) ended 0.05-0.12 m from an edge
 //! against a 0.05 m limit (0.03 m for the doorway), because the committed passage's line
 //! turned near the mouth when its track took a far gap for it. With that measurement
-//! ignored they end 0.09-0.14 m from the edges in the test build (BENCHMARKS.md). Every
+//! ignored they end 0.07-0.14 m from the edges in the test build, exp4-2 the lowest
+//! (BENCHMARKS.md). Every
 //! scenario's decisions are also in CI through `tests/tests/lockstep.rs` (simulated time,
 //! the same libraries, the same referee). A real closed loop in real time can fail on a
 //! starved machine for reasons that are not the chair's decisions: the watchdog restarts

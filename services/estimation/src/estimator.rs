@@ -1153,6 +1153,18 @@ mod tests {
         ((c * dx + s * dy) as f32, (-s * dx + c * dy) as f32)
     }
 
+    /// The scan points of a wall along world y from -2 to 2 m at world x `x_w`, seen from
+    /// the chair at `p`; with `gap_y`, a 1.0 m gap in it centred there.
+    fn put_world_wall(m: &mut DistanceMap, p: (f64, f64, f64), x_w: f64, gap_y: Option<f64>) {
+        for k in 0..=400 {
+            let wy = -2.0 + f64::from(k) * 0.01;
+            if gap_y.is_none_or(|gy| (wy - gy).abs() > 0.5) {
+                let (x, y) = to_base_at(p, x_w, wy);
+                put_point(m, x, y);
+            }
+        }
+    }
+
     /// Drives 150 frames (10 s) from the origin toward a goal far to the right behind the
     /// wall line x = `centre.0`: the y where the base crosses that line, and how far the
     /// committed passage's centre ever was from `centre`.
@@ -1193,13 +1205,7 @@ mod tests {
             let to_base = |wx: f64, wy: f64| to_base_at(p, wx, wy);
             let (bx, by) = to_base(gx, gy);
             if bx > 1.2 {
-                for k in 0..=400 {
-                    let wy = -2.0 + f64::from(k) * 0.01;
-                    if (wy - gy).abs() > 0.5 {
-                        let (x, y) = to_base(gx, wy);
-                        put_point(&mut m, x, y);
-                    }
-                }
+                put_world_wall(&mut m, p, gx, Some(gy));
                 m.freespace_count = 1;
                 m.freespaces[0] = gap(bx, by, 1.0, f32::MAX);
             }
@@ -1342,17 +1348,9 @@ mod tests {
         let (gx, gy) = (3.0f64, 0.6f64);
         let map_at = |p: (f64, f64, f64)| {
             let mut m = open_map();
-            let to_base = |wx: f64, wy: f64| to_base_at(p, wx, wy);
-            for k in 0..=400 {
-                let wy = -2.0 + f64::from(k) * 0.01;
-                if (wy - gy).abs() > 0.5 {
-                    let (x, y) = to_base(gx, wy);
-                    put_point(&mut m, x, y);
-                }
-                let (x, y) = to_base(5.0, wy);
-                put_point(&mut m, x, y);
-            }
-            let (bx, by) = to_base(gx, gy);
+            put_world_wall(&mut m, p, gx, Some(gy));
+            put_world_wall(&mut m, p, 5.0, None);
+            let (bx, by) = to_base_at(p, gx, gy);
             if bx > 1.2 {
                 m.freespace_count = 1;
                 m.freespaces[0] = gap(bx, by, 1.0, f32::MAX);
