@@ -5,6 +5,7 @@
 
 pub mod calibration;
 pub mod dir;
+pub mod look;
 pub mod pfm;
 pub mod rectify;
 pub mod render;

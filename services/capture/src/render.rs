@@ -12,17 +12,34 @@
 //!
 //! Geometry: the floor plane z = 0 with drop-off rectangles cut into it (their bottoms and
 //! vertical step faces are drawn), every box of [`Scenario::for_each_obstacle_at`] (slab
-//! test in the box's own frame), and either a flat ceiling (`world.ceiling_height_m`) or a
-//! textured sky at infinity, so no region is flat. Shading is Lambert with a fixed light
-//! (view-independent, so both cameras see the same colour) times the surface texture.
+//! test in the box's own frame), the windows (`world.windows`, drawn a millimetre in front
+//! of their plane; not in the ground truth, they are not obstacles), and either a flat
+//! ceiling (`world.ceiling_height_m`) or a textured sky at infinity.
+//!
+//! Shading follows the scenario's look ([`crate::look`], where the models are): the
+//! surface texture (its noise scaled by the surface's contrast, its cells by its scale, on
+//! its tint) times Lambert with the look's ambient and directional light plus the sunlight
+//! through the windows, plus, on satin and glossy surfaces, a view-dependent highlight and
+//! (glossy) the mirror image of the windows; then the camera's gain and vignetting, both
+//! applied to the light before it is rounded to bytes. Without a `[look]` the scenario is
+//! the `textured` look, and the bytes are those of the renderer before looks (every surface
+//! fully textured, 0.5 ambient and 0.5 directional light, an ideal camera): the tests hold
+//! checksums of that renderer's frames.
+//!
+//! Frames: [`Renderer::render_into`] (and [`Renderer::render_rows_into`], in strips) render
+//! a standing chair, noise included; [`Renderer::render_frame_into`] (and, in strips,
+//! [`Renderer::render_rows_into_scratch`] then [`Renderer::finish_frame`]) take the chair's
+//! speed and yaw rate ([`FrameInput`]) and add the motion blur over the look's exposure
+//! time, from each pixel's depth kept in a caller-owned [`RenderScratch`]. The noise and the
+//! blur run after shading (`render/effects.rs`).
 //!
 //! Speed: the ray direction is the same for both cameras and separable in the base frame
 //! (x and z depend only on the row, y only on the column), so it is precomputed per row and
 //! per column and turned by the chair's yaw per pixel; the ray parameter is the depth along
 //! the optical axis, so ground truth needs no extra work. Per frame each box gets its
 //! camera-relative origin and its bounding rectangle on the image (corners projected, clipped
-//! at the near plane), so a pixel tests only the boxes that can cover it. Rows render in
-//! parallel with rayon; nothing is allocated per frame.
+//! at the near plane), so a pixel tests only the boxes that can cover it (the windows the
+//! same way). Rows render in parallel with rayon; nothing is allocated per frame.
 //!
 //! Raw-camera mode ([`Renderer::with_raw_optics`], off by default): the images are what an
 //! uncalibrated rig delivers, with plumb_bob lens distortion ([`LensModel`]) and a small
@@ -35,9 +52,18 @@
 use rayon::prelude::*;
 
 use crate::calibration::{CameraCalibration, StereoCalibration};
+use crate::look::{
+    Light, Look, Material, SurfaceLook, GLOSSY_R0, GLOSSY_SHININESS, GLOSSY_SPECULAR, MAX_WINDOWS,
+    SATIN_SHININESS, SATIN_SPECULAR,
+};
 use crate::rectify::{distort_normalized, fold_radius2};
-use crate::scenario::{OrientedBox, Scenario, MAX_DROPS, MAX_OBSTACLES};
-use crate::texture::{shade_rgb_with, Lookup, NoiseCache, ShadeIsa, SurfaceTexture};
+use crate::scenario::{ItemList, OrientedBox, Scenario, MAX_DROPS, MAX_OBSTACLES};
+use crate::texture::{shade_rgb_with, Lookup, NoiseCache, ShadeIsa, SurfaceTexture, MEAN};
+
+mod effects;
+#[cfg(test)]
+mod look_tests;
+pub use effects::RenderScratch;
 
 /// The largest image side the renderer accepts, pixels.
 pub const MAX_SIDE_PX: u32 = 4096;
@@ -47,12 +73,39 @@ pub const MAX_DEPTH_M: f64 = 1000.0;
 const NEAR_M: f64 = 1e-3;
 /// The sky is textured as if on a cube this far away (metres), at infinite depth.
 const SKY_DISTANCE_M: f64 = 20.0;
-/// Shading: ambient share and the fixed light direction (unit, world frame, towards it).
-const AMBIENT: f64 = 0.5;
-const DIFFUSE: f64 = 0.5;
-const LIGHT_DIR: [f64; 3] = [-0.3152, 0.5254, 0.7901];
+/// The sky's brightness (share of 255 before the camera).
+const SKY_GAIN: f64 = 0.9;
 /// The footprint's incidence term is clamped here so grazing surfaces keep some detail.
 const MIN_INCIDENCE: f64 = 0.05;
+/// A window is drawn this far (metres) in front of its plane, on the camera's side, so it
+/// wins over the wall face it is placed on.
+const WINDOW_OFFSET_M: f64 = 1e-3;
+
+/// One frame to render: where the chair is, the scenario time, and how the chair moves
+/// (for the motion blur over the look's `exposure_s`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameInput {
+    /// the chair's base pose in the world
+    pub pose: ChairPose,
+    /// scenario time, seconds (movers, the gain drift and the noise depend on it)
+    pub t_s: f64,
+    /// forward speed of the base, m/s
+    pub speed_mps: f64,
+    /// yaw rate, rad/s, counter-clockwise
+    pub yaw_rate_radps: f64,
+}
+
+impl FrameInput {
+    /// A frame of a standing chair (no motion blur).
+    pub fn standing(pose: ChairPose, t_s: f64) -> Self {
+        Self {
+            pose,
+            t_s,
+            speed_mps: 0.0,
+            yaw_rate_radps: 0.0,
+        }
+    }
+}
 
 /// Intrinsics of the rectified stereo pair (both cameras share them).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -315,10 +368,21 @@ pub enum RenderError {
         /// [`MAX_DROPS`]
         max: usize,
     },
-    /// The pose or time is not a finite number.
+    /// The scenario holds more windows than the renderer's fixed per-frame table.
+    #[error("scenario '{scenario}' has {count} windows, the renderer holds at most {max}")]
+    TooManyWindows {
+        /// scenario name
+        scenario: String,
+        /// windows in the world
+        count: usize,
+        /// [`MAX_WINDOWS`]
+        max: usize,
+    },
+    /// The pose, time or motion is not a finite number.
     #[error("{what} is {value}, must be finite")]
     NonFinite {
-        /// which input ("pose.x_m", "pose.y_m", "pose.yaw_rad", "t_s")
+        /// which input ("pose.x_m", "pose.y_m", "pose.yaw_rad", "t_s", "speed_mps",
+        /// "yaw_rate_radps")
         what: &'static str,
         /// its value
         value: f64,
@@ -395,7 +459,36 @@ struct FrameBox {
     u1: i32,
     v0: i32,
     v1: i32,
+    skin: Skin,
+}
+
+/// A surface's texture with its look, prepared for a frame.
+#[derive(Debug, Clone, Copy)]
+struct Skin {
     tex: SurfaceTexture,
+    /// factor on the noise term (f32, as the texture pass takes it)
+    contrast: f32,
+    /// 1 / the look's scale: texture coordinates and footprints are multiplied by it
+    inv_scale: f64,
+    material: Material,
+}
+
+impl Default for Skin {
+    fn default() -> Self {
+        Self::new(0, &SurfaceLook::default())
+    }
+}
+
+impl Skin {
+    fn new(seed: u64, look: &SurfaceLook) -> Self {
+        let tex = SurfaceTexture::new(seed);
+        Self {
+            tex: look.tint.map_or(tex, |t| tex.with_tint(t)),
+            contrast: look.contrast as f32,
+            inv_scale: 1.0 / look.scale,
+            material: look.material,
+        }
+    }
 }
 
 /// One drop-off prepared for a frame.
@@ -405,8 +498,56 @@ struct FrameDrop {
     max: [f64; 2],
     depth: f64,
     /// texture of the step faces and of the lowered floor
-    side_tex: SurfaceTexture,
-    bottom_tex: SurfaceTexture,
+    side: Skin,
+    bottom: Skin,
+}
+
+/// One window prepared for one camera in one frame.
+#[derive(Debug, Clone, Copy, Default)]
+struct FrameWindow {
+    /// one end of the bottom edge, world x y
+    from: [f64; 2],
+    /// unit vector along the window, and its length
+    along: [f64; 2],
+    len: f64,
+    /// unit horizontal normal of its plane
+    normal: [f64; 2],
+    /// `from . normal`: the plane's constant
+    plane: f64,
+    /// the drawn plane's constant (moved towards the camera) minus `origin . normal`
+    drawn_minus_origin: f64,
+    bottom: f64,
+    top: f64,
+    /// brightness (units of a white surface under full light)
+    brightness: f64,
+    /// unit direction to the sun and its strength (strength 0: no sunlight)
+    sun: [f64; 3],
+    sun_strength: f64,
+    skin: Skin,
+    /// inclusive pixel rectangle that may show the window
+    u0: i32,
+    u1: i32,
+    v0: i32,
+    v1: i32,
+}
+
+impl FrameWindow {
+    /// Where the line `p + s r` (s > 0) crosses the window's rectangle (its undisplaced
+    /// plane): `s`, or None.
+    #[inline]
+    fn crossing(&self, p: [f64; 3], r: [f64; 3]) -> Option<f64> {
+        let den = r[0] * self.normal[0] + r[1] * self.normal[1];
+        if den == 0.0 {
+            return None;
+        }
+        let s = (self.plane - (p[0] * self.normal[0] + p[1] * self.normal[1])) / den;
+        if s.is_nan() || s <= 1e-9 {
+            return None;
+        }
+        let q = [p[0] + s * r[0], p[1] + s * r[1], p[2] + s * r[2]];
+        let a = (q[0] - self.from[0]) * self.along[0] + (q[1] - self.from[1]) * self.along[1];
+        (a >= 0.0 && a <= self.len && q[2] >= self.bottom && q[2] <= self.top).then_some(s)
+    }
 }
 
 /// What a ray hit.
@@ -419,6 +560,8 @@ enum Surface {
     Box(u16),
     /// drop index and face: 0 = -x side, 1 = +x side, 2 = -y, 3 = +y, 4 = bottom
     Pit(u8, u8),
+    /// index into the frame's windows
+    Window(u8),
 }
 
 /// Everything one camera needs for one frame.
@@ -432,12 +575,26 @@ struct View {
     n_boxes: usize,
     drops: [FrameDrop; MAX_DROPS],
     n_drops: usize,
-    floor_tex: SurfaceTexture,
+    windows: [FrameWindow; MAX_WINDOWS],
+    n_windows: usize,
+    /// whether any window brings sunlight
+    sunlit: bool,
+    floor: Skin,
     ceiling_z: Option<f64>,
-    ceiling_tex: SurfaceTexture,
-    /// one texture per cube face of the sky
-    sky_tex: [SurfaceTexture; 6],
+    ceiling: Skin,
+    /// one texture per cube face of the sky (with the ceiling's look)
+    sky: [Skin; 6],
+    light: Light,
+    /// the camera's gain this frame (exposure, drift, the right camera's ratio)
+    gain: f64,
+    /// `vignetting / (1 - cos^4 of the corner's angle)`: the light at a pixel whose ray
+    /// is at angle q off the axis is scaled by `1 - vignette_scale (1 - cos^4 q)`
+    vignette_scale: f64,
+    /// the gain is 1 and there is no vignetting: the lookups' gains stay as shaded
+    unit_gain: bool,
     fx: f64,
+    fy: f64,
+    cy: f64,
     shade_isa: ShadeIsa,
 }
 
@@ -708,8 +865,10 @@ impl Renderer {
     }
 
     /// Renders the rectified left and right RGB8 images into caller-owned buffers (each
-    /// `width * height * 3` bytes, row-major, interleaved RGB), rayon-parallel over rows.
-    /// No allocation per frame.
+    /// `width * height * 3` bytes, row-major, interleaved RGB), rayon-parallel over rows,
+    /// in the scenario's look (its light, materials, gain, vignetting and noise) for a
+    /// standing chair: no motion blur ([`Renderer::render_frame_into`] has it). No
+    /// allocation per frame.
     pub fn render_into(
         &self,
         scenario: &Scenario,
@@ -723,8 +882,10 @@ impl Renderer {
     }
 
     /// Renders only the image rows in `rows` of both images (the buffers are whole
-    /// images; other rows are left as they are). A caller that must stay responsive (the
-    /// capture service beats its heartbeat between strips) renders a frame in strips.
+    /// images; other rows are left as they are), in the look as [`Renderer::render_into`]
+    /// (noise included: it is a function of the pixel, so strips give the bytes of a
+    /// whole frame). A caller that must stay responsive (the capture service beats its
+    /// heartbeat between strips) renders a frame in strips.
     pub fn render_rows_into(
         &self,
         scenario: &Scenario,
@@ -734,21 +895,146 @@ impl Renderer {
         left_rgb: &mut [u8],
         right_rgb: &mut [u8],
     ) -> Result<(), RenderError> {
+        let frame = FrameInput::standing(pose, t_s);
+        let look = scenario.look();
+        let rows = self.shade_rows(scenario, &look, &frame, rows, left_rgb, right_rgb, None)?;
+        if look.camera.has_noise() {
+            let row_len = self.camera.width_px as usize * 3;
+            for (camera, image) in [(0, left_rgb), (1, right_rgb)] {
+                let gain = look.camera.gain_at(look.seed, t_s, camera);
+                effects::NoiseModel::new(&look, t_s, camera, gain).apply(
+                    &mut image[rows.start * row_len..rows.end * row_len],
+                    rows.start * row_len,
+                    row_len,
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Renders a whole frame of a chair that moves: [`Renderer::render_into`] plus the
+    /// motion blur of the chair's `speed_mps` and `yaw_rate_radps` over the look's
+    /// `exposure_s`. With zero motion (or `exposure_s = 0`) the bytes are
+    /// `render_into`'s. `scratch` (from [`RenderScratch::new`] for this camera) keeps each
+    /// pixel's depth and a copy of the image for the blur.
+    pub fn render_frame_into(
+        &self,
+        scenario: &Scenario,
+        frame: &FrameInput,
+        left_rgb: &mut [u8],
+        right_rgb: &mut [u8],
+        scratch: &mut RenderScratch,
+    ) -> Result<(), RenderError> {
+        let rows = 0..self.camera.height_px as usize;
+        self.render_rows_into_scratch(scenario, frame, rows, left_rgb, right_rgb, scratch)?;
+        self.finish_frame(scenario, frame, left_rgb, right_rgb, scratch)
+    }
+
+    /// The first half of [`Renderer::render_frame_into`] for the rows in `rows`: shading
+    /// (light, materials, gain, vignetting), each pixel's depth kept in `scratch`, no blur
+    /// and no noise yet. Render every row of a frame this way (in strips, as the capture
+    /// service does), then call [`Renderer::finish_frame`] once with the same `frame`.
+    pub fn render_rows_into_scratch(
+        &self,
+        scenario: &Scenario,
+        frame: &FrameInput,
+        rows: std::ops::Range<usize>,
+        left_rgb: &mut [u8],
+        right_rgb: &mut [u8],
+        scratch: &mut RenderScratch,
+    ) -> Result<(), RenderError> {
+        scratch.check(&self.camera)?;
+        let look = scenario.look();
+        let (dl, dr) = scratch.depths_mut();
+        self.shade_rows(
+            scenario,
+            &look,
+            frame,
+            rows,
+            left_rgb,
+            right_rgb,
+            Some((dl, dr)),
+        )?;
+        Ok(())
+    }
+
+    /// The second half of [`Renderer::render_frame_into`], on whole images whose every row
+    /// [`Renderer::render_rows_into_scratch`] rendered for this `frame`: the motion blur
+    /// (a gather along each pixel's flow over the exposure), then the noise.
+    pub fn finish_frame(
+        &self,
+        scenario: &Scenario,
+        frame: &FrameInput,
+        left_rgb: &mut [u8],
+        right_rgb: &mut [u8],
+        scratch: &mut RenderScratch,
+    ) -> Result<(), RenderError> {
         let expected = self.camera.rgb_len();
         check_len("left_rgb", expected, left_rgb.len())?;
         check_len("right_rgb", expected, right_rgb.len())?;
-        check_inputs(scenario, pose, t_s)?;
+        check_frame(frame)?;
+        scratch.check(&self.camera)?;
+        let look = scenario.look();
+        let moving = frame.speed_mps != 0.0 || frame.yaw_rate_radps != 0.0;
+        let row_len = self.camera.width_px as usize * 3;
+        for (camera, image) in [(0, left_rgb), (1, right_rgb)] {
+            if moving && look.camera.exposure_s > 0.0 {
+                let flow = effects::FlowModel::new(
+                    &self.camera,
+                    &self.mount,
+                    camera,
+                    frame,
+                    look.camera.exposure_s,
+                );
+                scratch.blur(camera, &flow, image);
+            }
+            if look.camera.has_noise() {
+                let gain = look.camera.gain_at(look.seed, frame.t_s, camera);
+                effects::NoiseModel::new(&look, frame.t_s, camera, gain).apply(image, 0, row_len);
+            }
+        }
+        Ok(())
+    }
+
+    /// The shading of `rows` (clipped to the image) of both images; with `depth`, each
+    /// pixel's depth (the ray parameter, metres; [`MAX_DEPTH_M`] for the sky) too. Returns
+    /// the clipped rows.
+    #[allow(clippy::too_many_arguments)]
+    fn shade_rows(
+        &self,
+        scenario: &Scenario,
+        look: &Look,
+        frame: &FrameInput,
+        rows: std::ops::Range<usize>,
+        left_rgb: &mut [u8],
+        right_rgb: &mut [u8],
+        depth: Option<(&mut [f32], &mut [f32])>,
+    ) -> Result<std::ops::Range<usize>, RenderError> {
+        let expected = self.camera.rgb_len();
+        check_len("left_rgb", expected, left_rgb.len())?;
+        check_len("right_rgb", expected, right_rgb.len())?;
+        check_inputs(scenario, frame.pose, frame.t_s)?;
+        check_frame(frame)?;
         let height = self.camera.height_px as usize;
         let rows = rows.start.min(height)..rows.end.min(height);
-        let left = self.view(scenario, pose, t_s, 0.0);
-        let right = self.view(scenario, pose, t_s, self.camera.baseline_m);
-        let row_len = self.camera.width_px as usize * 3;
+        let (pose, t_s) = (frame.pose, frame.t_s);
+        let left = self.view(scenario, look, pose, t_s, 0);
+        let right = self.view(scenario, look, pose, t_s, 1);
+        let w = self.camera.width_px as usize;
+        let row_len = w * 3;
         let byte_range = rows.start * row_len..rows.end * row_len;
+        let pix = rows.start * w..rows.end * w;
         let left_rgb = &mut left_rgb[byte_range.clone()];
         let right_rgb = &mut right_rgb[byte_range];
+        let (depth_l, depth_r) = match depth {
+            Some((dl, dr)) => (dl.get_mut(pix.clone()), dr.get_mut(pix.clone())),
+            None => (None, None),
+        };
+        let (dl_rows, dr_rows) = (
+            depth_rows(depth_l, w, rows.len()),
+            depth_rows(depth_r, w, rows.len()),
+        );
         if let Some(raw) = &self.raw {
-            let w = self.camera.width_px as usize;
-            let pix = rows.start * w..rows.end * w;
             left_rgb
                 .par_chunks_mut(row_len)
                 .zip(right_rgb.par_chunks_mut(row_len))
@@ -757,25 +1043,27 @@ impl Renderer {
                         .par_chunks(w)
                         .zip(raw.right[pix].par_chunks(w)),
                 )
+                .zip(dl_rows.zip(dr_rows))
                 .enumerate()
-                .for_each(|(i, ((l, r), (lp, rp)))| {
+                .for_each(|(i, (((l, r), (lp, rp)), (ld, rd)))| {
                     let v = rows.start + i;
                     let lrow = raw.left_rows.get(v).copied().unwrap_or((1, 0));
                     let rrow = raw.right_rows.get(v).copied().unwrap_or((1, 0));
-                    render_row_raw(&left, lp, lrow, l);
-                    render_row_raw(&right, rp, rrow, r);
+                    self.render_row_raw(&left, v, lp, lrow, l, ld);
+                    self.render_row_raw(&right, v, rp, rrow, r, rd);
                 });
-            return Ok(());
+            return Ok(rows);
         }
         left_rgb
             .par_chunks_mut(row_len)
             .zip(right_rgb.par_chunks_mut(row_len))
+            .zip(dl_rows.zip(dr_rows))
             .enumerate()
-            .for_each(|(i, (l, r))| {
-                self.render_row(&left, rows.start + i, l);
-                self.render_row(&right, rows.start + i, r);
+            .for_each(|(i, ((l, r), (ld, rd)))| {
+                self.render_row(&left, rows.start + i, l, ld);
+                self.render_row(&right, rows.start + i, r, rd);
             });
-        Ok(())
+        Ok(rows)
     }
 
     /// Ground truth for the left camera: disparity in pixels (`fx * B / Z`, +inf where the
@@ -793,7 +1081,8 @@ impl Renderer {
         check_len("disparity_px", expected, disparity_px.len())?;
         check_len("depth_m", expected, depth_m.len())?;
         check_inputs(scenario, pose, t_s)?;
-        let left = self.view(scenario, pose, t_s, 0.0);
+        // the geometry only: the look and the windows (not obstacles) play no part
+        let left = self.view(scenario, &Look::default(), pose, t_s, 0);
         let width = self.camera.width_px as usize;
         let fb = self.camera.fx_px * self.camera.baseline_m;
         disparity_px
@@ -825,20 +1114,19 @@ impl Renderer {
 
     /// Renders row `v` of one camera. Pixels go in chunks through two passes, geometry
     /// then texture, which keeps each loop short enough for the CPU to overlap pixels.
-    fn render_row(&self, view: &View, v: usize, out: &mut [u8]) {
+    /// With `depth`, each pixel's ray parameter goes there too.
+    fn render_row(&self, view: &View, v: usize, out: &mut [u8], mut depth: Option<&mut [f32]>) {
         const CHUNK: usize = 64;
         let mut cand = [0u16; MAX_OBSTACLES];
         let n = view.row_candidates(v as i32, &mut cand);
         let cand = &cand[..n];
+        let windows = view.row_windows(v as i32, v as i32);
         let Some(&[bx, bz]) = self.row_xz.get(v) else {
             return;
         };
-        let mut samples = [Lookup {
-            tex: &view.floor_tex,
-            uv_m: [0.0; 2],
-            footprint_m: 0.0,
-            gain: 0.0,
-        }; CHUNK];
+        let y = (v as f64 - view.cy) / view.fy;
+        let y2 = y * y;
+        let mut samples = [view.black(); CHUNK];
         let mut cache = NoiseCache::new();
         for (c, (out_chunk, col_chunk)) in out
             .chunks_mut(CHUNK * 3)
@@ -847,9 +1135,20 @@ impl Renderer {
         {
             let u0 = c * CHUNK;
             for (k, (sample, &by)) in samples.iter_mut().zip(col_chunk).enumerate() {
+                let u = (u0 + k) as i32;
                 let d = view.ray(bx, by, bz);
-                let (t, surface) = view.trace(cand, (u0 + k) as i32, d);
+                let hit = view.trace(cand, u, d);
+                let (t, surface) = view.trace_windows(windows, u, d, hit);
                 *sample = view.sample(t, surface, d);
+                if !view.unit_gain {
+                    // the column's ray x in the camera is -by
+                    view.expose(sample, by * by + y2);
+                }
+                if let Some(depth) = depth.as_deref_mut() {
+                    if let Some(z) = depth.get_mut(u0 + k) {
+                        *z = t as f32;
+                    }
+                }
             }
             shade_rgb_with(
                 view.shade_isa,
@@ -860,8 +1159,78 @@ impl Renderer {
         }
     }
 
-    /// Prepares one camera (`offset_m` along the camera's +x from the left camera).
-    fn view(&self, scenario: &Scenario, pose: ChairPose, t_s: f64, offset_m: f64) -> View {
+    /// Renders row `v` of a raw camera: per-pixel rays, boxes culled by the ideal rows the
+    /// row's rays see (`rows`) and each ray's ideal column.
+    fn render_row_raw(
+        &self,
+        view: &View,
+        v: usize,
+        pixels: &[RawPixel],
+        rows: (i32, i32),
+        out: &mut [u8],
+        mut depth: Option<&mut [f32]>,
+    ) {
+        const CHUNK: usize = 64;
+        let mut cand = [0u16; MAX_OBSTACLES];
+        let n = view.span_candidates(rows, &mut cand);
+        let cand = &cand[..n];
+        let windows = view.row_windows(rows.0, rows.1);
+        let black = view.black();
+        let mut samples = [black; CHUNK];
+        let mut cache = NoiseCache::new();
+        let cam = &self.camera;
+        let y = (v as f64 - cam.cy_px) / cam.fy_px;
+        let y2 = y * y;
+        for (c, (out_chunk, px_chunk)) in out
+            .chunks_mut(CHUNK * 3)
+            .zip(pixels.chunks(CHUNK))
+            .enumerate()
+        {
+            for (k, (sample, p)) in samples.iter_mut().zip(px_chunk).enumerate() {
+                let col = c * CHUNK + k;
+                if p.u == NO_RAY {
+                    *sample = black;
+                    if let Some(z) = depth.as_deref_mut().and_then(|d| d.get_mut(col)) {
+                        *z = MAX_DEPTH_M as f32;
+                    }
+                    continue;
+                }
+                let d = view.ray(f64::from(p.d[0]), f64::from(p.d[1]), f64::from(p.d[2]));
+                let hit = view.trace(cand, p.u, d);
+                let (t, surface) = view.trace_windows(windows, p.u, d, hit);
+                *sample = view.sample(t, surface, d);
+                if !view.unit_gain {
+                    let x = (col as f64 - cam.cx_px) / cam.fx_px;
+                    view.expose(sample, x * x + y2);
+                }
+                if let Some(z) = depth.as_deref_mut().and_then(|d| d.get_mut(col)) {
+                    *z = t as f32;
+                }
+            }
+            shade_rgb_with(
+                view.shade_isa,
+                &samples[..px_chunk.len()],
+                out_chunk,
+                &mut cache,
+            );
+        }
+    }
+
+    /// Prepares camera `camera` (0 left, 1 right: `baseline_m` along the camera's +x) in
+    /// `look`.
+    fn view(
+        &self,
+        scenario: &Scenario,
+        look: &Look,
+        pose: ChairPose,
+        t_s: f64,
+        camera: usize,
+    ) -> View {
+        let offset_m = if camera == 0 {
+            0.0
+        } else {
+            self.camera.baseline_m
+        };
         let (sin_yaw, cos_yaw) = pose.yaw_rad.sin_cos();
         let cols = self.mount.rotation_columns();
         // world_from_camera rotation columns: yaw applied to the base-frame columns
@@ -883,6 +1252,26 @@ impl Renderer {
         let ob = to_world(origin_base);
         let origin = [pose.x_m + ob[0], pose.y_m + ob[1], ob[2]];
         let w = &scenario.world;
+        let surfaces = &look.surfaces;
+        let gain = look.camera.gain_at(look.seed, t_s, camera);
+        let vignetting = look.camera.vignetting;
+        let vignette_scale = if vignetting > 0.0 {
+            let cam = &self.camera;
+            let (w_px, h_px) = (f64::from(cam.width_px - 1), f64::from(cam.height_px - 1));
+            let corner_r2 = [(0.0, 0.0), (w_px, 0.0), (0.0, h_px), (w_px, h_px)]
+                .iter()
+                .map(|&(u, v)| {
+                    let x = (u - cam.cx_px) / cam.fx_px;
+                    let y = (v - cam.cy_px) / cam.fy_px;
+                    x * x + y * y
+                })
+                .fold(0.0, f64::max);
+            let cos4 = 1.0 / ((1.0 + corner_r2) * (1.0 + corner_r2));
+            vignetting / (1.0 - cos4).max(1e-12)
+        } else {
+            0.0
+        };
+        let ceiling_seed = w.ceiling_texture_seed;
         let mut view = View {
             origin,
             cos_yaw,
@@ -891,13 +1280,25 @@ impl Renderer {
             n_boxes: 0,
             drops: [FrameDrop::default(); MAX_DROPS],
             n_drops: 0,
-            floor_tex: SurfaceTexture::new(w.floor_texture_seed),
+            windows: [FrameWindow::default(); MAX_WINDOWS],
+            n_windows: 0,
+            sunlit: false,
+            floor: Skin::new(w.floor_texture_seed, &surfaces.floor),
             ceiling_z: w.ceiling_height_m,
-            ceiling_tex: SurfaceTexture::new(w.ceiling_texture_seed),
-            sky_tex: [0u64, 1, 2, 3, 4, 5].map(|face| {
-                SurfaceTexture::new(w.ceiling_texture_seed ^ (face + 1).wrapping_mul(0x9E37_79B9))
+            ceiling: Skin::new(ceiling_seed, &surfaces.ceiling),
+            sky: [0u64, 1, 2, 3, 4, 5].map(|face| {
+                Skin::new(
+                    ceiling_seed ^ (face + 1).wrapping_mul(0x9E37_79B9),
+                    &surfaces.ceiling,
+                )
             }),
+            light: look.light,
+            gain,
+            vignette_scale,
+            unit_gain: gain == 1.0 && vignetting == 0.0,
             fx: self.camera.fx_px,
+            fy: self.camera.fy_px,
+            cy: self.camera.cy_px,
             shade_isa: self.shade_isa,
         };
         let projector = Projector {
@@ -908,21 +1309,83 @@ impl Renderer {
         };
         scenario.for_each_obstacle_at(t_s, |b| {
             if view.n_boxes < MAX_OBSTACLES {
-                view.boxes[view.n_boxes] = frame_box(&b, origin, &projector);
+                let skin = Skin::new(
+                    b.texture_seed,
+                    &scenario.surface_look(look, b.kind.list(), b.index),
+                );
+                view.boxes[view.n_boxes] = frame_box(&b, origin, &projector, skin);
                 view.n_boxes += 1;
             }
         });
         // front to back, so a ray can stop testing once the next box starts beyond its hit
         view.boxes[..view.n_boxes].sort_unstable_by(|a, b| a.min_depth.total_cmp(&b.min_depth));
         for (i, d) in w.drops.iter().enumerate().take(MAX_DROPS) {
+            let drop_look = scenario.surface_look(look, ItemList::Drops, i);
             view.drops[i] = FrameDrop {
                 min: d.min,
                 max: d.max,
                 depth: d.depth_m,
-                side_tex: SurfaceTexture::new(scenario.drop_texture_seed(i)),
-                bottom_tex: SurfaceTexture::new(scenario.drop_texture_seed(i) ^ 0x5EED),
+                side: Skin::new(scenario.drop_texture_seed(i), &drop_look),
+                bottom: Skin::new(scenario.drop_texture_seed(i) ^ 0x5EED, &drop_look),
             };
             view.n_drops = i + 1;
+        }
+        for (i, win) in w.windows.iter().enumerate().take(MAX_WINDOWS) {
+            let dx = win.to[0] - win.from[0];
+            let dy = win.to[1] - win.from[1];
+            let len = dx.hypot(dy);
+            let along = [dx / len, dy / len];
+            let normal = [-along[1], along[0]];
+            let plane = win.from[0] * normal[0] + win.from[1] * normal[1];
+            let origin_n = origin[0] * normal[0] + origin[1] * normal[1];
+            // drawn a millimetre towards the camera's side
+            let side = if origin_n >= plane { 1.0 } else { -1.0 };
+            let (sun, sun_strength) = win
+                .sun_direction()
+                .map_or(([0.0, 0.0, 1.0], 0.0), |s| (s, win.sun_strength));
+            let corners = {
+                let (a, b) = (win.from, win.to);
+                let o = [
+                    side * WINDOW_OFFSET_M * normal[0],
+                    side * WINDOW_OFFSET_M * normal[1],
+                ];
+                let c = |p: [f64; 2], z: f64| [p[0] + o[0], p[1] + o[1], z];
+                let (lo, hi) = (win.bottom_m, win.top_m);
+                [
+                    c(a, lo),
+                    c(b, lo),
+                    c(a, hi),
+                    c(b, hi),
+                    c(a, lo),
+                    c(b, lo),
+                    c(a, hi),
+                    c(b, hi),
+                ]
+            };
+            let ((u0, u1, v0, v1), _) = projector.rect(&corners);
+            view.windows[i] = FrameWindow {
+                from: win.from,
+                along,
+                len,
+                normal,
+                plane,
+                drawn_minus_origin: plane + side * WINDOW_OFFSET_M - origin_n,
+                bottom: win.bottom_m,
+                top: win.top_m,
+                brightness: win.brightness,
+                sun,
+                sun_strength,
+                skin: Skin::new(
+                    scenario.window_texture_seed(i),
+                    &scenario.window_surface_look(i),
+                ),
+                u0,
+                u1,
+                v0,
+                v1,
+            };
+            view.sunlit |= sun_strength > 0.0;
+            view.n_windows = i + 1;
         }
         view
     }
@@ -967,7 +1430,40 @@ fn check_inputs(scenario: &Scenario, pose: ChairPose, t_s: f64) -> Result<(), Re
             max: MAX_DROPS,
         });
     }
+    let windows = scenario.world.windows.len();
+    if windows > MAX_WINDOWS {
+        return Err(RenderError::TooManyWindows {
+            scenario: scenario.info.name.clone(),
+            count: windows,
+            max: MAX_WINDOWS,
+        });
+    }
     Ok(())
+}
+
+fn check_frame(frame: &FrameInput) -> Result<(), RenderError> {
+    for (what, value) in [
+        ("speed_mps", frame.speed_mps),
+        ("yaw_rate_radps", frame.yaw_rate_radps),
+    ] {
+        if !value.is_finite() {
+            return Err(RenderError::NonFinite { what, value });
+        }
+    }
+    Ok(())
+}
+
+/// The rows of a depth buffer `width` wide as a parallel iterator of `Some(row)`, or `rows`
+/// times `None` without one.
+fn depth_rows(
+    depth: Option<&mut [f32]>,
+    width: usize,
+    rows: usize,
+) -> impl IndexedParallelIterator<Item = Option<&mut [f32]>> {
+    match depth {
+        Some(d) => rayon::iter::Either::Left(d.par_chunks_mut(width.max(1)).map(Some)),
+        None => rayon::iter::Either::Right(rayon::iter::repeat_n((), rows).map(|()| None)),
+    }
 }
 
 /// Projects world points into one camera's image.
@@ -1040,7 +1536,7 @@ impl Projector {
     }
 }
 
-fn frame_box(b: &OrientedBox, origin: [f64; 3], projector: &Projector) -> FrameBox {
+fn frame_box(b: &OrientedBox, origin: [f64; 3], projector: &Projector, skin: Skin) -> FrameBox {
     let mut h = b.half_size_m;
     let quarter = std::f64::consts::FRAC_PI_2;
     let turns = (b.yaw_rad / quarter).round();
@@ -1084,7 +1580,7 @@ fn frame_box(b: &OrientedBox, origin: [f64; 3], projector: &Projector) -> FrameB
         u1,
         v0,
         v1,
-        tex: SurfaceTexture::new(b.texture_seed),
+        skin,
     }
 }
 
@@ -1229,7 +1725,8 @@ impl View {
         Some(best)
     }
 
-    /// The texture lookup and light of a hit (the geometric half of shading).
+    /// The texture lookup and light of a hit (the geometric half of shading), before the
+    /// camera's gain and vignetting ([`View::expose`]).
     #[inline]
     fn sample(&self, t: f64, surface: Surface, d: [f64; 3]) -> Lookup<'_> {
         let p = [
@@ -1237,21 +1734,24 @@ impl View {
             self.origin[1] + t * d[1],
             self.origin[2] + t * d[2],
         ];
-        let (tex, uv, n) = match surface {
+        // the skin, texture coordinates, normal, and whether sunlight can reach it
+        let (skin, uv, n, sun) = match surface {
             Surface::Sky => return self.sky(d),
-            Surface::Floor => (&self.floor_tex, [p[0], p[1]], [0.0, 0.0, 1.0]),
-            Surface::Ceiling => (&self.ceiling_tex, [p[0], p[1]], [0.0, 0.0, -1.0]),
+            Surface::Window(k) => return self.window_sample(usize::from(k), t, p, d),
+            Surface::Floor => (&self.floor, [p[0], p[1]], [0.0, 0.0, 1.0], true),
+            Surface::Ceiling => (&self.ceiling, [p[0], p[1]], [0.0, 0.0, -1.0], false),
             Surface::Pit(k, face) => {
                 let Some(drop) = self.drops.get(usize::from(k)) else {
                     return self.sky(d);
                 };
-                match face {
-                    0 => (&drop.side_tex, [p[1], p[2]], [1.0, 0.0, 0.0]),
-                    1 => (&drop.side_tex, [p[1], p[2]], [-1.0, 0.0, 0.0]),
-                    2 => (&drop.side_tex, [p[0], p[2]], [0.0, 1.0, 0.0]),
-                    3 => (&drop.side_tex, [p[0], p[2]], [0.0, -1.0, 0.0]),
-                    _ => (&drop.bottom_tex, [p[0], p[1]], [0.0, 0.0, 1.0]),
-                }
+                let (skin, uv, n) = match face {
+                    0 => (&drop.side, [p[1], p[2]], [1.0, 0.0, 0.0]),
+                    1 => (&drop.side, [p[1], p[2]], [-1.0, 0.0, 0.0]),
+                    2 => (&drop.side, [p[0], p[2]], [0.0, 1.0, 0.0]),
+                    3 => (&drop.side, [p[0], p[2]], [0.0, -1.0, 0.0]),
+                    _ => (&drop.bottom, [p[0], p[1]], [0.0, 0.0, 1.0]),
+                };
+                (skin, uv, n, true)
             }
             Surface::Box(i) => {
                 let Some(b) = self.boxes.get(usize::from(i)) else {
@@ -1279,24 +1779,124 @@ impl View {
                     b.sin * nl[0] + b.cos * nl[1],
                     nl[2],
                 ];
-                (&b.tex, uv, nw)
+                (&b.skin, uv, nw, true)
             }
         };
         let dn = (d[0] * n[0] + d[1] * n[1] + d[2] * n[2]).abs();
         // footprint of one pixel on the surface: Z / f on a fronto-parallel plane, stretched
         // by 1 / sqrt(|d . n|) (geometric mean of the two axes) when inclined
         let footprint = t / (self.fx * dn.max(MIN_INCIDENCE).sqrt());
-        let lambert = (n[0] * LIGHT_DIR[0] + n[1] * LIGHT_DIR[1] + n[2] * LIGHT_DIR[2]).max(0.0);
+        let light = &self.light;
+        let l = light.direction;
+        let lambert = (n[0] * l[0] + n[1] * l[1] + n[2] * l[2]).max(0.0);
+        let mut shade = light.ambient + light.directional * lambert;
+        if sun && self.sunlit {
+            shade += self.sunlight(p, n);
+        }
+        let add = match skin.material {
+            Material::Matte => 0.0,
+            shiny => self.specular(shiny, p, n, d),
+        };
         Lookup {
-            tex,
-            uv_m: uv,
-            footprint_m: footprint,
-            gain: (AMBIENT + DIFFUSE * lambert) * 255.0,
+            tex: &skin.tex,
+            uv_m: [uv[0] * skin.inv_scale, uv[1] * skin.inv_scale],
+            footprint_m: footprint * skin.inv_scale,
+            gain: shade * 255.0,
+            contrast: skin.contrast,
+            add,
+        }
+    }
+
+    /// The sunlight at `p` (normal `n`) through every sunlit window: `sun_strength * max(0,
+    /// n . sun)` where the ray towards the sun passes through the window (no occlusion).
+    #[inline]
+    fn sunlight(&self, p: [f64; 3], n: [f64; 3]) -> f64 {
+        let mut sum = 0.0;
+        for w in &self.windows[..self.n_windows] {
+            if w.sun_strength > 0.0 && w.crossing(p, w.sun).is_some() {
+                let ns = n[0] * w.sun[0] + n[1] * w.sun[1] + n[2] * w.sun[2];
+                sum += w.sun_strength * ns.max(0.0);
+            }
+        }
+        sum
+    }
+
+    /// The light a shiny surface adds at `p` (normal `n`, view ray `d`), byte units before
+    /// the camera: the Blinn-Phong highlight of the directional light and, when glossy,
+    /// the mirror image of the windows (see [`crate::look`]).
+    #[inline]
+    fn specular(&self, material: Material, p: [f64; 3], n: [f64; 3], d: [f64; 3]) -> f64 {
+        let light = &self.light;
+        let l = light.direction;
+        let d_len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+        let (k, shininess) = match material {
+            Material::Glossy => (GLOSSY_SPECULAR, GLOSSY_SHININESS),
+            _ => (SATIN_SPECULAR, SATIN_SHININESS),
+        };
+        let mut add = 0.0;
+        let ndl = n[0] * l[0] + n[1] * l[1] + n[2] * l[2];
+        if ndl > 0.0 && light.directional > 0.0 {
+            // half vector of the light and the direction to the camera (-d)
+            let h = [
+                l[0] - d[0] / d_len,
+                l[1] - d[1] / d_len,
+                l[2] - d[2] / d_len,
+            ];
+            let h_len = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
+            if h_len > 0.0 {
+                let nh = (n[0] * h[0] + n[1] * h[1] + n[2] * h[2]) / h_len;
+                if nh > 0.0 {
+                    add += k * light.directional * nh.powi(shininess) * 255.0;
+                }
+            }
+        }
+        if material == Material::Glossy && self.n_windows > 0 {
+            let dn = d[0] * n[0] + d[1] * n[1] + d[2] * n[2];
+            let r = [
+                d[0] - 2.0 * dn * n[0],
+                d[1] - 2.0 * dn * n[1],
+                d[2] - 2.0 * dn * n[2],
+            ];
+            let mut nearest = (f64::INFINITY, 0.0);
+            for w in &self.windows[..self.n_windows] {
+                if let Some(s) = w.crossing(p, r) {
+                    if s < nearest.0 {
+                        nearest = (s, w.brightness);
+                    }
+                }
+            }
+            if nearest.0.is_finite() {
+                let cos = (dn.abs() / d_len).min(1.0);
+                let fresnel = GLOSSY_R0 + (1.0 - GLOSSY_R0) * (1.0 - cos).powi(5);
+                add += fresnel * nearest.1 * 255.0;
+            }
+        }
+        add
+    }
+
+    /// A window's pixel: its brightness times its albedo over the texture mean (so a
+    /// plain white window is `brightness * 255`), whatever the light.
+    #[inline]
+    fn window_sample(&self, k: usize, t: f64, p: [f64; 3], d: [f64; 3]) -> Lookup<'_> {
+        let Some(w) = self.windows.get(k) else {
+            return self.sky(d);
+        };
+        let a = (p[0] - w.from[0]) * w.along[0] + (p[1] - w.from[1]) * w.along[1];
+        let dn = (d[0] * w.normal[0] + d[1] * w.normal[1]).abs();
+        let footprint = t / (self.fx * dn.max(MIN_INCIDENCE).sqrt());
+        let s = &w.skin;
+        Lookup {
+            tex: &s.tex,
+            uv_m: [a * s.inv_scale, p[2] * s.inv_scale],
+            footprint_m: footprint * s.inv_scale,
+            gain: w.brightness * 255.0 / f64::from(MEAN),
+            contrast: s.contrast,
+            add: 0.0,
         }
     }
 
     /// The sky at infinity: a cube map of the direction, so both cameras see the same
-    /// colour for the same direction (zero disparity).
+    /// colour for the same direction (zero disparity). It has the ceiling's look.
     #[inline]
     fn sky(&self, d: [f64; 3]) -> Lookup<'_> {
         let a = d.map(f64::abs);
@@ -1307,46 +1907,89 @@ impl View {
         } else {
             (if d[1] > 0.0 { 2 } else { 3 }, [d[0] / a[1], d[2] / a[1]])
         };
+        let skin = self.sky.get(face).unwrap_or(&self.ceiling);
         Lookup {
-            tex: self.sky_tex.get(face).unwrap_or(&self.ceiling_tex),
-            uv_m: [uv[0] * SKY_DISTANCE_M, uv[1] * SKY_DISTANCE_M],
-            footprint_m: SKY_DISTANCE_M / self.fx,
-            gain: 0.9 * 255.0,
+            tex: &skin.tex,
+            uv_m: [
+                uv[0] * SKY_DISTANCE_M * skin.inv_scale,
+                uv[1] * SKY_DISTANCE_M * skin.inv_scale,
+            ],
+            footprint_m: SKY_DISTANCE_M / self.fx * skin.inv_scale,
+            gain: SKY_GAIN * 255.0,
+            contrast: skin.contrast,
+            add: 0.0,
         }
     }
-}
 
-/// Renders one row of a raw camera: per-pixel rays, boxes culled by the ideal rows the
-/// row's rays see (`rows`) and each ray's ideal column.
-fn render_row_raw(view: &View, pixels: &[RawPixel], rows: (i32, i32), out: &mut [u8]) {
-    const CHUNK: usize = 64;
-    let mut cand = [0u16; MAX_OBSTACLES];
-    let n = view.span_candidates(rows, &mut cand);
-    let cand = &cand[..n];
-    let black = Lookup {
-        tex: &view.floor_tex,
-        uv_m: [0.0; 2],
-        footprint_m: 1.0,
-        gain: 0.0,
-    };
-    let mut samples = [black; CHUNK];
-    let mut cache = NoiseCache::new();
-    for (out_chunk, px_chunk) in out.chunks_mut(CHUNK * 3).zip(pixels.chunks(CHUNK)) {
-        for (sample, p) in samples.iter_mut().zip(px_chunk) {
-            if p.u == NO_RAY {
-                *sample = black;
+    /// A black pixel (no ray reaches it).
+    #[inline]
+    fn black(&self) -> Lookup<'_> {
+        Lookup {
+            tex: &self.floor.tex,
+            uv_m: [0.0; 2],
+            footprint_m: 1.0,
+            gain: 0.0,
+            contrast: 1.0,
+            add: 0.0,
+        }
+    }
+
+    /// The camera's gain and vignetting on a lookup whose ray has `r2 = x^2 + y^2` in
+    /// normalised image coordinates.
+    #[inline]
+    fn expose(&self, sample: &mut Lookup<'_>, r2: f64) {
+        let mut f = self.gain;
+        if self.vignette_scale > 0.0 {
+            let q = 1.0 + r2;
+            f *= 1.0 - self.vignette_scale * (1.0 - 1.0 / (q * q));
+        }
+        sample.gain *= f;
+        sample.add *= f;
+    }
+
+    /// Bit mask of the windows whose rectangle overlaps the rows `v0..=v1`.
+    #[inline]
+    fn row_windows(&self, v0: i32, v1: i32) -> u16 {
+        let mut mask = 0u16;
+        for (i, w) in self.windows[..self.n_windows].iter().enumerate() {
+            if w.v0 <= v1 && v0 <= w.v1 && w.u0 <= w.u1 {
+                mask |= 1 << i;
+            }
+        }
+        mask
+    }
+
+    /// `hit` (the nearest hit of [`View::trace`]), or a window of `mask` in front of it.
+    #[inline]
+    fn trace_windows(&self, mask: u16, u: i32, d: [f64; 3], hit: (f64, Surface)) -> (f64, Surface) {
+        if mask == 0 {
+            return hit;
+        }
+        let (mut best_t, mut best) = hit;
+        for (i, w) in self.windows[..self.n_windows].iter().enumerate() {
+            if mask & (1 << i) == 0 || u < w.u0 || u > w.u1 {
                 continue;
             }
-            let d = view.ray(f64::from(p.d[0]), f64::from(p.d[1]), f64::from(p.d[2]));
-            let (t, surface) = view.trace(cand, p.u, d);
-            *sample = view.sample(t, surface, d);
+            let den = d[0] * w.normal[0] + d[1] * w.normal[1];
+            if den == 0.0 {
+                continue;
+            }
+            let t = w.drawn_minus_origin / den;
+            if !(t > NEAR_M && t < best_t) {
+                continue;
+            }
+            let p = [
+                self.origin[0] + t * d[0],
+                self.origin[1] + t * d[1],
+                self.origin[2] + t * d[2],
+            ];
+            let a = (p[0] - w.from[0]) * w.along[0] + (p[1] - w.from[1]) * w.along[1];
+            if a >= 0.0 && a <= w.len && p[2] >= w.bottom && p[2] <= w.top {
+                best_t = t;
+                best = Surface::Window(i as u8);
+            }
         }
-        shade_rgb_with(
-            view.shade_isa,
-            &samples[..px_chunk.len()],
-            out_chunk,
-            &mut cache,
-        );
+        (best_t, best)
     }
 }
 
@@ -1628,8 +2271,9 @@ mod tests {
             yaw_rad: 0.1,
         };
         let (left, right) = render(&r, &s, pose, 7.0);
-        let view_l = r.view(&s, pose, 7.0, 0.0);
-        let view_r = r.view(&s, pose, 7.0, 0.12);
+        let look = s.look();
+        let view_l = r.view(&s, &look, pose, 7.0, 0);
+        let view_r = r.view(&s, &look, pose, 7.0, 1);
         let mut seq_l = vec![0u8; r.camera().rgb_len()];
         let mut seq_r = vec![0u8; r.camera().rgb_len()];
         for (v, (l, rr)) in seq_l
@@ -1637,8 +2281,8 @@ mod tests {
             .zip(seq_r.chunks_mut(640 * 3))
             .enumerate()
         {
-            r.render_row(&view_l, v, l);
-            r.render_row(&view_r, v, rr);
+            r.render_row(&view_l, v, l, None);
+            r.render_row(&view_r, v, rr, None);
         }
         assert!(left == seq_l && right == seq_r);
         // culling by rectangles changes nothing: trace every box at every pixel
@@ -1774,11 +2418,70 @@ mod tests {
             .any(|p| p.starts_with("mount.pitch_down_rad: 2")));
     }
 
+    /// The scenario in the looks the vector pass must agree on: as it is, realistic, plain
+    /// with a glossy floor, satin boxes and a sunlit window, and dim with tinted walls.
+    fn look_variants(s: &Scenario) -> Vec<Scenario> {
+        use crate::look::{LookSpec, SurfaceSpec, SurfacesSpec};
+        let spec = |preset: &str| LookSpec {
+            preset: Some(preset.into()),
+            seed: 3,
+            ..LookSpec::default()
+        };
+        let mut realistic = s.clone();
+        realistic.look_spec = spec("realistic");
+        let mut shiny = s.clone();
+        shiny.look_spec = LookSpec {
+            surfaces: SurfacesSpec {
+                floor: Some(SurfaceSpec {
+                    material: Some("glossy".into()),
+                    ..SurfaceSpec::default()
+                }),
+                boxes: Some(SurfaceSpec {
+                    material: Some("satin".into()),
+                    contrast: Some(0.4),
+                    ..SurfaceSpec::default()
+                }),
+                ..SurfacesSpec::default()
+            },
+            ..spec("plain")
+        };
+        shiny.world.windows.push(crate::scenario::Window {
+            name: None,
+            from: [s.start.x_m + 4.0, s.start.y_m - 1.0],
+            to: [s.start.x_m + 4.0, s.start.y_m + 1.0],
+            bottom_m: 0.4,
+            top_m: 1.8,
+            brightness: 2.0,
+            sun: Some([0.5, 0.2, 0.6]),
+            sun_strength: 0.7,
+            texture_seed: None,
+            surface: Some(SurfaceSpec {
+                contrast: Some(0.1),
+                ..SurfaceSpec::default()
+            }),
+        });
+        let mut dim = s.clone();
+        dim.look_spec = LookSpec {
+            surfaces: SurfacesSpec {
+                walls: Some(SurfaceSpec {
+                    tint: Some([0.9, 0.7, 0.5]),
+                    scale: Some(2.5),
+                    ..SurfaceSpec::default()
+                }),
+                ..SurfacesSpec::default()
+            },
+            ..spec("dim")
+        };
+        vec![s.clone(), realistic, shiny, dim]
+    }
+
     #[test]
     fn the_vector_texture_pass_renders_the_same_bytes() {
         // every scenario (boxes, bars, movers, the drop, the ceiling-less sky), ideal and raw
-        // cameras: the AVX2 pass against the portable one, byte for byte (on a CPU without
-        // AVX2 both run the portable code and this only checks the fallback)
+        // cameras, each in several looks (contrast, tints, scales, shiny surfaces, windows,
+        // gains, vignetting, noise): the AVX2 pass against the portable one, byte for byte
+        // (on a CPU without AVX2 both run the portable code and this only checks the
+        // fallback)
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios");
         let raw = RawOptics {
             left_lens: LensModel {
@@ -1805,14 +2508,17 @@ mod tests {
                 y_m: s.start.y_m,
                 yaw_rad: s.start.yaw_rad + 0.05,
             };
-            for r in &renderers {
-                let portable = r.clone().with_shade_isa(ShadeIsa::Portable);
-                let vector = r.clone().with_shade_isa(ShadeIsa::Avx2);
-                assert!(
-                    render(&portable, &s, pose, 3.0) == render(&vector, &s, pose, 3.0),
-                    "{}",
-                    path.display()
-                );
+            for (k, s) in look_variants(&s).iter().enumerate() {
+                s.validate("variant").unwrap();
+                for r in &renderers {
+                    let portable = r.clone().with_shade_isa(ShadeIsa::Portable);
+                    let vector = r.clone().with_shade_isa(ShadeIsa::Avx2);
+                    assert!(
+                        render(&portable, s, pose, 3.0) == render(&vector, s, pose, 3.0),
+                        "{} look {k}",
+                        path.display()
+                    );
+                }
             }
         }
         assert!(scenarios >= 13, "{scenarios}");
@@ -1876,11 +2582,12 @@ mod tests {
             yaw_rad: 0.1,
         };
         let raw = r.raw.as_ref().unwrap();
-        for (offset, pixels, rows) in [
-            (0.0, &raw.left, &raw.left_rows),
-            (0.12, &raw.right, &raw.right_rows),
+        let look = s.look();
+        for (camera, pixels, rows) in [
+            (0, &raw.left, &raw.left_rows),
+            (1, &raw.right, &raw.right_rows),
         ] {
-            let view = r.view(&s, pose, 7.0, offset);
+            let view = r.view(&s, &look, pose, 7.0, camera);
             let all: Vec<u16> = (0..view.n_boxes as u16).collect();
             let mut unculled = view.boxes;
             for b in unculled.iter_mut() {
@@ -1888,7 +2595,7 @@ mod tests {
             }
             let view_all = View {
                 boxes: unculled,
-                ..r.view(&s, pose, 7.0, offset)
+                ..r.view(&s, &look, pose, 7.0, camera)
             };
             let mut hits = 0;
             for v in (0..480).step_by(5) {

@@ -13,10 +13,39 @@
 //! [`OrientedBox`]es ([`Scenario::obstacles_at`], or the allocation-free
 //! [`Scenario::for_each_obstacle_at`]) plus the floor height ([`Scenario::floor_z_at`]).
 //! Walls, bars and doors are expanded into boxes; movers are placed at the asked time.
+//!
+//! # Looks, windows and `extends`
+//!
+//! `[look]` says how the simulated camera sees the world ([`crate::look`] has the models
+//! and the preset table); every world item may refine its kind's look with `surface = {
+//! ... }`. `[[world.windows]]` are bright rectangles (drawn, never obstacles) that may let
+//! sunlight onto the floor and show in glossy surfaces. Both are validated like the rest:
+//! `look.surfaces.walls.contrast: 1.5 must be in [0, 1]`, `world.boxes[2].surface.material:
+//! "velvet" is not one of matte, satin, glossy`, `look.camera.read_noise_dn: -1 must be >=
+//! 0`.
+//!
+//! A file may begin with `extends = "base.toml"` (relative to the file): the base is read
+//! as a TOML table (recursively, at most [`MAX_EXTENDS_DEPTH`] levels, a cycle is an
+//! error naming the files), this file's tables are merged over it key by key (tables merge
+//! recursively, values and arrays replace), and the result is deserialized and validated as
+//! one scenario. So a realistic variant of a scenario is a few lines: `extends`, its own
+//! `[scenario]` name and description, and `[look] preset = "realistic"`.
+//! [`load_scenario`] follows `extends`; [`parse_scenario`] (text without a folder) refuses
+//! it with [`ScenarioError::ExtendsWithoutFolder`], and [`parse_scenario_in`] resolves it
+//! against a given folder. Errors in a merged scenario carry no line number (the merge has
+//! none); errors in a file without `extends` do.
+//!
+//! Every new field, commented (`services/capture/look-example.toml`, which a test parses):
+//!
+//! ```toml
+#![doc = include_str!("../look-example.toml")]
+//! ```
 
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
+
+use crate::look::{Look, LookSpec, SurfaceLook, SurfaceSpec, MAX_WINDOWS};
 
 /// The most boxes a world may hold after walls, bars, doors (3 boxes each) and movers are
 /// expanded; the renderer keeps per-frame box data in a fixed array of this size.
@@ -43,6 +72,40 @@ pub enum ScenarioError {
         origin: String,
         /// the TOML parser's message, with line and column
         message: String,
+    },
+    /// A scenario given as text (no file, no folder) says `extends`: there is nothing to
+    /// resolve the base's path against.
+    #[error(
+        "{origin}: `extends` needs the folder of the file to find the base in; load the file \
+         with load_scenario or give the folder with parse_scenario_in"
+    )]
+    ExtendsWithoutFolder {
+        /// where the text came from
+        origin: String,
+    },
+    /// The base file named by `extends` could not be read.
+    #[error("{origin}: extends {}: cannot read it: {source}", .base.display())]
+    ExtendsBase {
+        /// the extending file
+        origin: String,
+        /// the base file's path
+        base: PathBuf,
+        /// what the operating system said
+        source: std::io::Error,
+    },
+    /// The `extends` chain comes back to a file already in it.
+    #[error("scenario files extend each other in a cycle: {}", .chain.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" -> "))]
+    ExtendsCycle {
+        /// the files of the chain, ending with the first one repeated
+        chain: Vec<PathBuf>,
+    },
+    /// The `extends` chain is longer than [`MAX_EXTENDS_DEPTH`].
+    #[error("{origin}: more than {limit} levels of extends")]
+    ExtendsTooDeep {
+        /// the file whose base would be one level too many
+        origin: String,
+        /// [`MAX_EXTENDS_DEPTH`]
+        limit: usize,
     },
     /// The file parsed but its values are not usable; every problem is listed.
     #[error("{origin}: {} problem(s) in the scenario:\n{}", .problems.len(), bullet_lines(.problems))]
@@ -89,6 +152,10 @@ pub struct Scenario {
     /// accepts the table and does not look into it
     #[serde(default, rename = "head")]
     pub _head: Option<serde::de::IgnoredAny>,
+    /// `[look]`: how the simulated camera sees the world (see [`crate::look`]; default:
+    /// the `textured` preset, the look of before)
+    #[serde(default, rename = "look")]
+    pub look_spec: LookSpec,
 }
 
 /// `[scenario]`
@@ -295,6 +362,9 @@ pub struct World {
     /// `[[world.movers]]`
     #[serde(default)]
     pub movers: Vec<Mover>,
+    /// `[[world.windows]]`: bright rectangles (drawn, not obstacles)
+    #[serde(default)]
+    pub windows: Vec<Window>,
 }
 
 fn default_wall_height_m() -> f64 {
@@ -318,6 +388,7 @@ impl Default for World {
             doors: Vec::new(),
             drops: Vec::new(),
             movers: Vec::new(),
+            windows: Vec::new(),
         }
     }
 }
@@ -344,6 +415,9 @@ pub struct Wall {
     /// texture seed (default: derived from the wall's index)
     #[serde(default)]
     pub texture_seed: Option<u64>,
+    /// how the surface looks, over `[look.surfaces]`'s default for its kind (optional)
+    #[serde(default)]
+    pub surface: Option<SurfaceSpec>,
 }
 
 fn default_wall_thickness_m() -> f64 {
@@ -371,6 +445,9 @@ pub struct BoxObstacle {
     /// texture seed (default: derived from the box's index)
     #[serde(default)]
     pub texture_seed: Option<u64>,
+    /// how the surface looks, over `[look.surfaces]`'s default for its kind (optional)
+    #[serde(default)]
+    pub surface: Option<SurfaceSpec>,
 }
 
 /// `[[world.bars]]`: a horizontal bar (square section) whose underside is at `height_m`.
@@ -393,6 +470,9 @@ pub struct Bar {
     /// texture seed (default: derived from the bar's index)
     #[serde(default)]
     pub texture_seed: Option<u64>,
+    /// how the surface looks, over `[look.surfaces]`'s default for its kind (optional)
+    #[serde(default)]
+    pub surface: Option<SurfaceSpec>,
 }
 
 fn default_bar_thickness_m() -> f64 {
@@ -431,6 +511,9 @@ pub struct Door {
     /// texture seed (default: derived from the door's index)
     #[serde(default)]
     pub texture_seed: Option<u64>,
+    /// how the surface looks, over `[look.surfaces]`'s default for its kind (optional)
+    #[serde(default)]
+    pub surface: Option<SurfaceSpec>,
 }
 
 fn default_opening_height_m() -> f64 {
@@ -455,6 +538,9 @@ pub struct DropOff {
     /// texture seed (default: derived from the drop's index)
     #[serde(default)]
     pub texture_seed: Option<u64>,
+    /// how the surface looks, over `[look.surfaces]`'s default for its kind (optional)
+    #[serde(default)]
+    pub surface: Option<SurfaceSpec>,
 }
 
 /// `[[world.movers]]`: an axis-aligned box standing on the floor that moves in a straight
@@ -484,6 +570,62 @@ pub struct Mover {
     /// texture seed (default: derived from the mover's index)
     #[serde(default)]
     pub texture_seed: Option<u64>,
+    /// how the surface looks, over `[look.surfaces]`'s default for its kind (optional)
+    #[serde(default)]
+    pub surface: Option<SurfaceSpec>,
+}
+
+/// `[[world.windows]]`: a vertical rectangle over the floor segment `from` → `to`, from
+/// `bottom_m` to `top_m`, drawn as a near-uniform bright surface (e.g. on a wall's inner
+/// face: the renderer draws it a millimetre in front of its plane, on the side the camera
+/// is on, so it wins over the wall). Not an obstacle: the referee and the collision checks
+/// never see it. With a `sun`, floor and box-face points whose ray towards the sun passes
+/// through the rectangle get the sunlight (no occlusion test).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Window {
+    /// name (optional; unique among the windows)
+    #[serde(default)]
+    pub name: Option<String>,
+    /// one end of the bottom edge, [x, y] metres
+    pub from: [f64; 2],
+    /// the other end, [x, y] metres
+    pub to: [f64; 2],
+    /// height of the bottom edge, metres (>= 0)
+    pub bottom_m: f64,
+    /// height of the top edge, metres (> bottom_m)
+    pub top_m: f64,
+    /// brightness in units of a white surface under full light (default 2.5: saturates the
+    /// camera, as a window does)
+    #[serde(default = "default_window_brightness")]
+    pub brightness: f64,
+    /// direction from the room out through the window towards the sun, world frame
+    /// (normalised; z > 0); none: no sunlight
+    #[serde(default)]
+    pub sun: Option<[f64; 3]>,
+    /// strength of the sunlight in units of the full light (>= 0, default 0)
+    #[serde(default)]
+    pub sun_strength: f64,
+    /// texture seed of the (faint, by default absent) texture
+    #[serde(default)]
+    pub texture_seed: Option<u64>,
+    /// the window's own look over [`SurfaceLook::WINDOW`] (plain white); a contrast > 0
+    /// gives it a faint texture
+    #[serde(default)]
+    pub surface: Option<SurfaceSpec>,
+}
+
+fn default_window_brightness() -> f64 {
+    2.5
+}
+
+impl Window {
+    /// The unit direction towards the sun, when there is sunlight.
+    pub fn sun_direction(&self) -> Option<[f64; 3]> {
+        let s = self.sun?;
+        let n = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+        (self.sun_strength > 0.0 && n.is_finite() && n > 0.0).then(|| s.map(|x| x / n))
+    }
 }
 
 /// What a box of the world model came from.
@@ -576,23 +718,135 @@ impl OrientedBox {
     }
 }
 
-/// Reads and validates a scenario file.
+/// The most levels of `extends` a scenario may have (a file, its base, the base's base, ...).
+pub const MAX_EXTENDS_DEPTH: usize = 8;
+
+/// Reads and validates a scenario file, following `extends` (a base file's path relative
+/// to the file that names it, see the module doc).
 pub fn load_scenario(path: &Path) -> Result<Scenario, ScenarioError> {
     let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    parse_scenario(&text, &path.display().to_string())
+    let chain = vec![path.canonicalize().unwrap_or_else(|_| path.to_path_buf())];
+    parse_with_bases(
+        &text,
+        &path.display().to_string(),
+        Some(path.parent().unwrap_or(Path::new("."))),
+        chain,
+    )
 }
 
 /// Parses and validates scenario text; `origin` (a path or a label) names it in errors.
+/// Text that says `extends` is refused ([`ScenarioError::ExtendsWithoutFolder`]): use
+/// [`load_scenario`] or [`parse_scenario_in`].
 pub fn parse_scenario(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
-    let scenario: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+    parse_with_bases(text, origin, None, Vec::new())
+}
+
+/// [`parse_scenario`] for text whose `extends` is relative to `base_dir`.
+pub fn parse_scenario_in(
+    text: &str,
+    origin: &str,
+    base_dir: &Path,
+) -> Result<Scenario, ScenarioError> {
+    parse_with_bases(text, origin, Some(base_dir), Vec::new())
+}
+
+fn parse_error(origin: &str, e: impl std::fmt::Display) -> ScenarioError {
+    ScenarioError::Parse {
         origin: origin.to_string(),
         message: e.to_string().trim_end().to_string(),
-    })?;
+    }
+}
+
+/// Parses `text`; with `extends`, merges it over its bases (`chain`: the files read so far,
+/// for the cycle check).
+fn parse_with_bases(
+    text: &str,
+    origin: &str,
+    dir: Option<&Path>,
+    chain: Vec<PathBuf>,
+) -> Result<Scenario, ScenarioError> {
+    let table: toml::Table = toml::from_str(text).map_err(|e| parse_error(origin, e))?;
+    let scenario: Scenario = if table.contains_key("extends") {
+        let Some(dir) = dir else {
+            return Err(ScenarioError::ExtendsWithoutFolder {
+                origin: origin.to_string(),
+            });
+        };
+        let merged = with_bases(table, origin, dir, chain)?;
+        toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e| parse_error(&format!("{origin} (merged over its bases)"), e))?
+    } else {
+        // straight from the text, so errors carry the line and column
+        toml::from_str(text).map_err(|e| parse_error(origin, e))?
+    };
     scenario.validate(origin)?;
     Ok(scenario)
+}
+
+/// `table` merged over the file its `extends` names (recursively), without `extends`.
+fn with_bases(
+    mut table: toml::Table,
+    origin: &str,
+    dir: &Path,
+    mut chain: Vec<PathBuf>,
+) -> Result<toml::Table, ScenarioError> {
+    let Some(extends) = table.remove("extends") else {
+        return Ok(table);
+    };
+    let toml::Value::String(relative) = extends else {
+        return Err(ScenarioError::Invalid {
+            origin: origin.to_string(),
+            problems: vec![format!(
+                "extends: {extends} must be a string (a path relative to this file)"
+            )],
+        });
+    };
+    if chain.len() > MAX_EXTENDS_DEPTH {
+        return Err(ScenarioError::ExtendsTooDeep {
+            origin: origin.to_string(),
+            limit: MAX_EXTENDS_DEPTH,
+        });
+    }
+    let base = dir.join(&relative);
+    let read_error = |source| ScenarioError::ExtendsBase {
+        origin: origin.to_string(),
+        base: base.clone(),
+        source,
+    };
+    let canonical = base.canonicalize().map_err(read_error)?;
+    if chain.contains(&canonical) {
+        chain.push(canonical);
+        return Err(ScenarioError::ExtendsCycle { chain });
+    }
+    chain.push(canonical);
+    let text = std::fs::read_to_string(&base).map_err(read_error)?;
+    let base_origin = base.display().to_string();
+    let base_table: toml::Table =
+        toml::from_str(&text).map_err(|e| parse_error(&base_origin, e))?;
+    let base_dir = base.parent().unwrap_or(Path::new("."));
+    let resolved = with_bases(base_table, &base_origin, base_dir, chain)?;
+    Ok(merge_tables(resolved, table))
+}
+
+/// `over` merged into `base` key by key: tables merge recursively, anything else (values,
+/// arrays, arrays of tables) replaces.
+fn merge_tables(mut base: toml::Table, over: toml::Table) -> toml::Table {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => {
+                let b_owned = std::mem::take(b);
+                *b = merge_tables(b_owned, o);
+            }
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+    base
 }
 
 /// Every `*.toml` scenario in `dir`, sorted by file name, as (name, description, path).
@@ -634,11 +888,25 @@ pub fn resolve_scenario(name_or_path: &str, dir: &Path) -> PathBuf {
 }
 
 /// Collects problems with field paths.
-struct Problems(Vec<String>);
+pub(crate) struct Problems(pub(crate) Vec<String>);
 
 impl Problems {
-    fn push(&mut self, field: &str, message: impl std::fmt::Display) {
+    pub(crate) fn push(&mut self, field: &str, message: impl std::fmt::Display) {
         self.0.push(format!("{field}: {message}"));
+    }
+
+    /// `field: value must be in [lo, hi]` unless it is (NaN is not).
+    pub(crate) fn in_range(&mut self, field: &str, value: f64, lo: f64, hi: f64) {
+        if !(value >= lo && value <= hi) {
+            self.push(field, format_args!("{value} must be in [{lo}, {hi}]"));
+        }
+    }
+
+    /// `field: value must be >= lo` unless it is (and finite).
+    pub(crate) fn at_least(&mut self, field: &str, value: f64, lo: f64) {
+        if !(value.is_finite() && value >= lo) {
+            self.push(field, format_args!("{value} must be >= {lo}"));
+        }
     }
 
     fn finite(&mut self, field: &str, value: f64) -> bool {
@@ -686,6 +954,7 @@ const SEED_BARS: u64 = 3;
 const SEED_DOORS: u64 = 4;
 const SEED_DROPS: u64 = 5;
 const SEED_MOVERS: u64 = 6;
+const SEED_WINDOWS: u64 = 7;
 
 impl Scenario {
     /// Checks every value and returns all problems at once as [`ScenarioError::Invalid`].
@@ -821,6 +1090,7 @@ impl Scenario {
             }
             p.non_negative(&format!("{f}.start_s"), "time", m.start_s);
         }
+        self.validate_look(&mut p);
         self.validate_names_and_criteria(&mut p);
         if w.drops.len() > MAX_DROPS {
             p.push(
@@ -846,6 +1116,153 @@ impl Scenario {
                 problems: p.0,
             })
         }
+    }
+
+    /// `[look]`, every item's `surface` and `[[world.windows]]`.
+    fn validate_look(&self, p: &mut Problems) {
+        self.look_spec.check(p);
+        let w = &self.world;
+        let lists: [(&str, Vec<Option<&SurfaceSpec>>); 7] = [
+            (
+                "world.walls",
+                w.walls.iter().map(|x| x.surface.as_ref()).collect(),
+            ),
+            (
+                "world.boxes",
+                w.boxes.iter().map(|x| x.surface.as_ref()).collect(),
+            ),
+            (
+                "world.bars",
+                w.bars.iter().map(|x| x.surface.as_ref()).collect(),
+            ),
+            (
+                "world.doors",
+                w.doors.iter().map(|x| x.surface.as_ref()).collect(),
+            ),
+            (
+                "world.drops",
+                w.drops.iter().map(|x| x.surface.as_ref()).collect(),
+            ),
+            (
+                "world.movers",
+                w.movers.iter().map(|x| x.surface.as_ref()).collect(),
+            ),
+            (
+                "world.windows",
+                w.windows.iter().map(|x| x.surface.as_ref()).collect(),
+            ),
+        ];
+        for (list, specs) in &lists {
+            for (i, spec) in specs.iter().enumerate() {
+                if let Some(spec) = spec {
+                    spec.check(p, &format!("{list}[{i}].surface"));
+                }
+            }
+        }
+        for (i, win) in w.windows.iter().enumerate() {
+            let f = format!("world.windows[{i}]");
+            if p.finite_all(&format!("{f}.from"), &win.from)
+                && p.finite_all(&format!("{f}.to"), &win.to)
+                && length_2d(win.from, win.to) <= 0.0
+            {
+                p.push(&f, "from and to are the same point (length 0)");
+            }
+            p.at_least(&format!("{f}.bottom_m"), win.bottom_m, 0.0);
+            if !(win.top_m.is_finite() && win.top_m > win.bottom_m) {
+                p.push(
+                    &format!("{f}.top_m"),
+                    format_args!(
+                        "{} must be greater than bottom_m {}",
+                        win.top_m, win.bottom_m
+                    ),
+                );
+            }
+            p.at_least(&format!("{f}.brightness"), win.brightness, 0.0);
+            p.at_least(&format!("{f}.sun_strength"), win.sun_strength, 0.0);
+            match win.sun {
+                Some(sun) => {
+                    if !sun.iter().all(|x| x.is_finite()) {
+                        p.push(&format!("{f}.sun"), format_args!("{sun:?} must be finite"));
+                    } else if sun[2] <= 0.0 {
+                        p.push(
+                            &format!("{f}.sun"),
+                            format_args!(
+                                "{sun:?} must point up (dz > 0): the sun is above the horizon"
+                            ),
+                        );
+                    }
+                }
+                None if win.sun_strength > 0.0 => p.push(
+                    &format!("{f}.sun_strength"),
+                    format_args!(
+                        "{} needs a sun direction (sun = [dx, dy, dz])",
+                        win.sun_strength
+                    ),
+                ),
+                None => {}
+            }
+            if let Some(name) = &win.name {
+                if name.trim().is_empty() {
+                    p.push(&format!("{f}.name"), "must not be empty");
+                } else if w.windows[..i].iter().any(|o| o.name.as_ref() == Some(name)) {
+                    p.push(
+                        &format!("{f}.name"),
+                        format_args!("{name:?} names two windows; names must be unique"),
+                    );
+                }
+            }
+        }
+        if w.windows.len() > MAX_WINDOWS {
+            p.push(
+                "world.windows",
+                format_args!(
+                    "{} windows, at most {MAX_WINDOWS} are supported",
+                    w.windows.len()
+                ),
+            );
+        }
+    }
+
+    /// The resolved look (`[look]` over its preset). Allocation-free.
+    pub fn look(&self) -> Look {
+        self.look_spec.resolve()
+    }
+
+    /// The look of item `index` of `list` under `look` (its kind's default, with the item's
+    /// `surface` over it). An index past the list gives the kind's default.
+    pub fn surface_look(&self, look: &Look, list: ItemList, index: usize) -> SurfaceLook {
+        let w = &self.world;
+        let d = &look.surfaces;
+        let (base, spec) = match list {
+            ItemList::Walls => (d.walls, w.walls.get(index).and_then(|x| x.surface.as_ref())),
+            ItemList::Boxes => (d.boxes, w.boxes.get(index).and_then(|x| x.surface.as_ref())),
+            ItemList::Bars => (d.bars, w.bars.get(index).and_then(|x| x.surface.as_ref())),
+            ItemList::Doors => (d.doors, w.doors.get(index).and_then(|x| x.surface.as_ref())),
+            ItemList::Drops => (d.drops, w.drops.get(index).and_then(|x| x.surface.as_ref())),
+            ItemList::Movers => (
+                d.movers,
+                w.movers.get(index).and_then(|x| x.surface.as_ref()),
+            ),
+        };
+        spec.map_or(base, |s| s.over(base))
+    }
+
+    /// The look of window `index`: [`SurfaceLook::WINDOW`] with its `surface` over it.
+    pub fn window_surface_look(&self, index: usize) -> SurfaceLook {
+        self.world
+            .windows
+            .get(index)
+            .and_then(|w| w.surface.as_ref())
+            .map_or(SurfaceLook::WINDOW, |s| s.over(SurfaceLook::WINDOW))
+    }
+
+    /// The texture seed of window `index` (explicit or derived).
+    pub fn window_texture_seed(&self, index: usize) -> u64 {
+        self.world
+            .windows
+            .get(index)
+            .and_then(|w| w.texture_seed)
+            .unwrap_or_else(|| derived_seed(SEED_WINDOWS, index))
     }
 
     /// The names and items of every named world item, in file order (walls, boxes, bars,
@@ -1425,6 +1842,7 @@ speed_mps = 0
             start_s: 2.0,
             repeat: true,
             texture_seed: None,
+            surface: None,
             name: None,
         };
         assert_eq!(mover_xy_at(&m, 0.0), [5.0, 1.0]);
@@ -1757,5 +2175,387 @@ depth_m = 0.1
     fn list_of_a_missing_folder_names_it() {
         let err = list_scenarios(Path::new("/nonexistent/scenarios")).unwrap_err();
         assert!(err.to_string().contains("/nonexistent/scenarios"), "{err}");
+    }
+
+    const LOOK_EXAMPLE: &str = include_str!("../look-example.toml");
+
+    #[test]
+    fn the_commented_example_of_every_look_field_parses() {
+        let s = parse_scenario(LOOK_EXAMPLE, "look-example.toml").unwrap();
+        let look = s.look();
+        assert_eq!(look.preset, crate::look::Preset::Realistic);
+        assert_eq!(look.seed, 7);
+        let d = &look.surfaces;
+        assert_eq!(d.floor.material, crate::look::Material::Glossy);
+        assert_eq!((d.floor.contrast, d.floor.scale), (0.45, 1.5));
+        assert_eq!(d.walls.tint, Some([0.92, 0.9, 0.85]));
+        assert_eq!(d.boxes.material, crate::look::Material::Satin);
+        assert_eq!(d.doors.contrast, 0.0);
+        assert_eq!(look.camera.right_gain_ratio, 1.02);
+        assert_eq!(look.camera.exposure_s, 0.008);
+        // the light direction is normalised
+        let n: f64 = look.light.direction.iter().map(|x| x * x).sum();
+        assert!((n - 1.0).abs() < 1e-12);
+        // the item overrides go over the kind's default, field by field
+        let wall = s.surface_look(&look, ItemList::Walls, 0);
+        assert_eq!((wall.contrast, wall.tint), (0.0, Some([0.95, 0.95, 0.9])));
+        let cupboard = s.surface_look(&look, ItemList::Boxes, 0);
+        assert_eq!(cupboard.material, crate::look::Material::Glossy);
+        assert_eq!((cupboard.contrast, cupboard.scale), (0.1, 2.0));
+        let w = &s.world.windows[0];
+        assert_eq!((w.bottom_m, w.top_m, w.brightness), (0.9, 2.1, 2.5));
+        let sun = w.sun_direction().unwrap();
+        assert!((sun.iter().map(|x| x * x).sum::<f64>() - 1.0).abs() < 1e-12);
+        assert_eq!(s.window_surface_look(0).contrast, 0.05);
+        assert_eq!(s.window_texture_seed(0), 11);
+        // windows are not obstacles: the wall and the box only
+        assert_eq!(s.obstacle_count(), 2);
+        assert_eq!(s.obstacles_at(0.0).len(), 2);
+    }
+
+    fn look_problems(extra: &str) -> Vec<String> {
+        invalid_problems(parse_scenario(&format!("{MINIMAL}\n{extra}"), "x").unwrap_err())
+    }
+
+    #[test]
+    fn surface_values_are_checked_with_their_field_and_value() {
+        let problems = look_problems(
+            "[look.surfaces]\nwalls = { contrast = 1.5, scale = 0 }\n\
+             floor = { material = \"velvet\", tint = [0.5, 1.2, -0.1] }\n\
+             [[world.boxes]]\ncentre = [1, 0]\nsize_m = [1, 1, 1]\n\
+             [[world.boxes]]\ncentre = [2, 0]\nsize_m = [1, 1, 1]\n\
+             [[world.boxes]]\ncentre = [3, 0]\nsize_m = [1, 1, 1]\nsurface = { material = \"velvet\", contrast = -0.5 }\n\
+             [[world.movers]]\nsize_m = [0.5, 0.4, 1.7]\nfrom = [5, 1]\nto = [5, -1]\nspeed_mps = 1\nsurface = { scale = nan }\n",
+        );
+        let expected = [
+            "look.surfaces.floor.material: \"velvet\" is not one of matte, satin, glossy",
+            "look.surfaces.floor.tint[1]: 1.2 must be in [0, 1]",
+            "look.surfaces.floor.tint[2]: -0.1 must be in [0, 1]",
+            "look.surfaces.walls.contrast: 1.5 must be in [0, 1]",
+            "look.surfaces.walls.scale: 0 must be > 0",
+            "world.boxes[2].surface.contrast: -0.5 must be in [0, 1]",
+            "world.boxes[2].surface.material: \"velvet\" is not one of matte, satin, glossy",
+            "world.movers[0].surface.scale: NaN must be > 0",
+        ];
+        assert_eq!(problems, expected.map(String::from).to_vec());
+        // the surface of every item kind is read (and an unknown field in it is an error)
+        for list in ["walls", "bars", "doors", "drops"] {
+            let item = match list {
+                "walls" | "bars" => "from = [0, 1]\nto = [3, 1]\nheight_m = 1\n",
+                "doors" => "centre = [3, 0]\nopening_width_m = 0.9\nwall_width_m = 2\n",
+                _ => "min = [1, 1]\nmax = [2, 2]\ndepth_m = 0.1\n",
+            };
+            let item = if list == "walls" {
+                item.replace("height_m = 1\n", "")
+            } else {
+                item.to_string()
+            };
+            let p = look_problems(&format!(
+                "[[world.{list}]]\n{item}surface = {{ contrast = 2 }}\n"
+            ));
+            assert_eq!(
+                p,
+                vec![format!(
+                    "world.{list}[0].surface.contrast: 2 must be in [0, 1]"
+                )]
+            );
+            let err = parse_scenario(
+                &format!("{MINIMAL}\n[[world.{list}]]\n{item}surface = {{ shine = 2 }}\n"),
+                "x",
+            )
+            .unwrap_err();
+            assert!(err.to_string().contains("shine"), "{err}");
+        }
+    }
+
+    #[test]
+    fn light_values_are_checked_with_their_field_and_value() {
+        let problems = look_problems(
+            "[look.light]\nambient = 1.5\ndirectional = -0.1\ndirection = [0, 0, 0]\n",
+        );
+        assert_eq!(
+            problems,
+            vec![
+                "look.light.ambient: 1.5 must be in [0, 1]".to_string(),
+                "look.light.directional: -0.1 must be in [0, 2]".to_string(),
+                "look.light.direction: [0.0, 0.0, 0.0] must not be zero".to_string(),
+            ]
+        );
+        let problems = look_problems("[look.light]\ndirectional = 2.5\ndirection = [1, nan, 0]\n");
+        assert_eq!(
+            problems,
+            vec![
+                "look.light.directional: 2.5 must be in [0, 2]".to_string(),
+                "look.light.direction: [1.0, NaN, 0.0] must be finite".to_string(),
+            ]
+        );
+    }
+
+    #[test]
+    fn camera_values_are_checked_with_their_field_and_value() {
+        let problems = look_problems(
+            "[look.camera]\nexposure_gain = 0.01\nread_noise_dn = -1\nshot_noise = -0.5\n\
+             gain_variation = 0.95\ngain_period_s = 0\nright_gain_ratio = 3\nvignetting = 1.1\n\
+             exposure_s = 0.2\n",
+        );
+        let expected = [
+            "look.camera.exposure_gain: 0.01 must be in [0.05, 10]",
+            "look.camera.gain_variation: 0.95 must be in [0, 0.9]",
+            "look.camera.right_gain_ratio: 3 must be in [0.5, 2]",
+            "look.camera.vignetting: 1.1 must be in [0, 1]",
+            "look.camera.exposure_s: 0.2 must be in [0, 0.1]",
+            "look.camera.read_noise_dn: -1 must be >= 0",
+            "look.camera.shot_noise: -0.5 must be >= 0",
+            "look.camera.gain_period_s: 0 must be > 0",
+        ];
+        assert_eq!(problems, expected.map(String::from).to_vec());
+        let err =
+            parse_scenario(&format!("{MINIMAL}\n[look.camera]\niso = 800\n"), "x").unwrap_err();
+        assert!(
+            matches!(err, ScenarioError::Parse { .. }) && err.to_string().contains("iso"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn an_unknown_preset_is_named_and_every_look_problem_comes_at_once() {
+        let problems = look_problems(
+            "[look]\npreset = \"sunny\"\n[look.light]\nambient = 2\n[look.camera]\nvignetting = -1\n",
+        );
+        assert_eq!(
+            problems,
+            vec![
+                "look.preset: \"sunny\" is not one of textured, realistic, plain, dim".to_string(),
+                "look.light.ambient: 2 must be in [0, 1]".to_string(),
+                "look.camera.vignetting: -1 must be in [0, 1]".to_string(),
+            ]
+        );
+        let err = parse_scenario(&format!("{MINIMAL}\n[look]\nnoise = 1\n"), "x").unwrap_err();
+        assert!(err.to_string().contains("noise"), "{err}");
+    }
+
+    #[test]
+    fn window_values_are_checked_with_their_field_and_value() {
+        let problems = look_problems(
+            "[[world.windows]]\nname = \"w\"\nfrom = [1, 1]\nto = [1, 1]\nbottom_m = -0.5\ntop_m = -1\n\
+             brightness = -2\nsun_strength = -1\nsurface = { contrast = 3 }\n\
+             [[world.windows]]\nname = \"w\"\nfrom = [1, 1]\nto = [2, 1]\nbottom_m = 1\ntop_m = 2\n\
+             sun = [1, 0, -0.5]\nsun_strength = 1\n\
+             [[world.windows]]\nfrom = [1, 1]\nto = [inf, 1]\nbottom_m = 1\ntop_m = 2\nsun_strength = 0.5\n",
+        );
+        let expected = [
+            "world.windows[0].surface.contrast: 3 must be in [0, 1]",
+            "world.windows[0]: from and to are the same point (length 0)",
+            "world.windows[0].bottom_m: -0.5 must be >= 0",
+            "world.windows[0].top_m: -1 must be greater than bottom_m -0.5",
+            "world.windows[0].brightness: -2 must be >= 0",
+            "world.windows[0].sun_strength: -1 must be >= 0",
+            "world.windows[1].sun: [1.0, 0.0, -0.5] must point up (dz > 0): the sun is above the horizon",
+            "world.windows[1].name: \"w\" names two windows; names must be unique",
+            "world.windows[2].to: inf must be a finite number",
+            "world.windows[2].sun_strength: 0.5 needs a sun direction (sun = [dx, dy, dz])",
+        ];
+        assert_eq!(problems, expected.map(String::from).to_vec());
+    }
+
+    /// Writes `files` (name, text) into a fresh folder.
+    fn scenario_dir(files: &[(&str, &str)]) -> tempfile::TempDir {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, text) in files {
+            std::fs::write(dir.path().join(name), text).unwrap();
+        }
+        dir
+    }
+
+    const BASE: &str = r#"
+[scenario]
+name = "base"
+description = "the base"
+[start]
+x_m = 1.5
+yaw_rad = 0.2
+[goal]
+x_m = 6
+y_m = 0
+[look]
+preset = "realistic"
+[look.camera]
+read_noise_dn = 2.0
+vignetting = 0.1
+[world]
+floor_texture_seed = 9
+wall_height_m = 2.2
+[[world.boxes]]
+name = "a"
+centre = [3, 1]
+size_m = [0.5, 0.5, 0.5]
+[[world.boxes]]
+name = "b"
+centre = [3, -1]
+size_m = [0.5, 0.5, 0.5]
+"#;
+
+    #[test]
+    fn extends_merges_tables_and_replaces_values_and_arrays() {
+        let middle = "extends = \"base.toml\"\n[scenario]\nname = \"middle\"\n\
+                      [look.camera]\nvignetting = 0.3\n[world]\nwall_height_m = 3.0\n";
+        let top = "extends = \"sub/middle.toml\"\n[scenario]\nname = \"top\"\n\
+                   [look]\npreset = \"dim\"\n[start]\ny_m = -0.5\n\
+                   [[world.boxes]]\ncentre = [4, 0]\nsize_m = [1, 1, 1]\n";
+        let dir = scenario_dir(&[("base.toml", BASE), ("top.toml", top)]);
+        std::fs::create_dir(dir.path().join("sub")).unwrap();
+        // the middle file's base is relative to the middle file: ../base.toml from sub/
+        std::fs::write(
+            dir.path().join("sub/middle.toml"),
+            middle.replace("base.toml", "../base.toml"),
+        )
+        .unwrap();
+        let s = load_scenario(&dir.path().join("top.toml")).unwrap();
+        assert_eq!(s.info.name, "top");
+        // a table merged key by key: the base's description stays
+        assert_eq!(s.info.description, "the base");
+        assert_eq!(
+            (s.start.x_m, s.start.y_m, s.start.yaw_rad),
+            (1.5, -0.5, 0.2)
+        );
+        assert_eq!(s.goal.map(|g| g.x_m), Some(6.0));
+        let look = s.look();
+        assert_eq!(look.preset, crate::look::Preset::Dim);
+        // nested tables merge: the base's read noise, the middle's vignetting
+        assert_eq!(look.camera.read_noise_dn, 2.0);
+        assert_eq!(look.camera.vignetting, 0.3);
+        assert_eq!(s.world.floor_texture_seed, 9);
+        assert_eq!(s.world.wall_height_m, 3.0);
+        // an array of tables replaces the base's
+        assert_eq!(s.world.boxes.len(), 1);
+        assert_eq!(s.world.boxes[0].centre, [4.0, 0.0]);
+        // the same through parse_scenario_in with the folder
+        let text = std::fs::read_to_string(dir.path().join("top.toml")).unwrap();
+        assert_eq!(parse_scenario_in(&text, "top", dir.path()).unwrap(), s);
+        // a merged scenario is validated as one (the box named by the criteria is gone)
+        let bad =
+            "extends = \"base.toml\"\n[criteria]\noutcome = \"stop_before\"\nobstacle = \"c\"\n";
+        let dir2 = scenario_dir(&[("base.toml", BASE), ("bad.toml", bad)]);
+        let problems = invalid_problems(load_scenario(&dir2.path().join("bad.toml")).unwrap_err());
+        assert_eq!(
+            problems,
+            vec!["criteria.obstacle: \"c\" names no world item (named items: a, b)".to_string()]
+        );
+        // and an unknown field of a base is a parse error naming the merged file
+        let dir3 = scenario_dir(&[
+            (
+                "base.toml",
+                "[scenario]\nname = \"b\"\n[world]\nfloor_seed = 1\n",
+            ),
+            ("x.toml", "extends = \"base.toml\"\n"),
+        ]);
+        let err = load_scenario(&dir3.path().join("x.toml")).unwrap_err();
+        assert!(matches!(err, ScenarioError::Parse { .. }), "{err}");
+        assert!(
+            err.to_string().contains("floor_seed") && err.to_string().contains("x.toml"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn extends_reports_a_cycle_with_its_paths() {
+        let dir = scenario_dir(&[
+            ("a.toml", "extends = \"b.toml\"\n[scenario]\nname = \"a\"\n"),
+            ("b.toml", "extends = \"c.toml\"\n"),
+            ("c.toml", "extends = \"a.toml\"\n"),
+            (
+                "self.toml",
+                "extends = \"self.toml\"\n[scenario]\nname = \"s\"\n",
+            ),
+        ]);
+        let err = load_scenario(&dir.path().join("a.toml")).unwrap_err();
+        let ScenarioError::ExtendsCycle { chain } = &err else {
+            panic!("expected a cycle, got {err}");
+        };
+        let names: Vec<&str> = chain
+            .iter()
+            .map(|p| p.file_name().and_then(|n| n.to_str()).unwrap())
+            .collect();
+        assert_eq!(names, ["a.toml", "b.toml", "c.toml", "a.toml"]);
+        let msg = err.to_string();
+        assert!(
+            msg.contains("a.toml -> ") && msg.contains("c.toml -> "),
+            "{msg}"
+        );
+        let err = load_scenario(&dir.path().join("self.toml")).unwrap_err();
+        assert!(
+            matches!(err, ScenarioError::ExtendsCycle { ref chain } if chain.len() == 2),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn extends_reports_a_missing_base_with_its_path() {
+        let dir = scenario_dir(&[(
+            "x.toml",
+            "extends = \"nope/base.toml\"\n[scenario]\nname = \"x\"\n",
+        )]);
+        let err = load_scenario(&dir.path().join("x.toml")).unwrap_err();
+        let ScenarioError::ExtendsBase { origin, base, .. } = &err else {
+            panic!("expected a missing base, got {err}");
+        };
+        assert!(origin.ends_with("x.toml"), "{origin}");
+        assert_eq!(base, &dir.path().join("nope/base.toml"));
+        let msg = err.to_string();
+        assert!(
+            msg.contains("x.toml: extends ") && msg.contains("nope/base.toml"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn extends_needs_a_folder_a_string_and_a_bounded_depth() {
+        let err = parse_scenario("extends = \"base.toml\"\n[scenario]\nname = \"x\"\n", "mem")
+            .unwrap_err();
+        assert!(
+            matches!(err, ScenarioError::ExtendsWithoutFolder { .. }),
+            "{err}"
+        );
+        assert!(
+            err.to_string()
+                .starts_with("mem: `extends` needs the folder"),
+            "{err}"
+        );
+        let dir = scenario_dir(&[("x.toml", "extends = 3\n[scenario]\nname = \"x\"\n")]);
+        let problems = invalid_problems(load_scenario(&dir.path().join("x.toml")).unwrap_err());
+        assert_eq!(
+            problems,
+            vec!["extends: 3 must be a string (a path relative to this file)".to_string()]
+        );
+        // a chain of ten files: one level too many
+        let files: Vec<(String, String)> = (0..11)
+            .map(|i| {
+                let text = if i == 10 {
+                    "[scenario]\nname = \"deep\"\n".to_string()
+                } else {
+                    format!("extends = \"f{}.toml\"\n", i + 1)
+                };
+                (format!("f{i}.toml"), text)
+            })
+            .collect();
+        let refs: Vec<(&str, &str)> = files
+            .iter()
+            .map(|(a, b)| (a.as_str(), b.as_str()))
+            .collect();
+        let dir = scenario_dir(&refs);
+        let err = load_scenario(&dir.path().join("f0.toml")).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                ScenarioError::ExtendsTooDeep {
+                    limit: MAX_EXTENDS_DEPTH,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        // eight levels are fine
+        let ok = load_scenario(&dir.path().join("f2.toml")).unwrap();
+        assert_eq!(ok.info.name, "deep");
     }
 }

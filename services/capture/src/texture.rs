@@ -19,9 +19,13 @@
 //! Everything here is a pure, allocation-free function of its arguments: the same seed and
 //! point give the same colour in both cameras and in every run.
 //!
+//! A surface's look scales the noise around its mean by a contrast (1: this texture, 0: a
+//! plain colour, the tint times the mean; [`SurfaceTexture::albedo_at_contrast`]) and may
+//! replace the seed's tint ([`SurfaceTexture::with_tint`]).
+//!
 //! The renderer's texture pass is [`shade_rgb`]: a run of pixels to RGB bytes, eight at a
-//! time in AVX2 where the CPU has it, in the same operations as [`SurfaceTexture::albedo`]
-//! (so the bytes do not depend on the CPU).
+//! time in AVX2 where the CPU has it, in the same operations as
+//! [`SurfaceTexture::albedo_at_contrast`] (so the bytes do not depend on the CPU).
 
 mod batch;
 pub use batch::{shade_rgb, shade_rgb_with, to_u8, Lookup, ShadeIsa};
@@ -43,7 +47,7 @@ const OCTAVE_WEIGHTS: [f32; 5] = [0.6, 0.7, 0.9, 1.0, 1.0];
 /// Contrast gain applied to the normalised noise (value noise is low-contrast).
 const CONTRAST: f32 = 1.8;
 /// Mean brightness of the noise before the tint.
-const MEAN: f32 = 0.62;
+pub(crate) const MEAN: f32 = 0.62;
 /// Share of the noise that is common to the three channels (luminance) rather than colour.
 const LUMA_SHARE: f32 = 0.6;
 /// An octave is fully present when its cells cover this many footprints ...
@@ -294,14 +298,47 @@ impl SurfaceTexture {
         }
     }
 
+    /// The same noise on another base colour: `tint` (linear RGB, each channel in [0, 1])
+    /// instead of the seed's pale one.
+    #[inline]
+    pub fn with_tint(mut self, tint: [f64; 3]) -> Self {
+        self.tint = tint;
+        self
+    }
+
+    /// The base colour (the albedo where the noise is at its mean).
+    #[inline]
+    pub fn tint(&self) -> [f64; 3] {
+        self.tint
+    }
+
     /// The albedo at surface-local `(u_m, v_m)`, each channel in [0, 1]; `footprint_m` is
     /// the size of one pixel on the surface (0 for no filtering). Equal to
     /// [`surface_albedo`] with this texture's seed.
     #[inline]
     pub fn albedo(&self, u_m: f64, v_m: f64, footprint_m: f64) -> [f64; 3] {
+        self.albedo_at_contrast(u_m, v_m, footprint_m, 1.0)
+    }
+
+    /// [`SurfaceTexture::albedo`] with the noise term scaled by `contrast` (1: the full
+    /// texture, 0: the flat tint times the mean, a plain painted surface; a zero contrast
+    /// skips the octaves). The plain reference of the renderer's texture pass.
+    #[inline]
+    pub fn albedo_at_contrast(
+        &self,
+        u_m: f64,
+        v_m: f64,
+        footprint_m: f64,
+        contrast: f32,
+    ) -> [f64; 3] {
         let inv_fp = inverse_footprint(footprint_m);
         let mut acc = [0.0f32; 4];
-        for o in 0..OCTAVE_CELLS_M.len() {
+        let octaves = if contrast == 0.0 {
+            0
+        } else {
+            OCTAVE_CELLS_M.len()
+        };
+        for o in 0..octaves {
             let lod = octave_lod(o, inv_fp);
             if lod <= 0.0 {
                 // finer octaves are smaller still: all absent
@@ -319,14 +356,15 @@ impl SurfaceTexture {
                 acc[c] += w * (n[c] - 0.5);
             }
         }
-        self.tinted(acc)
+        self.tinted(acc, contrast)
     }
 
-    /// The colour of the summed octaves `acc`: luminance and colour mixed, contrast, mean
-    /// and tint.
+    /// The colour of the summed octaves `acc`: luminance and colour mixed, contrast (the
+    /// texture's gain times the surface's `contrast`, in f32 as the vector pass), mean and
+    /// tint.
     #[inline(always)]
-    fn tinted(&self, acc: [f32; 4]) -> [f64; 3] {
-        let gain = tint_gain();
+    fn tinted(&self, acc: [f32; 4], contrast: f32) -> [f64; 3] {
+        let gain = tint_gain() * contrast;
         let luma = (acc[0] + acc[1] + acc[2]) * (1.0 / 3.0);
         let mut out = [0.0; 3];
         for c in 0..3 {
@@ -447,21 +485,27 @@ fn accumulate4(acc: [f32; 4], n: [f32; 4], w: f32) -> [f32; 4] {
 }
 
 impl SurfaceTexture {
-    /// [`SurfaceTexture::albedo`], bit for bit, faster: the lattice corners of each octave's
-    /// cell come from `cache` when the previous lookup was in the same cell, and the
-    /// four-channel arithmetic runs in one vector register. The renderer's path; `albedo`
-    /// stays as the plain reference the tests compare it with.
+    /// [`SurfaceTexture::albedo_at_contrast`], bit for bit, faster: the lattice corners of
+    /// each octave's cell come from `cache` when the previous lookup was in the same cell,
+    /// and the four-channel arithmetic runs in one vector register. The renderer's path;
+    /// `albedo_at_contrast` stays as the plain reference the tests compare it with.
     #[inline]
     pub fn albedo_cached(
         &self,
         u_m: f64,
         v_m: f64,
         footprint_m: f64,
+        contrast: f32,
         cache: &mut NoiseCache,
     ) -> [f64; 3] {
         let inv_fp = inverse_footprint(footprint_m);
         let mut acc = [0.0f32; 4];
-        for o in 0..OCTAVE_CELLS_M.len() {
+        let octaves = if contrast == 0.0 {
+            0
+        } else {
+            OCTAVE_CELLS_M.len()
+        };
+        for o in 0..octaves {
             let lod = octave_lod(o, inv_fp);
             if lod <= 0.0 {
                 break;
@@ -490,7 +534,7 @@ impl SurfaceTexture {
             let n = lerp4(a, b, sy);
             acc = accumulate4(acc, n, OCTAVE_WEIGHTS[o] * lod as f32);
         }
-        self.tinted(acc)
+        self.tinted(acc, contrast)
     }
 }
 
@@ -515,7 +559,16 @@ mod tests {
         // every footprint from "no filtering" to "only the coarsest octave", and far
         // coordinates; one cache across all of it
         let mut next = unit_random(0x5EED);
-        let textures: Vec<SurfaceTexture> = (0..6).map(SurfaceTexture::new).collect();
+        let textures: Vec<SurfaceTexture> = (0..6)
+            .map(|s| {
+                let t = SurfaceTexture::new(s);
+                if s % 2 == 1 {
+                    t.with_tint([0.3, 0.9, 0.55])
+                } else {
+                    t
+                }
+            })
+            .collect();
         let mut cache = NoiseCache::new();
         let (mut u, mut v) = (0.0f64, 0.0f64);
         for i in 0..200_000 {
@@ -535,14 +588,50 @@ mod tests {
                 2 => f64::NAN,
                 _ => next() * 0.1,
             };
-            let reference = tex.albedo(u, v, footprint);
-            let fast = tex.albedo_cached(u, v, footprint, &mut cache);
+            let contrast = match i % 5 {
+                0 => 1.0,
+                1 => 0.0,
+                _ => next() as f32,
+            };
+            let reference = tex.albedo_at_contrast(u, v, footprint, contrast);
+            let fast = tex.albedo_cached(u, v, footprint, contrast, &mut cache);
             assert_eq!(
                 reference.map(f64::to_bits),
                 fast.map(f64::to_bits),
-                "u {u} v {v} footprint {footprint}"
+                "u {u} v {v} footprint {footprint} contrast {contrast}"
             );
+            if contrast == 1.0 {
+                assert_eq!(
+                    reference.map(f64::to_bits),
+                    tex.albedo(u, v, footprint).map(f64::to_bits)
+                );
+            }
         }
+    }
+
+    #[test]
+    fn zero_contrast_is_the_flat_tint_and_contrast_scales_the_noise() {
+        let tex = SurfaceTexture::new(31).with_tint([0.8, 0.5, 0.9]);
+        let flat = tex.tint().map(|t| t * f64::from(MEAN));
+        let mut spread = [0.0f64; 3];
+        for i in 0..2000 {
+            let u = f64::from(i) * 0.0037;
+            let a = tex.albedo_at_contrast(u, 0.4, 0.002, 0.0);
+            for c in 0..3 {
+                assert!((a[c] - flat[c]).abs() < 1e-6, "{a:?} vs {flat:?}");
+            }
+            let full = tex.albedo_at_contrast(u, 0.4, 0.002, 1.0);
+            let half = tex.albedo_at_contrast(u, 0.4, 0.002, 0.5);
+            for c in 0..3 {
+                // away from the clamp, half the contrast is half the distance from the mean
+                if (0.01..0.99).contains(&full[c]) {
+                    let want = flat[c] + 0.5 * (full[c] - flat[c]);
+                    assert!((half[c] - want).abs() < 1e-5, "{half:?} {full:?}");
+                }
+                spread[c] += (full[c] - flat[c]).abs();
+            }
+        }
+        assert!(spread.iter().all(|s| *s > 20.0), "{spread:?}");
     }
 
     #[test]

@@ -1,9 +1,12 @@
-//! The renderer's texture pass: the albedo of a run of pixels, times each pixel's gain,
-//! rounded to RGB bytes, eight pixels at a time in AVX2 where the CPU has it.
+//! The renderer's texture pass: the albedo of a run of pixels (its noise term scaled by each
+//! pixel's contrast), times each pixel's gain, plus each pixel's additive light, rounded to
+//! RGB bytes, eight pixels at a time in AVX2 where the CPU has it.
 //!
 //! The vector path computes every pixel in the same IEEE operations, in the same order, as
-//! [`SurfaceTexture::albedo`] (f64 coordinates, f32 noise, no fused multiply-add), so its
-//! bytes equal the scalar path's bit for bit; the tests compare the two on random batches.
+//! [`SurfaceTexture::albedo_at_contrast`] (f64 coordinates, f32 noise, no fused
+//! multiply-add) and `to_u8(albedo * gain + add)`, so its bytes equal the scalar path's bit
+//! for bit; the tests compare the two on random batches. A lookup whose contrast is 0 (and
+//! a group of eight that all are) skips the octaves: its albedo is the flat tint.
 //! A group of eight with a coordinate beyond ±1000 km (or not finite) goes the scalar way,
 //! which keeps the vector floor inside the i32 range and NaN handling in one place.
 //! `FREESPACE_RENDER_ISA=portable` forces the scalar path (for comparisons).
@@ -21,16 +24,26 @@ pub struct Lookup<'a> {
     pub footprint_m: f64,
     /// Factor from albedo to byte value (the shading times 255).
     pub gain: f64,
+    /// Factor on the texture's noise term: 1 is the full texture, 0 a flat colour.
+    pub contrast: f32,
+    /// Light added after the gain, byte units (a specular highlight, a reflection); 0 for
+    /// none.
+    pub add: f64,
 }
 
 impl Lookup<'_> {
-    /// This pixel's bytes, one at a time: `albedo_cached` times the gain, rounded.
+    /// This pixel's bytes, one at a time: `albedo_cached` times the gain plus the added
+    /// light, rounded.
     #[inline]
     fn shade_scalar(&self, cache: &mut NoiseCache) -> [u8; 3] {
-        let albedo = self
-            .tex
-            .albedo_cached(self.uv_m[0], self.uv_m[1], self.footprint_m, cache);
-        albedo.map(|a| to_u8(a * self.gain))
+        let albedo = self.tex.albedo_cached(
+            self.uv_m[0],
+            self.uv_m[1],
+            self.footprint_m,
+            self.contrast,
+            cache,
+        );
+        albedo.map(|a| to_u8(a * self.gain + self.add))
     }
 }
 
@@ -327,11 +340,11 @@ mod avx2 {
         _mm256_blendv_pd(_mm256_set1_pd(f64::INFINITY), inv, positive)
     }
 
-    /// `to_u8(albedo * gain)` per lane, as i32.
+    /// `to_u8(albedo * gain + add)` per lane, as i32.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn byte(albedo: __m256d, gain: __m256d) -> __m128i {
-        let x = clamp(_mm256_mul_pd(albedo, gain), 0.0, 255.0);
+    fn byte(albedo: __m256d, gain: __m256d, add: __m256d) -> __m128i {
+        let x = clamp(_mm256_add_pd(_mm256_mul_pd(albedo, gain), add), 0.0, 255.0);
         _mm256_cvttpd_epi32(_mm256_add_pd(x, _mm256_set1_pd(0.5)))
     }
 
@@ -349,6 +362,8 @@ mod avx2 {
         let mut v = [0.0f64; 8];
         let mut fp = [0.0f64; 8];
         let mut gain = [0.0f64; 8];
+        let mut add = [0.0f64; 8];
+        let mut contrast = [0.0f32; 8];
         let mut tint = [[0.0f64; 8]; 3];
         let mut off = [[[0i32; 8]; 2]; OCTAVES];
         let first = group[0].tex;
@@ -362,6 +377,8 @@ mod avx2 {
             v[k] = lv;
             fp[k] = l.footprint_m;
             gain[k] = l.gain;
+            add[k] = l.add;
+            contrast[k] = l.contrast;
             for (c, t) in tint.iter_mut().enumerate() {
                 t[k] = l.tex.tint[c];
             }
@@ -381,14 +398,23 @@ mod avx2 {
                 }
             }
         }
+        // a plain group (every contrast 0, as in the scalar path) skips the octaves
+        let octaves = if contrast.iter().all(|&c| c == 0.0) {
+            0
+        } else {
+            OCTAVES
+        };
         // SAFETY: AVX2 is enabled; the loads are of eight-f64 arrays on the stack.
-        let (u, v, fp, gain) = unsafe { (load8(&u), load8(&v), load8(&fp), load8(&gain)) };
+        let (u, v, fp, gain, add) =
+            unsafe { (load8(&u), load8(&v), load8(&fp), load8(&gain), load8(&add)) };
+        // SAFETY: AVX is enabled; the load is of an eight-f32 array on the stack.
+        let contrast = unsafe { _mm256_loadu_ps(contrast.as_ptr()) };
         let zero = _mm256_setzero_pd();
         // 1 / footprint, infinity (no filtering) where the footprint is not positive
         let inv_fp = D8(inv_footprint(fp.0), inv_footprint(fp.1));
         let mut acc = [_mm256_setzero_ps(); 3];
         let half = _mm256_set1_ps(0.5);
-        for o in 0..OCTAVES {
+        for o in 0..octaves {
             // level of detail, as `octave_lod`: (cells - zero) * (1 / (full - zero)),
             // clamped; 0 where the scalar loop stops (every later octave is 0 as well, its
             // cells being smaller), which adds nothing here
@@ -436,13 +462,13 @@ mod avx2 {
                 *acc = _mm256_add_ps(*acc, _mm256_mul_ps(w, _mm256_sub_ps(n, half)));
             }
         }
-        // `SurfaceTexture::tinted`, then the gain and the rounding of `to_u8`
+        // `SurfaceTexture::tinted`, then the gain, the added light and the rounding of `to_u8`
         let luma = _mm256_mul_ps(
             _mm256_add_ps(_mm256_add_ps(acc[0], acc[1]), acc[2]),
             _mm256_set1_ps(1.0 / 3.0),
         );
         let luma_part = _mm256_mul_ps(_mm256_set1_ps(LUMA_SHARE), luma);
-        let k = _mm256_set1_ps(tint_gain());
+        let k = _mm256_mul_ps(_mm256_set1_ps(tint_gain()), contrast);
         let mut bytes = [[0i32; 8]; 3];
         for c in 0..3 {
             let mixed = _mm256_add_ps(
@@ -458,7 +484,7 @@ mod avx2 {
                 clamp(_mm256_mul_pd(t.0, lo), 0.0, 1.0),
                 clamp(_mm256_mul_pd(t.1, hi), 0.0, 1.0),
             );
-            let b = _mm256_set_m128i(byte(albedo.1, gain.1), byte(albedo.0, gain.0));
+            let b = _mm256_set_m128i(byte(albedo.1, gain.1, add.1), byte(albedo.0, gain.0, add.0));
             // SAFETY: AVX is enabled; the store is to an eight-i32 array on the stack.
             unsafe { _mm256_storeu_si256(bytes[c].as_mut_ptr().cast(), b) };
         }
@@ -481,11 +507,21 @@ mod tests {
     /// Random batches in the renderer's access patterns (runs along a surface, jumps, mixed
     /// surfaces in one group) and every odd case: footprints zero, negative, NaN, infinite
     /// and huge; coordinates far, beyond the vector range, infinite and NaN; gains negative,
-    /// infinite and NaN.
+    /// infinite and NaN; contrasts 1, 0 (whole groups and single lanes) and between;
+    /// seed tints and overridden ones; added light zero, positive, negative, huge and NaN.
     #[test]
     fn the_vector_pass_is_the_portable_one_byte_for_byte() {
         let mut next = unit_random(0xBA7C);
-        let textures: Vec<SurfaceTexture> = (0..5).map(|s| SurfaceTexture::new(s * 77)).collect();
+        let textures: Vec<SurfaceTexture> = (0..5)
+            .map(|s| {
+                let t = SurfaceTexture::new(s * 77);
+                if s >= 3 {
+                    t.with_tint([0.2 * s as f64 - 0.4, 0.95, 0.05])
+                } else {
+                    t
+                }
+            })
+            .collect();
         let mut vector_cache = NoiseCache::new();
         let mut portable_cache = NoiseCache::new();
         let mut groups_checked = 0;
@@ -498,6 +534,9 @@ mod tests {
             let step = next() * 0.02;
             let base_fp = next() * 0.03;
             let mixed = batch % 3 == 0;
+            // per batch: the full texture (today's look), plain groups, or per-lane mixes
+            let contrast_mode = batch % 4;
+            let add_mode = batch % 5;
             let lookups: Vec<Lookup<'_>> = (0..n)
                 .map(|k| {
                     u += step;
@@ -528,11 +567,26 @@ mod tests {
                         2 => [-u * 1e12, v],
                         _ => [u, v],
                     };
+                    let contrast = match contrast_mode {
+                        0 => 1.0,
+                        1 => 0.0,
+                        2 => next() as f32,
+                        _ => [0.0, 1.0, 0.05, next() as f32][(next() * 4.0) as usize % 4],
+                    };
+                    let add = match (add_mode, (batch + 3 * k) % 23) {
+                        (0, _) => 0.0,
+                        (_, 0) => f64::NAN,
+                        (_, 1) => -40.0,
+                        (_, 2) => 1e7,
+                        _ => next() * 120.0,
+                    };
                     Lookup {
                         tex,
                         uv_m,
                         footprint_m,
                         gain,
+                        contrast,
+                        add,
                     }
                 })
                 .collect();
@@ -562,14 +616,16 @@ mod tests {
                 uv_m: [0.3 + f64::from(k) * 0.004, -1.2],
                 footprint_m: 0.004,
                 gain: 230.0,
+                contrast: [1.0, 0.3, 0.0][k as usize % 3],
+                add: f64::from(k % 4) * 7.5,
             })
             .collect();
         let mut out = vec![0u8; 3 * lookups.len()];
         shade_rgb(&lookups, &mut out, &mut NoiseCache::new());
         for (l, px) in lookups.iter().zip(out.chunks(3)) {
             let want = tex
-                .albedo(l.uv_m[0], l.uv_m[1], l.footprint_m)
-                .map(|a| to_u8(a * 230.0));
+                .albedo_at_contrast(l.uv_m[0], l.uv_m[1], l.footprint_m, l.contrast)
+                .map(|a| to_u8(a * 230.0 + l.add));
             assert_eq!(px, want);
         }
         // a short output buffer sets the count; the rest is untouched
