@@ -18,7 +18,9 @@ use service_runtime::{monotonic_ns, open_slice_topic, open_topic, ServiceContext
 use crate::calibration::{load_stereo_calibration, StereoCalibration};
 use crate::dir::{DirSource, DirSourceConfig};
 use crate::rectify::StereoRectifier;
-use crate::render::{CameraModel, CameraMount, ChairPose, LensModel, RawOptics, Renderer};
+use crate::render::{
+    CameraModel, CameraMount, ChairPose, FrameInput, LensModel, RawOptics, RenderScratch, Renderer,
+};
 use crate::scenario::{load_scenario, resolve_scenario, Scenario};
 
 /// A sim frame is rendered in this many strips, with a heartbeat after each.
@@ -353,6 +355,8 @@ enum Source {
     Sim {
         renderer: Box<Renderer>,
         scenario: Box<Scenario>,
+        /// the depths and image copy of the motion blur, allocated once
+        scratch: Box<RenderScratch>,
     },
     Dir {
         source: DirSource,
@@ -423,8 +427,14 @@ impl Source {
                         right_rotation_rad: raw.right_rotation_deg.map(f64::to_radians),
                     })?;
                 }
-                tracing::info!(scenario = %path.display(), "sim source ready");
+                let look = scenario.look();
+                tracing::info!(
+                    scenario = %path.display(),
+                    look = look.preset.as_str(),
+                    "sim source ready"
+                );
                 Ok(Self::Sim {
+                    scratch: Box::new(RenderScratch::new(renderer.camera())),
                     renderer: Box::new(renderer),
                     scenario: Box::new(scenario),
                 })
@@ -475,27 +485,35 @@ impl Source {
 
     fn fill(
         &mut self,
-        pose: ChairPose,
-        t_s: f64,
+        frame: &FrameInput,
         left: &mut [u8],
         right: &mut [u8],
         beat: &dyn Fn(),
     ) -> Fill {
         match self {
-            Self::Sim { renderer, scenario } => {
+            Self::Sim {
+                renderer,
+                scenario,
+                scratch,
+            } => {
                 // In strips, with a heartbeat between them: a frame that takes long on a
-                // busy machine is work, not a hang.
+                // busy machine is work, not a hang. Then the look's motion blur and noise
+                // on the whole frame.
                 let height = renderer.camera().height_px as usize;
                 let strip = height.div_ceil(RENDER_STRIPS);
                 for start in (0..height).step_by(strip.max(1)) {
                     let rows = start..(start + strip).min(height);
-                    if let Err(e) =
-                        renderer.render_rows_into(scenario, pose, t_s, rows, left, right)
+                    if let Err(e) = renderer
+                        .render_rows_into_scratch(scenario, frame, rows, left, right, scratch)
                     {
                         tracing::error!(error = %e, "render failed; frame dropped");
                         return Fill::Skip;
                     }
                     beat();
+                }
+                if let Err(e) = renderer.finish_frame(scenario, frame, left, right, scratch) {
+                    tracing::error!(error = %e, "camera effects failed; frame dropped");
+                    return Fill::Skip;
                 }
                 Fill::Frame
             }
@@ -539,16 +557,15 @@ impl Source {
     fn fill_rectified(
         &mut self,
         rect: Option<&mut Rectification>,
-        pose: ChairPose,
-        t_s: f64,
+        frame: &FrameInput,
         left: &mut [u8],
         right: &mut [u8],
         beat: &dyn Fn(),
     ) -> Fill {
         let Some(rect) = rect else {
-            return self.fill(pose, t_s, left, right, beat);
+            return self.fill(frame, left, right, beat);
         };
-        match self.fill(pose, t_s, &mut rect.raw_left, &mut rect.raw_right, beat) {
+        match self.fill(frame, &mut rect.raw_left, &mut rect.raw_right, beat) {
             Fill::Frame => {
                 match rect
                     .rectifier
@@ -651,6 +668,8 @@ pub fn run(
         .as_ref()
         .map_or_else(|| cfg.camera.geometry(), |r| r.geometry);
     let mut pose = start;
+    // the chair's applied motion (m/s, rad/s), for the look's motion blur
+    let mut motion = (0.0, 0.0);
     let mut seq = 0u64;
     let mut next_frame_ns = monotonic_ns();
     let mut late_frames = 0u64;
@@ -671,7 +690,11 @@ pub fn run(
                             x_m: sample.x_m,
                             y_m: sample.y_m,
                             yaw_rad: sample.yaw_rad,
-                        }
+                        };
+                        motion = (
+                            f64::from(sample.applied_speed_mps),
+                            f64::from(sample.applied_yaw_rate_radps),
+                        );
                     }
                     Err(e) => tracing::warn!(error = %e, "rejected chair/state"),
                 }
@@ -692,14 +715,14 @@ pub fn run(
                     let mut sample = unsafe { uninit.assume_init() };
                     let (left, right) = sample.payload_mut().split_at_mut(image_bytes);
                     let beat = || ctx.beat(monotonic_ns());
-                    match source.fill_rectified(
-                        rectification.as_mut(),
+                    let frame = FrameInput {
                         pose,
                         t_s,
-                        left,
-                        right,
-                        &beat,
-                    ) {
+                        speed_mps: motion.0,
+                        yaw_rate_radps: motion.1,
+                    };
+                    match source.fill_rectified(rectification.as_mut(), &frame, left, right, &beat)
+                    {
                         Fill::Frame => {
                             *sample.user_header_mut() = StereoFrameHeader {
                                 header: Header::new(seq, stamp_ns, stamp_ns),
