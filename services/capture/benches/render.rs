@@ -2,15 +2,22 @@
 //! default corridor scenario from the default camera mount, with the mover in view; and the
 //! texture pass: the plain reference (`albedo`), the per-pixel cached lookup
 //! (`albedo_cached`) and the batch pass to bytes (`shade_rgb`, portable and vector), on one
-//! row of floor pixels at 3 mm and one at 3 cm footprints. The pair is rendered with the
-//! portable texture pass and with the product's, side by side in one run.
+//! row of floor pixels at 3 mm and one at 3 cm footprints.
+//!
+//! Side by side in one run: the pair with the portable texture pass and with the product's
+//! (the textured look, as before looks existed); the pair in the `realistic`, `plain` and
+//! `dim` looks through the frame API of a moving chair (0.6 m/s, 0.3 rad/s: noise, gain,
+//! vignetting and motion blur, as the capture service renders); and the camera-effects pass
+//! alone (`finish_frame`: the blur and the noise of a realistic frame, and the noise alone
+//! of a standing chair).
 //!
 //! Run: `cargo bench -p capture --bench render`.
 
 use std::hint::black_box;
 use std::path::Path;
 
-use capture::render::{CameraModel, CameraMount, ChairPose, Renderer};
+use capture::look::LookSpec;
+use capture::render::{CameraModel, CameraMount, ChairPose, FrameInput, RenderScratch, Renderer};
 use capture::scenario::{load_scenario, Scenario};
 use capture::texture::{shade_rgb_with, Lookup, NoiseCache, ShadeIsa, SurfaceTexture};
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -64,6 +71,74 @@ fn bench_render(c: &mut Criterion) {
             })
         });
     }
+    // the looks, through the frame API of a moving chair (the capture service's path)
+    let frame = FrameInput {
+        pose,
+        t_s: T_S,
+        speed_mps: 0.6,
+        yaw_rate_radps: 0.3,
+    };
+    let mut scratch = RenderScratch::new(renderer.camera());
+    let looked = |preset: &str| {
+        let mut s = scenario.clone();
+        s.look_spec = LookSpec {
+            preset: Some(preset.into()),
+            ..LookSpec::default()
+        };
+        s
+    };
+    for preset in ["textured", "realistic", "plain", "dim"] {
+        let s = looked(preset);
+        group.bench_function(format!("{preset} look, moving ({best:?})"), |b| {
+            b.iter(|| {
+                let ok = renderer.render_frame_into(
+                    &s,
+                    black_box(&frame),
+                    &mut left,
+                    &mut right,
+                    &mut scratch,
+                );
+                black_box(ok.is_ok());
+            })
+        });
+    }
+    group.finish();
+    // the camera-effects pass alone, on a rendered realistic pair (it works in place, so
+    // each iteration blurs and noises the last one's output: the same work)
+    let realistic = looked("realistic");
+    let mut group = c.benchmark_group("camera_effects_pair_640x480");
+    if renderer
+        .render_rows_into_scratch(
+            &realistic,
+            &frame,
+            0..480,
+            &mut left,
+            &mut right,
+            &mut scratch,
+        )
+        .is_ok()
+    {
+        for (name, f) in [
+            ("blur and noise (realistic, moving)", frame),
+            (
+                "noise only (realistic, standing)",
+                FrameInput::standing(pose, T_S),
+            ),
+        ] {
+            group.bench_function(name, |b| {
+                b.iter(|| {
+                    let ok = renderer.finish_frame(
+                        &realistic,
+                        black_box(&f),
+                        &mut left,
+                        &mut right,
+                        &mut scratch,
+                    );
+                    black_box(ok.is_ok());
+                })
+            });
+        }
+    }
     group.finish();
     let n = renderer.camera().pixel_count();
     let mut disparity = vec![0f32; n];
@@ -104,7 +179,7 @@ fn bench_texture(c: &mut Criterion) {
             let mut cache = NoiseCache::new();
             let mut sum = 0.0;
             for &(x, y, fp) in &rows {
-                sum += tex.albedo_cached(black_box(x), y, fp, &mut cache)[0];
+                sum += tex.albedo_cached(black_box(x), y, fp, 1.0, &mut cache)[0];
             }
             black_box(sum)
         })
@@ -116,6 +191,8 @@ fn bench_texture(c: &mut Criterion) {
             uv_m: [x, y],
             footprint_m: fp,
             gain: 230.0,
+            contrast: 1.0,
+            add: 0.0,
         })
         .collect();
     let mut out = vec![0u8; 3 * lookups.len()];
