@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 
 use actuation::drivers::{DriveDriver, Pose2, SimDrive};
 use actuation::gate::{CommandView, GateConfig, GateInputs, HealthView, SafetyGate};
-use capture::render::{ChairPose, Renderer};
+use capture::render::{ChairPose, FrameInput, RenderScratch, Renderer};
 use capture::scenario::load_scenario;
 use capture::service::CameraConfig;
 use estimation::rng::SplitMix64;
@@ -411,6 +411,7 @@ pub fn run_lockstep(
 
     let (mut left, mut right, mut q4) = (vec![0u8; n * 3], vec![0u8; n * 3], vec![0u16; n]);
     let (mut disp, mut depth) = (vec![0f32; n], vec![0f32; n]);
+    let mut scratch = RenderScratch::new(&camera);
     let mut pose = (
         scenario.start.x_m,
         scenario.start.y_m,
@@ -484,8 +485,16 @@ pub fn run_lockstep(
                 };
             }
         } else {
+            // the sim drive's motion at this moment: the look's motion blur
+            let (speed_mps, yaw_rate_radps) = act.drive.velocity();
+            let moving = FrameInput {
+                pose: cp,
+                t_s: t,
+                speed_mps: f64::from(speed_mps),
+                yaw_rate_radps: f64::from(yaw_rate_radps),
+            };
             renderer
-                .render_into(&scenario, cp, t, &mut left, &mut right)
+                .render_frame_into(&scenario, &moving, &mut left, &mut right, &mut scratch)
                 .map_err(|e| stage_error(frame, t, "render", e))?;
             matcher
                 .compute_u16_into(&left, &right, &mut q4)
