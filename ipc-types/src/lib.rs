@@ -24,7 +24,7 @@ pub use topics::*;
 
 /// Wire protocol version. Bump it whenever a layout in this crate changes; the `type_name`s
 /// carry it too, so mismatched binaries fail at service open.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// A message failed validation. Every variant names the field and the offending value.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -144,7 +144,7 @@ macro_rules! assert_layout {
 
 /// The common header of every message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.Header")]
+#[type_name("freespace.v3.Header")]
 #[repr(C)]
 pub struct Header {
     /// [`PROTOCOL_VERSION`] of the writer.
@@ -238,7 +238,7 @@ pub fn decode_name<'a>(field: &'static str, raw: &'a [u8]) -> Result<&'a str, Me
 
 /// Pinhole intrinsics of the rectified left camera and the stereo baseline.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.StereoGeometry")]
+#[type_name("freespace.v3.StereoGeometry")]
 #[repr(C)]
 pub struct StereoGeometry {
     /// focal length along x, pixels
@@ -276,7 +276,7 @@ pub const MAX_IMAGE_SIDE_PX: u32 = 4096;
 /// User header of `stereo/frame`. The payload is one `[u8]` slice: the left image's rows,
 /// then the right image's rows, each `width_px * 3` bytes of RGB8.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.StereoFrameHeader")]
+#[type_name("freespace.v3.StereoFrameHeader")]
 #[repr(C)]
 pub struct StereoFrameHeader {
     /// common header; `source_stamp_ns == stamp_ns` = the capture time
@@ -354,7 +354,7 @@ pub const DISPARITY_INVALID: u16 = u16::MAX;
 
 /// User header of `stereo/disparity`; the payload is `width_px * height_px` u16 values.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.DisparityFrameHeader")]
+#[type_name("freespace.v3.DisparityFrameHeader")]
 #[repr(C)]
 pub struct DisparityFrameHeader {
     /// common header; `source_stamp_ns` = the stereo frame's capture stamp
@@ -369,8 +369,9 @@ pub struct DisparityFrameHeader {
     pub min_disparity_px: u32,
     /// number of disparities searched
     pub num_disparities: u32,
-    /// reserved, zero
-    pub reserved: u32,
+    /// the matcher's mask size M, pixels (odd; 0 when unknown): within `M / 2` of the
+    /// image's border it measures nothing
+    pub block_px: u32,
     /// rectified geometry of the left camera
     pub geometry: StereoGeometry,
 }
@@ -390,6 +391,7 @@ impl DisparityFrameHeader {
         }
         in_range_u32("num_disparities", self.num_disparities, 1, 1024)?;
         in_range_u32("min_disparity_px", self.min_disparity_px, 0, 1024)?;
+        in_range_u32("block_px", self.block_px, 0, 255)?;
         self.geometry.validate(self.width_px, self.height_px)?;
         let expected = self.width_px as usize * self.height_px as usize;
         if payload_len != expected {
@@ -415,9 +417,13 @@ pub const GRID_COLS: usize = 80;
 /// Most freespaces one distance map carries.
 pub const MAX_FREESPACES: usize = 8;
 
-/// Grid cell codes.
+/// Grid cell codes. A cell is an obstacle, a drop-off or overhead by the points in it, free
+/// when floor was seen in it, and otherwise either unknown (the camera could have seen its
+/// floor and did not: something unseen may stand there) or out of view (the camera cannot
+/// see its floor at all: outside the image, nearer than the matcher resolves, or farther
+/// than the mapping trusts). Neither of the last two is free.
 pub mod cell {
-    /// nothing seen in the cell
+    /// in view, nothing seen in the cell
     pub const UNKNOWN: u8 = 0;
     /// floor seen, no obstacle
     pub const FREE: u8 = 1;
@@ -427,11 +433,13 @@ pub mod cell {
     pub const OVERHEAD: u8 = 3;
     /// floor missing or below the floor (a step down)
     pub const DROP_OFF: u8 = 4;
+    /// nothing seen, and the camera cannot see the cell's floor from where it is
+    pub const OUT_OF_VIEW: u8 = 5;
 }
 
 /// One freespace (a gap the chair might pass through), in the `base` frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.Freespace")]
+#[type_name("freespace.v3.Freespace")]
 #[repr(C)]
 pub struct Freespace {
     /// gap width, metres
@@ -470,7 +478,7 @@ impl Freespace {
 
 /// `map/distance`: the 2D distance map (polar scan and top-down grid) with its freespaces.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("freespace.v2.DistanceMap")]
+#[type_name("freespace.v3.DistanceMap")]
 #[repr(C)]
 pub struct DistanceMap {
     /// common header; `source_stamp_ns` = the capture stamp of the frame
@@ -481,6 +489,20 @@ pub struct DistanceMap {
     pub polar_bin_rad: f32,
     /// range to the nearest obstacle per bin, metres; `f32::INFINITY` when none seen
     pub polar_range_m: [f32; POLAR_BINS],
+    /// range per bin at which the camera's view of the floor begins (nearer, the floor is
+    /// below the image or nearer than the matcher resolves), metres; `f32::INFINITY` when
+    /// the bin's floor is nowhere in view
+    pub polar_view_m: [f32; POLAR_BINS],
+    /// range per bin up to which floor was seen, from where the view begins, without a gap
+    /// an obstacle could hide in, metres; 0 when none was
+    pub polar_floor_m: [f32; POLAR_BINS],
+    /// range per bin at which the unknown begins: where the seen floor ends inside the
+    /// view with neither an obstacle nor the edge of the view ending it (a surface no
+    /// disparity was measured on stands there, or beyond), metres. 0 when the floor where
+    /// the view begins is not seen (something unseen may stand anywhere from the chair
+    /// on); `f32::INFINITY` when nothing along the bin is unknown (floor seen up to an
+    /// obstacle or to the end of the view, or the bin out of view)
+    pub polar_unknown_m: [f32; POLAR_BINS],
     /// grid cell side, metres
     pub grid_cell_m: f32,
     /// x in `base` of the grid's first row, metres
@@ -496,7 +518,7 @@ pub struct DistanceMap {
 }
 assert_layout!(
     DistanceMap,
-    size = 32 + 8 + POLAR_BINS * 4 + 16 + GRID_ROWS * GRID_COLS + MAX_FREESPACES * 32,
+    size = 32 + 8 + 4 * POLAR_BINS * 4 + 16 + GRID_ROWS * GRID_COLS + MAX_FREESPACES * 32,
     align = 8
 );
 
@@ -507,6 +529,9 @@ impl Default for DistanceMap {
             polar_start_rad: 0.0,
             polar_bin_rad: 0.0,
             polar_range_m: [f32::INFINITY; POLAR_BINS],
+            polar_view_m: [f32::INFINITY; POLAR_BINS],
+            polar_floor_m: [0.0; POLAR_BINS],
+            polar_unknown_m: [f32::INFINITY; POLAR_BINS],
             grid_cell_m: 0.05,
             grid_origin_x_m: 0.0,
             grid_origin_y_m: 0.0,
@@ -518,18 +543,53 @@ impl Default for DistanceMap {
 }
 
 impl DistanceMap {
+    /// The share of the grid cells in view (every code but `OUT_OF_VIEW`) that are unknown
+    /// (in view, nothing seen); `None` when no cell is in view.
+    pub fn unknown_share(&self) -> Option<f64> {
+        let (mut in_view, mut unknown) = (0u32, 0u32);
+        for &c in &self.grid {
+            in_view += u32::from(c != cell::OUT_OF_VIEW);
+            unknown += u32::from(c == cell::UNKNOWN);
+        }
+        (in_view > 0).then(|| f64::from(unknown) / f64::from(in_view))
+    }
+
     /// Validates every field.
     pub fn validate(&self) -> Result<(), MessageError> {
         self.header.validate()?;
         finite("polar_start_rad", self.polar_start_rad)?;
         in_range("polar_bin_rad", self.polar_bin_rad, 1.0e-4, 0.1)?;
-        for &r in &self.polar_range_m {
-            if r.is_nan() || r < 0.0 {
-                return Err(MessageError::NotFinite {
-                    field: "polar_range_m",
-                    value: r,
+        for (field, ranges) in [
+            ("polar_range_m", &self.polar_range_m),
+            ("polar_view_m", &self.polar_view_m),
+            ("polar_unknown_m", &self.polar_unknown_m),
+        ] {
+            // +inf is a range ("none"); NaN is not, nor a negative one
+            if let Some(&r) = ranges.iter().find(|r| r.is_nan()) {
+                return Err(MessageError::NotFinite { field, value: r });
+            }
+            if let Some(&r) = ranges.iter().find(|r| **r < 0.0) {
+                return Err(MessageError::OutOfRange {
+                    field,
+                    value: f64::from(r),
+                    min: 0.0,
+                    max: f64::INFINITY,
                 });
             }
+        }
+        if let Some(&r) = self.polar_floor_m.iter().find(|r| !r.is_finite()) {
+            return Err(MessageError::NotFinite {
+                field: "polar_floor_m",
+                value: r,
+            });
+        }
+        if let Some(&r) = self.polar_floor_m.iter().find(|r| **r < 0.0) {
+            return Err(MessageError::OutOfRange {
+                field: "polar_floor_m",
+                value: f64::from(r),
+                min: 0.0,
+                max: f64::INFINITY,
+            });
         }
         in_range("grid_cell_m", self.grid_cell_m, 0.01, 1.0)?;
         finite("grid_origin_x_m", self.grid_origin_x_m)?;
@@ -540,7 +600,7 @@ impl DistanceMap {
             0,
             MAX_FREESPACES as u32,
         )?;
-        if let Some(&bad) = self.grid.iter().find(|&&c| c > cell::DROP_OFF) {
+        if let Some(&bad) = self.grid.iter().find(|&&c| c > cell::OUT_OF_VIEW) {
             return Err(MessageError::UnknownCode {
                 field: "grid",
                 value: u32::from(bad),
@@ -582,7 +642,7 @@ pub enum HeadQuality {
 
 /// `input/head`: one head-movement sensor reading and the command it gives.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.HeadCommand")]
+#[type_name("freespace.v3.HeadCommand")]
 #[repr(C)]
 pub struct HeadCommand {
     /// common header (`source_stamp_ns` 0: not derived from a frame)
@@ -661,7 +721,7 @@ pub const MAX_YAW_RATE_RADPS: f32 = 3.0;
 
 /// `control/drive`: what estimation wants the chair to do.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.DriveCommand")]
+#[type_name("freespace.v3.DriveCommand")]
 #[repr(C)]
 pub struct DriveCommand {
     /// common header; `source_stamp_ns` = capture stamp of the newest frame it used
@@ -710,6 +770,44 @@ pub enum DriveReason {
     Scripted = 6,
     /// goal reached
     GoalReached = 7,
+    /// the way ahead is not seen: the seen floor ends (a surface without texture, a dark
+    /// or glaring region, the end of the matcher's range) nearer than the safe distance
+    UnknownAhead = 8,
+}
+
+impl DriveReason {
+    /// Every reason, in code order.
+    pub const ALL: [DriveReason; 9] = [
+        DriveReason::Freespace,
+        DriveReason::UserCommand,
+        DriveReason::NoPassableFreespace,
+        DriveReason::ObstacleTooClose,
+        DriveReason::StaleInputs,
+        DriveReason::HeadLost,
+        DriveReason::Scripted,
+        DriveReason::GoalReached,
+        DriveReason::UnknownAhead,
+    ];
+
+    /// Decodes a wire code.
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| *r as u32 == code)
+    }
+
+    /// snake_case name (as in the events log, the verdict and the status line).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Freespace => "freespace",
+            Self::UserCommand => "user_command",
+            Self::NoPassableFreespace => "no_passable_freespace",
+            Self::ObstacleTooClose => "obstacle_too_close",
+            Self::StaleInputs => "stale_inputs",
+            Self::HeadLost => "head_lost",
+            Self::Scripted => "scripted",
+            Self::GoalReached => "goal_reached",
+            Self::UnknownAhead => "unknown_ahead",
+        }
+    }
 }
 
 impl DriveCommand {
@@ -731,7 +829,12 @@ impl DriveCommand {
         )?;
         in_range("p_user", self.p_user, 0.0, 1.0)?;
         in_range("p_pass", self.p_pass, 0.0, 1.0)?;
-        in_range_u32("reason", self.reason, 0, DriveReason::GoalReached as u32)?;
+        if DriveReason::from_code(self.reason).is_none() {
+            return Err(MessageError::UnknownCode {
+                field: "reason",
+                value: self.reason,
+            });
+        }
         in_range("chosen_width_m", self.chosen_width_m, 0.0, 100.0)?;
         in_range("chosen_height_m", self.chosen_height_m, 0.0, 100.0)?;
         in_range("chosen_centre_x_m", self.chosen_centre_x_m, -1000.0, 1000.0)?;
@@ -846,7 +949,7 @@ impl StopReason {
 
 /// `chair/state`: what the actuator applied, why it stops, and the odometry pose.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.ChairState")]
+#[type_name("freespace.v3.ChairState")]
 #[repr(C)]
 pub struct ChairState {
     /// common header; `source_stamp_ns` = source stamp of the command last applied
@@ -859,6 +962,12 @@ pub struct ChairState {
     pub gate_state: u32,
     /// [`StopReason`]
     pub stop_reason: u32,
+    /// the [`DriveReason`] of the command last received (valid or not: `Startup` before
+    /// the first, as [`DriveReason::StaleInputs`]); with `stop_reason` = `CommandedStop` it
+    /// says why estimation asked for the stop (`unknown_ahead`, `obstacle_too_close`, ...)
+    pub command_reason: u32,
+    /// reserved, zero
+    pub reserved: u32,
     /// odometry: x of `base` in the world (odometry) frame, metres
     pub x_m: f64,
     /// odometry: y of `base` in the world frame, metres
@@ -870,7 +979,7 @@ pub struct ChairState {
     /// the service that is down when `stop_reason` is `ServiceDown`
     pub down_service: [u8; NAME_CAPACITY],
 }
-assert_layout!(ChairState, size = 32 + 16 + 32 + 32, align = 8);
+assert_layout!(ChairState, size = 32 + 16 + 8 + 32 + 32, align = 8);
 
 impl ChairState {
     /// Validates every field.
@@ -898,6 +1007,12 @@ impl ChairState {
             return Err(MessageError::UnknownCode {
                 field: "stop_reason",
                 value: self.stop_reason,
+            });
+        }
+        if DriveReason::from_code(self.command_reason).is_none() {
+            return Err(MessageError::UnknownCode {
+                field: "command_reason",
+                value: self.command_reason,
             });
         }
         for (field, v) in [
@@ -965,7 +1080,7 @@ impl ServiceState {
 
 /// Health of one service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.ServiceHealth")]
+#[type_name("freespace.v3.ServiceHealth")]
 #[repr(C)]
 pub struct ServiceHealth {
     /// service name, NUL padded
@@ -987,7 +1102,7 @@ assert_layout!(ServiceHealth, size = 64, align = 8);
 
 /// `system/health`: the launcher's view of every service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.SystemHealth")]
+#[type_name("freespace.v3.SystemHealth")]
 #[repr(C)]
 pub struct SystemHealth {
     /// common header (`source_stamp_ns` 0)
@@ -1035,7 +1150,7 @@ impl SystemHealth {
 
 /// `system/heartbeat`: one per service cycle, at least 20 Hz.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.Heartbeat")]
+#[type_name("freespace.v3.Heartbeat")]
 #[repr(C)]
 pub struct Heartbeat {
     /// common header; `seq` must advance by one per heartbeat
@@ -1167,7 +1282,7 @@ impl FaultKind {
 /// `fault/request`: the launcher asks one service process to start (or end) a
 /// service-assisted fault. Only published in a run with fault injection on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("freespace.v2.FaultRequest")]
+#[type_name("freespace.v3.FaultRequest")]
 #[repr(C)]
 pub struct FaultRequest {
     /// common header (no source frame)
@@ -1199,7 +1314,7 @@ impl FaultRequest {
 
 /// A request to the running launcher.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("freespace.v2.ControlRequest")]
+#[type_name("freespace.v3.ControlRequest")]
 #[repr(C)]
 pub struct ControlRequest {
     /// [`ControlKind`]
@@ -1219,7 +1334,7 @@ assert_layout!(
 
 /// The launcher's answer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("freespace.v2.ControlResponse")]
+#[type_name("freespace.v3.ControlResponse")]
 #[repr(C)]
 pub struct ControlResponse {
     /// 1 when the request was carried out
@@ -1465,6 +1580,29 @@ mod tests {
         m.polar_range_m[3] = 2.0;
         m.grid[10] = 9;
         assert!(m.validate().is_err());
+        m.grid[10] = cell::OUT_OF_VIEW;
+        assert!(m.validate().is_ok());
+        // the unknown and the view may be "none" (+inf), the seen floor may not
+        m.polar_unknown_m[4] = f32::INFINITY;
+        m.polar_view_m[4] = f32::INFINITY;
+        assert!(m.validate().is_ok());
+        m.polar_floor_m[4] = f32::INFINITY;
+        assert!(m.validate().is_err());
+        m.polar_floor_m[4] = 1.5;
+        m.polar_unknown_m[4] = -0.5;
+        let e = m.validate().unwrap_err().to_string();
+        assert!(e.contains("polar_unknown_m") && e.contains("-0.5"), "{e}");
+    }
+
+    #[test]
+    fn the_unknown_share_counts_the_cells_in_view() {
+        let mut m = DistanceMap::default();
+        // the default grid: every cell unknown
+        assert_eq!(m.unknown_share(), Some(1.0));
+        m.grid.fill(cell::OUT_OF_VIEW);
+        assert_eq!(m.unknown_share(), None);
+        m.grid[..4].copy_from_slice(&[cell::UNKNOWN, cell::FREE, cell::FREE, cell::OBSTACLE]);
+        assert_eq!(m.unknown_share(), Some(0.25));
     }
 
     #[test]

@@ -84,7 +84,7 @@ fn disparity_header() -> DisparityFrameHeader {
         encoding: DISPARITY_ENCODING_U16_Q4,
         min_disparity_px: 0,
         num_disparities: 64,
-        reserved: 0,
+        block_px: 9,
         geometry: geometry(),
     }
 }
@@ -146,6 +146,8 @@ fn chair_state() -> ChairState {
         applied_yaw_rate_radps: 0.0,
         gate_state: GateState::Driving as u32,
         stop_reason: StopReason::None as u32,
+        command_reason: 0,
+        reserved: 0,
         x_m: 1.0,
         y_m: 2.0,
         yaw_rad: 0.3,
@@ -702,12 +704,29 @@ proptest! {
             Ok(()) => prop_assert!(range >= 0.0),
             Err(e) => check_message(&e, &["polar_range_m"])?,
         }
+        for field in ["polar_view_m", "polar_unknown_m"] {
+            let mut m = distance_map();
+            match field {
+                "polar_view_m" => m.polar_view_m[bin] = range,
+                _ => m.polar_unknown_m[bin] = range,
+            }
+            match m.validate() {
+                Ok(()) => prop_assert!(range >= 0.0),
+                Err(e) => check_message(&e, &[field])?,
+            }
+        }
+        let mut m = distance_map();
+        m.polar_floor_m[bin] = range;
+        match m.validate() {
+            Ok(()) => prop_assert!(range >= 0.0 && range.is_finite()),
+            Err(e) => check_message(&e, &["polar_floor_m"])?,
+        }
         let mut m = distance_map();
         m.grid[cell_at] = code;
         match m.validate() {
-            Ok(()) => prop_assert!(code <= cell::DROP_OFF),
+            Ok(()) => prop_assert!(code <= cell::OUT_OF_VIEW),
             Err(e) => {
-                prop_assert!(code > cell::DROP_OFF);
+                prop_assert!(code > cell::OUT_OF_VIEW);
                 check_message(&e, &["grid", &code.to_string()])?;
             }
         }

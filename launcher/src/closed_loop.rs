@@ -82,6 +82,54 @@ pub struct RateReport {
     pub frames_before_stereo_start: u64,
 }
 
+/// What the camera saw over a run: per disparity map its density (valid pixels), per
+/// distance map the share of the grid in view that is unknown.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct SeenReport {
+    /// disparity maps counted
+    pub disparities: u64,
+    /// mean share of valid pixels per disparity map
+    pub density_mean: Option<f64>,
+    /// the lowest share of one map
+    pub density_min: Option<f64>,
+    /// distance maps counted
+    pub maps: u64,
+    /// mean share of the grid in view that is unknown, per distance map
+    pub unknown_share_mean: Option<f64>,
+    /// the highest share of one map
+    pub unknown_share_max: Option<f64>,
+}
+
+/// Sums for [`SeenReport`].
+#[derive(Debug, Default)]
+struct SeenSums {
+    density: (u64, f64, f64),
+    unknown: (u64, f64, f64),
+}
+
+impl SeenSums {
+    fn add(acc: &mut (u64, f64, f64), v: f64, keep_max: bool) {
+        if acc.0 == 0 {
+            acc.2 = v;
+        } else if keep_max {
+            acc.2 = acc.2.max(v);
+        } else {
+            acc.2 = acc.2.min(v);
+        }
+        acc.0 += 1;
+        acc.1 += v;
+    }
+}
+
+/// The share of valid pixels of a Q4 disparity map.
+pub fn q4_density(q4: &[u16]) -> Option<f64> {
+    let valid = q4
+        .iter()
+        .filter(|&&c| c != ipc_types::DISPARITY_INVALID)
+        .count();
+    (!q4.is_empty()).then(|| valid as f64 / q4.len() as f64)
+}
+
 /// One frame's end-to-end sample (`latency.csv`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LatencySample {
@@ -126,6 +174,7 @@ pub struct LoopStats {
     recent_disparities: VecDeque<u64>,
     /// end-to-end samples of the last second
     recent_end_to_end: VecDeque<(u64, f64)>,
+    seen: SeenSums,
 }
 
 fn push_bounded<T>(q: &mut VecDeque<T>, v: T) {
@@ -344,6 +393,34 @@ impl LoopStats {
         }
     }
 
+    /// One disparity map's density (share of valid pixels).
+    pub fn disparity_density(&mut self, density: f64) {
+        if !self.frozen && density.is_finite() {
+            SeenSums::add(&mut self.seen.density, density, false);
+        }
+    }
+
+    /// One distance map's unknown share ([`ipc_types::DistanceMap::unknown_share`]).
+    pub fn map_unknown_share(&mut self, share: f64) {
+        if !self.frozen && share.is_finite() {
+            SeenSums::add(&mut self.seen.unknown, share, true);
+        }
+    }
+
+    /// What the camera saw so far.
+    pub fn seen(&self) -> SeenReport {
+        let (dn, ds, dmin) = self.seen.density;
+        let (un, us, umax) = self.seen.unknown;
+        SeenReport {
+            disparities: dn,
+            density_mean: (dn > 0).then(|| ds / dn as f64),
+            density_min: (dn > 0).then_some(dmin),
+            maps: un,
+            unknown_share_mean: (un > 0).then(|| us / un as f64),
+            unknown_share_max: (un > 0).then_some(umax),
+        }
+    }
+
     /// The frame-rate figures so far.
     pub fn rates(&self) -> RateReport {
         let span_ns = self
@@ -372,6 +449,29 @@ mod tests {
     use super::*;
 
     const MS: u64 = 1_000_000;
+
+    #[test]
+    fn what_was_seen_is_averaged_and_bounded() {
+        let mut s = LoopStats::new(0);
+        assert_eq!(s.seen().density_mean, None);
+        for d in [0.9, 0.5, 0.7] {
+            s.disparity_density(d);
+        }
+        for u in [0.1, 0.3] {
+            s.map_unknown_share(u);
+        }
+        let seen = s.seen();
+        assert_eq!(seen.disparities, 3);
+        assert!((seen.density_mean.unwrap() - 0.7).abs() < 1e-12);
+        assert_eq!(seen.density_min, Some(0.5));
+        assert!((seen.unknown_share_mean.unwrap() - 0.2).abs() < 1e-12);
+        assert_eq!(seen.unknown_share_max, Some(0.3));
+        assert_eq!(
+            q4_density(&[0, ipc_types::DISPARITY_INVALID, 5, 7]),
+            Some(0.75)
+        );
+        assert_eq!(q4_density(&[]), None);
+    }
 
     #[test]
     fn percentiles_are_nearest_rank() {

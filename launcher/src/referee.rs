@@ -397,7 +397,7 @@ impl Referee {
             let mut reason = s.stop_reason.as_str().to_string();
             if s.stop_reason == StopReason::CommandedStop {
                 if let Some(d) = s.drive_reason {
-                    reason = format!("{reason}: {}", drive_reason_str(d));
+                    reason = format!("{reason}: {}", d.as_str());
                 }
             }
             self.report.stops.push(Stop { t_s: s.t_s, reason });
@@ -645,20 +645,6 @@ impl Referee {
             ),
         };
         self.fail(limit, why);
-    }
-}
-
-/// The wire name of a drive reason.
-pub fn drive_reason_str(d: DriveReason) -> &'static str {
-    match d {
-        DriveReason::Freespace => "freespace",
-        DriveReason::UserCommand => "user_command",
-        DriveReason::NoPassableFreespace => "no_passable_freespace",
-        DriveReason::ObstacleTooClose => "obstacle_too_close",
-        DriveReason::StaleInputs => "stale_inputs",
-        DriveReason::HeadLost => "head_lost",
-        DriveReason::Scripted => "scripted",
-        DriveReason::GoalReached => "goal_reached",
     }
 }
 

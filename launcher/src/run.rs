@@ -27,7 +27,7 @@ use nix::unistd::Pid;
 use serde_json::{json, Value};
 use service_runtime::{iox2_config, monotonic_ns, open_topic};
 
-use crate::closed_loop::LoopStats;
+use crate::closed_loop::{q4_density, LoopStats};
 use crate::config::RunConfig;
 use crate::events::EventLog;
 use crate::faults::FaultInjector;
@@ -672,7 +672,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
     let mut last_scan_ns = 0u64;
     let mut last_status_ns = run_start_ns;
     let mut shutdown_started: Option<u64> = None;
-    let mut last_gate: Option<(GateState, StopReason)> = None;
+    let mut last_gate: Option<(GateState, StopReason, Option<DriveReason>)> = None;
     let mut last_chair: Option<ChairState> = None;
     let mut last_open_try_ns = 0u64;
     let mut verdict_logged = false;
@@ -811,6 +811,9 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
             while let Ok(Some(sample)) = v.sub.receive() {
                 let h = sample.user_header().header;
                 stats.disparity(h.stamp_ns, h.source_stamp_ns);
+                if let Some(d) = q4_density(sample.payload()) {
+                    stats.disparity_density(d);
+                }
             }
         }
         while let Ok(Some(sample)) = map_sub.receive() {
@@ -818,6 +821,9 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
                 continue;
             }
             stats.map(sample.header.stamp_ns, sample.header.source_stamp_ns);
+            if let Some(u) = sample.unknown_share() {
+                stats.map_unknown_share(u);
+            }
             if let Some(c) = &last_chair {
                 series.map(
                     sample.header.stamp_ns.saturating_sub(run_start_ns) as f64 * 1e-9,
@@ -868,7 +874,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
                     speed_mps: f64::from(s.applied_speed_mps),
                     gate: GateState::from_code(s.gate_state).unwrap_or(GateState::Stopped),
                     stop_reason: StopReason::from_code(s.stop_reason).unwrap_or(StopReason::None),
-                    drive_reason: last_drive.and_then(|d| drive_reason_of(d.reason)),
+                    // why estimation sent the command the gate last had (chair/state)
+                    drive_reason: DriveReason::from_code(s.command_reason),
                 };
                 if let Err(e) = r.observe(&sample) {
                     tracing::warn!(error = %e, "chair state not judged");
@@ -885,14 +892,15 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
             }
             let gate = GateState::from_code(s.gate_state).unwrap_or(GateState::Stopped);
             let reason = StopReason::from_code(s.stop_reason).unwrap_or(StopReason::None);
-            if last_gate != Some((gate, reason)) {
+            let command_reason = DriveReason::from_code(s.command_reason);
+            if last_gate != Some((gate, reason, command_reason)) {
                 let down = decode_name("down_service", &s.down_service).unwrap_or("");
                 ex.events.emit(
                     s.header.stamp_ns,
                     "actuator_state",
-                    json!({"state": gate.as_str(), "reason": reason.as_str(), "speed_mps": s.applied_speed_mps, "down_service": down}),
+                    json!({"state": gate.as_str(), "reason": reason.as_str(), "command_reason": command_reason.map(DriveReason::as_str), "speed_mps": s.applied_speed_mps, "down_service": down}),
                 );
-                last_gate = Some((gate, reason));
+                last_gate = Some((gate, reason, command_reason));
             }
             last_chair = Some(s);
         }
@@ -1008,22 +1016,6 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunOutcome> {
     })
 }
 
-fn drive_reason_of(code: u32) -> Option<DriveReason> {
-    use DriveReason::*;
-    [
-        Freespace,
-        UserCommand,
-        NoPassableFreespace,
-        ObstacleTooClose,
-        StaleInputs,
-        HeadLost,
-        Scripted,
-        GoalReached,
-    ]
-    .into_iter()
-    .find(|r| *r as u32 == code)
-}
-
 /// A subscriber of a slice topic the launcher only reads (never creates).
 struct SliceView<
     T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static,
@@ -1074,8 +1066,13 @@ fn status_text(
             let state = if gate == GateState::Driving {
                 String::new()
             } else {
-                let reason = StopReason::from_code(c.stop_reason).map_or("?", StopReason::as_str);
-                format!(" [{} {reason}]", gate.as_str())
+                let reason = StopReason::from_code(c.stop_reason).unwrap_or(StopReason::None);
+                // a commanded stop says why estimation asked for it (unknown_ahead, ...)
+                let why = match DriveReason::from_code(c.command_reason) {
+                    Some(d) if reason == StopReason::CommandedStop => format!(": {}", d.as_str()),
+                    _ => String::new(),
+                };
+                format!(" [{} {}{why}]", gate.as_str(), reason.as_str())
             };
             format!(
                 "{:+.2} m/s {:+.2} rad/s{state}",

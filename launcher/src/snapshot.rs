@@ -32,7 +32,7 @@ use ipc_types::{
 };
 use mapping::pictures::{self, ChairFootprint, Panel, PictureError, PictureStyle, RgbImage};
 use mapping::service::MappingServiceConfig;
-use mapping::{DisparityView, FrameStats, Mapper, MappingConfig, MappingError};
+use mapping::{DisparitySearch, DisparityView, FrameStats, Mapper, MappingConfig, MappingError};
 use serde::Serialize;
 use service_runtime::config::{read_table, section_from_table};
 use service_runtime::context::SliceTopic;
@@ -362,6 +362,8 @@ pub struct SnapshotFrame {
     pub geometry: StereoGeometry,
     /// the top of the disparity colour scale (the end of the searched range), pixels
     pub max_disparity_px: f32,
+    /// what the matcher searched (the mapping's view of what it could measure)
+    pub search: DisparitySearch,
     /// what the frame shows, for titles and the summary ("scenario exp4-1")
     pub source: String,
     /// the chair pose in the world the frame was taken from, when known
@@ -652,6 +654,11 @@ fn match_pair(
         disparity_q4: q4,
         geometry: cfg.camera.geometry(),
         max_disparity_px: (mc.min_disparity + mc.num_disparities) as f32,
+        search: DisparitySearch {
+            min_disparity_px: mc.min_disparity,
+            num_disparities: mc.num_disparities,
+            block_px: mc.block_size,
+        },
         source: String::new(),
         pose: None,
         t_s: None,
@@ -888,6 +895,7 @@ pub fn live_frame(prefix: &str, timeout: Duration) -> Result<SnapshotFrame, Snap
                 disparity_q4: dpayload.clone(),
                 geometry: dh.geometry,
                 max_disparity_px: (dh.min_disparity_px + dh.num_disparities) as f32,
+                search: DisparitySearch::from_header(dh),
                 source: format!("live run {prefix}, frame {}", fh.header.seq),
                 pose: (fh.has_pose == 1).then(|| ChairPose {
                     x_m: f64::from(fh.pose_in_world[0]),
@@ -951,7 +959,7 @@ pub fn write_snapshot(
     let mut mapper = Mapper::new(mapping.clone(), w, h)?;
     let mut map = Box::new(DistanceMap::default());
     let stats = mapper.process_into(
-        DisparityView::q4(&frame.disparity_q4, w, h, frame.geometry),
+        DisparityView::q4(&frame.disparity_q4, w, h, frame.geometry).with_search(frame.search),
         &mut map,
     )?;
 

@@ -9,7 +9,7 @@ use ipc_types::{ChairState, DistanceMap, DriveCommand, DriveMode};
 use mapping::pictures::{font, palette, Rgb, RgbImage};
 use serde::Serialize;
 
-use crate::closed_loop::{LatencyReport, LoopStats, RateReport};
+use crate::closed_loop::{LatencyReport, LoopStats, RateReport, SeenReport};
 use crate::referee::{Pose, Referee, RefereeReport, Verdict};
 
 /// Exit code of `freespace run` when the referee's verdict is a failure.
@@ -32,6 +32,8 @@ pub struct RunVerdict {
     pub latency: LatencyReport,
     /// frame rate and stereo drops
     pub rates: RateReport,
+    /// what the camera saw: disparity density, the unknown share of the distance map
+    pub seen: SeenReport,
 }
 
 impl RunVerdict {
@@ -61,6 +63,7 @@ impl RunVerdict {
             restarts,
             latency: stats.latency(),
             rates: stats.rates(),
+            seen: stats.seen(),
         }
     }
 
@@ -210,6 +213,20 @@ impl RunVerdict {
                 } else {
                     String::new()
                 }
+            ),
+        );
+        let v = &self.seen;
+        let share = |x: Option<f64>| x.map_or("-".into(), |x| format!("{:.0} %", 100.0 * x));
+        row(
+            "seen",
+            format!(
+                "disparity density {} (lowest {}, {} maps); distance map unknown {} (highest {}, {} maps)",
+                share(v.density_mean),
+                share(v.density_min),
+                v.disparities,
+                share(v.unknown_share_mean),
+                share(v.unknown_share_max),
+                v.maps
             ),
         );
         let width = rows.iter().map(|(k, _)| k.len()).max().unwrap_or(0);

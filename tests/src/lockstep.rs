@@ -34,9 +34,10 @@ use estimation::{EstimationConfig, Estimator, EstimatorOutput, Goal};
 use ipc_types::{
     ChairState, DistanceMap, DriveReason, GateState, Header, StopReason, SystemHealth,
 };
+use launcher::closed_loop::{q4_density, LoopStats, SeenReport};
 use launcher::config::RunConfig;
 use launcher::referee::{ChairSample, Footprint, Pose, Referee, RefereeReport, Verdict};
-use mapping::{DisparityView, Mapper, MappingConfig};
+use mapping::{DisparitySearch, DisparityView, Mapper, MappingConfig};
 use stereo::matcher::{MatcherConfig, StereoMatcher};
 use user_input::{HeadCalibration, HeadProcessor, HeadScript, HeadSimulator, QualityConfig};
 
@@ -163,6 +164,8 @@ pub struct LockstepResult {
     pub last_t_s: f64,
     /// the chair's pose at the end (x m, y m, yaw rad)
     pub final_pose: (f64, f64, f64),
+    /// what the camera saw: disparity density per frame, the unknown share of each map
+    pub seen: SeenReport,
 }
 
 impl LockstepResult {
@@ -181,10 +184,32 @@ impl LockstepResult {
             .report
             .time_to_goal_s
             .map_or_else(|| "-".to_owned(), |t| format!("{t:.1} s"));
+        let pct =
+            |x: Option<f64>| x.map_or_else(|| "-".to_owned(), |x| format!("{:.0} %", 100.0 * x));
+        let mut stops: Vec<(String, usize)> = Vec::new();
+        for s in &self.report.stops {
+            match stops.iter_mut().find(|(r, _)| *r == s.reason) {
+                Some(e) => e.1 += 1,
+                None => stops.push((s.reason.clone(), 1)),
+            }
+        }
+        let stops = if stops.is_empty() {
+            "none".to_owned()
+        } else {
+            stops
+                .iter()
+                .map(|(r, n)| format!("{r} x{n}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
         format!(
-            "{}: {verdict} | min clearance {clearance} | time to goal {goal} | contact {} | {} frames, {:.1} s | final pose ({:.2}, {:.2}, {:.1} deg)",
+            "{}: {verdict} | min clearance {clearance} | time to goal {goal} | contact {} | stops {stops} | density {} (lowest {}) | unknown {} (highest {}) | {} frames, {:.1} s | final pose ({:.2}, {:.2}, {:.1} deg)",
             self.scenario,
             if self.report.first_contact.is_some() { "yes" } else { "none" },
+            pct(self.seen.density_mean),
+            pct(self.seen.density_min),
+            pct(self.seen.unknown_share_mean),
+            pct(self.seen.unknown_share_max),
             self.frames,
             self.last_t_s,
             self.final_pose.0,
@@ -393,6 +418,14 @@ pub fn run_lockstep(
     let geometry = camera.stereo_geometry();
     let mut matcher =
         StereoMatcher::new(matcher_cfg, w, h).map_err(|e| stage_error(0, 0.0, "stereo", e))?;
+    let search = {
+        let mc = matcher.config();
+        DisparitySearch {
+            min_disparity_px: mc.min_disparity,
+            num_disparities: mc.num_disparities,
+            block_px: mc.block_size,
+        }
+    };
     let mut mapper = Mapper::new(map_cfg, w, h).map_err(|e| stage_error(0, 0.0, "mapping", e))?;
     let mut est = Estimator::new(est_cfg).map_err(|e| stage_error(0, 0.0, "estimation", e))?;
     if let Some(g) = scenario.goal {
@@ -437,6 +470,8 @@ pub fn run_lockstep(
     let mut head_t = 0.0;
     // commands waiting to reach the actuator
     let mut pending: VecDeque<ipc_types::DriveCommand> = VecDeque::new();
+    // only its counts of what was seen (the stamps are simulated)
+    let mut seen = LoopStats::new(BASE_NS);
     let mut rng = SplitMix64::new(opts.latency.map_or(0, |l| l.seed));
     let mut frame = 0;
     let mut t = 0.0;
@@ -501,9 +536,22 @@ pub fn run_lockstep(
                 .map_err(|e| stage_error(frame, t, "stereo", e))?;
         }
         let mut map = DistanceMap::default();
+        // the matcher's search bounds what the mapping counts as seen (ground truth: all)
+        let view = DisparityView::q4(&q4, w, h, geometry);
+        let view = if opts.truth {
+            view
+        } else {
+            view.with_search(search)
+        };
         mapper
-            .process_into(DisparityView::q4(&q4, w, h, geometry), &mut map)
+            .process_into(view, &mut map)
             .map_err(|e| stage_error(frame, t, "mapping", e))?;
+        if let Some(d) = q4_density(&q4) {
+            seen.disparity_density(d);
+        }
+        if let Some(u) = map.unknown_share() {
+            seen.map_unknown_share(u);
+        }
         // the decision: with a latency model the chair moves on until its moment and the
         // estimator sees the chair state of then; without, it decides on the frame's pose
         // 40 ms "later" (the stamps' ages only)
@@ -594,6 +642,7 @@ pub fn run_lockstep(
         frames: frame,
         last_t_s,
         final_pose: pose,
+        seen: seen.seen(),
     })
 }
 

@@ -17,8 +17,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use ipc_types::{
-    ChairState, DriveCommand, GateState, Header, StopReason, SystemHealth, CHAIR_STATE,
-    CHAIR_STATE_PERIOD_NS, CONTROL_DRIVE, SYSTEM_HEALTH,
+    ChairState, DriveCommand, DriveReason, GateState, Header, StopReason, SystemHealth,
+    CHAIR_STATE, CHAIR_STATE_PERIOD_NS, CONTROL_DRIVE, SYSTEM_HEALTH,
 };
 use serde::Deserialize;
 use service_runtime::config::check_range;
@@ -207,7 +207,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
     let mut last_state_ns = 0u64;
     let mut state_seq = 0u64;
     let mut last_reported: Option<(GateState, StopReason)> = None;
-    let mut last_published: Option<(GateState, StopReason)> = None;
+    let mut last_published: Option<(GateState, StopReason, u32)> = None;
     let mut last_applied_seq = u64::MAX;
     let mut last_command_seq: Option<u64> = None;
     let mut bad_command_log = Throttle::default();
@@ -319,9 +319,16 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
             }
             last_reported = Some((out.state, out.reason));
         }
+        // why estimation sent the newest valid command (`StaleInputs` before the first)
+        let command_reason = command
+            .as_ref()
+            .map_or(DriveReason::StaleInputs as u32, |c| {
+                DriveReason::from_code(c.command.reason).unwrap_or(DriveReason::StaleInputs) as u32
+            });
         // 50 Hz, and at once on every change of state or reason and on every new command.
         let due = now.saturating_sub(last_state_ns) >= CHAIR_STATE_PERIOD_NS;
-        if due || new_command || last_published != Some((out.state, out.reason)) {
+        let published = (out.state, out.reason, command_reason);
+        if due || new_command || last_published != Some(published) {
             let pose = driver.borrow().odometry();
             let state = ChairState {
                 header: Header::new(
@@ -335,6 +342,8 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
                 applied_yaw_rate_radps: out.yaw_rate_radps,
                 gate_state: out.state as u32,
                 stop_reason: out.reason as u32,
+                command_reason,
+                reserved: 0,
                 x_m: pose.x_m,
                 y_m: pose.y_m,
                 yaw_rad: pose.yaw_rad,
@@ -348,7 +357,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &ActuationConfig) -> anyhow::Result<()
                 Ok(_) => {
                     state_seq += 1;
                     last_state_ns = now;
-                    last_published = Some((out.state, out.reason));
+                    last_published = Some(published);
                 }
                 Err(e) => tracing::warn!(error = ?e, "chair/state not sent"),
             }
@@ -463,6 +472,8 @@ mod tests {
             applied_yaw_rate_radps: 0.1,
             gate_state: GateState::Driving as u32,
             stop_reason: StopReason::None as u32,
+            command_reason: 0,
+            reserved: 0,
             x_m: 1.0,
             y_m: 2.0,
             yaw_rad: 0.3,

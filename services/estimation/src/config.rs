@@ -181,8 +181,9 @@ pub struct EstimationConfig {
     /// camera no longer sees the mouth's edges and the track slides deeper into the gap and
     /// sideways, metres (0: it follows the track to the end)
     pub passage_freeze_m: f32,
-    /// drop-offs seen earlier are put back into the scan nearer than this to the base (the
-    /// camera's blind zone for the floor, which starts about 1.7 m ahead), metres
+    /// drop-offs seen earlier, and where the seen floor ended in the unknown, are put back
+    /// into the scan nearer than this to the base (the camera's blind zone for the floor,
+    /// which starts about 1.7 m ahead), metres
     pub drop_memory_range_m: f32,
 
     // --- autonomous controls (section 8) ---

@@ -26,6 +26,8 @@ pub struct DropMemory {
     capacity: usize,
     /// frames observed so far
     frame: u64,
+    /// two sightings closer than this are one point, metres
+    merge_m: f64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -38,7 +40,7 @@ struct DropPoint {
     last_frame: u64,
 }
 
-/// Two remembered points closer than this are one, metres.
+/// Two remembered drop-off points closer than this are one, metres.
 const MERGE_M: f64 = 0.05;
 
 /// A remembered point counts once it was seen in this many frames.
@@ -47,11 +49,17 @@ pub const CONFIRM_FRAMES: u32 = 3;
 impl DropMemory {
     /// An empty memory for at most `capacity` points (allocated here, once).
     pub fn new(capacity: usize) -> Self {
+        Self::with_merge(capacity, MERGE_M)
+    }
+
+    /// An empty memory whose sightings closer than `merge_m` are one point.
+    pub(crate) fn with_merge(capacity: usize, merge_m: f64) -> Self {
         Self {
             points: Vec::with_capacity(capacity),
             next: 0,
             capacity: capacity.max(1),
             frame: 0,
+            merge_m,
         }
     }
 
@@ -80,14 +88,34 @@ impl DropMemory {
         self.points.is_empty()
     }
 
+    /// Starts the next frame's sightings ([`Self::remember`] counts a point once per frame).
+    pub(crate) fn next_frame(&mut self) {
+        self.frame += 1;
+    }
+
+    /// The confirmed points (seen in at least [`CONFIRM_FRAMES`] frames), world frame.
+    pub(crate) fn confirmed_points(&self) -> impl Iterator<Item = (f64, f64)> + '_ {
+        self.points
+            .iter()
+            .filter(|p| p.frames >= CONFIRM_FRAMES)
+            .map(|p| (p.x_m, p.y_m))
+    }
+
+    /// Forgets every point for which `gone(x_m, y_m)` holds.
+    pub(crate) fn forget_where(&mut self, mut gone: impl FnMut(f64, f64) -> bool) {
+        self.points.retain(|p| !gone(p.x_m, p.y_m));
+        self.next = self.next.min(self.points.len().saturating_sub(1));
+    }
+
     /// One frame's sighting of a point: counts (once per frame) for a point already
-    /// remembered within [`MERGE_M`], else remembers a new one.
-    fn remember(&mut self, x_m: f64, y_m: f64) {
+    /// remembered within the merge distance ([`MERGE_M`] for drop-offs), else remembers a
+    /// new one.
+    pub(crate) fn remember(&mut self, x_m: f64, y_m: f64) {
         let frame = self.frame;
         if let Some(q) = self
             .points
             .iter_mut()
-            .find(|q| (q.x_m - x_m).hypot(q.y_m - y_m) < MERGE_M)
+            .find(|q| (q.x_m - x_m).hypot(q.y_m - y_m) < self.merge_m)
         {
             if q.last_frame != frame {
                 q.last_frame = frame;
@@ -139,7 +167,7 @@ impl DropMemory {
             }
         }
         let (s, co) = pose.2.sin_cos();
-        self.frame += 1;
+        self.next_frame();
         for &(range, x, y) in &nearest {
             if range.is_finite() {
                 let (x, y) = (f64::from(x), f64::from(y));
@@ -172,7 +200,8 @@ impl DropMemory {
     }
 }
 
-fn bin_of(map: &DistanceMap, angle_rad: f32) -> Option<usize> {
+/// The polar bin of `angle_rad` in `map`'s scan.
+pub(crate) fn bin_of(map: &DistanceMap, angle_rad: f32) -> Option<usize> {
     let b = ((angle_rad - map.polar_start_rad) / map.polar_bin_rad).floor();
     (b.is_finite() && b >= 0.0 && (b as usize) < POLAR_BINS).then_some(b as usize)
 }

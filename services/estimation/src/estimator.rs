@@ -27,8 +27,10 @@
 //!    there and waits;
 //! 7. user: the head's proportional command, forward speed limited by d_f and k_s;
 //! 8. safety, in every mode: an obstacle in the corridor straight ahead or along the
-//!    steering direction nearer than k_s stops the chair; a lost head stream in user mode
-//!    stops it; the output is clamped to the configured limits and checked against
+//!    steering direction nearer than k_s stops the chair (`obstacle_too_close`), and so
+//!    does the unknown (`unknown_ahead`: the seen floor ends there, [`crate::path`]), which
+//!    also slows the chair like an obstacle; a lost head stream in user mode stops it; the
+//!    output is clamped to the configured limits and checked against
 //!    `DriveCommand::validate`.
 
 use ipc_types::{
@@ -42,8 +44,9 @@ use crate::drops::DropMemory;
 use crate::dynamic::{DynamicEstimate, DynamicFreespace};
 use crate::histogram::FilterError;
 use crate::intention::{HeadObservation, IntentionFilter};
-use crate::path::{scan_path, PathScan};
+use crate::path::{scan_path, scan_path_via, PathScan};
 use crate::tracks::{wrap_angle_rad, EgoMotion, TrackEstimate, TrackTable};
+use crate::unseen::UnseenMemory;
 
 /// Errors of one estimator step (and of building one).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -192,6 +195,8 @@ pub struct Estimator {
     passage: Option<Passage>,
     /// drop-offs seen, for when their edge is out of view
     drops: DropMemory,
+    /// where the unknown began, for when that is in the blind zone
+    unseen: UnseenMemory,
 }
 
 /// A committed passage may be given up (blocked, its freespace gone) only while the chair's
@@ -253,6 +258,7 @@ impl Estimator {
             user_bearing_w: None,
             passage: None,
             drops: DropMemory::new(cfg_drop_capacity()),
+            unseen: UnseenMemory::new(cfg_drop_capacity()),
         })
     }
 
@@ -267,6 +273,7 @@ impl Estimator {
         self.user_bearing_w = None;
         self.passage = None;
         self.drops.clear();
+        self.unseen.clear();
     }
 
     /// The configuration.
@@ -420,11 +427,14 @@ impl Estimator {
         self.tracks.step(&motion, &map.freespaces[..count], cfg)?;
         self.last_source_ns = Some(src);
         self.last_pose = Some(pose);
-        // the scan every decision below reads: this frame's, with the drop-offs remembered
-        // in the blind zone near the chair
+        // the scan every decision below reads: this frame's, with the drop-offs and the
+        // unknown's boundaries remembered in the blind zone near the chair
         self.drops.observe(map, pose);
+        self.unseen.observe(map, pose);
         let mut scan_map = *map;
         self.drops
+            .apply(&mut scan_map, pose, self.cfg.drop_memory_range_m);
+        self.unseen
             .apply(&mut scan_map, pose, self.cfg.drop_memory_range_m);
         let map = &scan_map;
         let cfg = &self.cfg;
@@ -599,7 +609,7 @@ impl Estimator {
         };
 
         // the path, its dynamic freespace and the straight-ahead corridor
-        let path = scan_path(map, theta, cfg);
+        let path = scan_path_via(map, theta, chosen.map(|e| e.distance_m), cfg);
         let ahead = if theta == 0.0 {
             path
         } else {
@@ -629,12 +639,19 @@ impl Estimator {
         };
 
         let nearest_in_path = path.free_distance_m.min(ahead.free_distance_m);
+        // what is nearer than k_s: an obstacle, or else the unknown (the seen floor ends)
+        let too_close =
+            if path.obstacle_distance_m.min(ahead.obstacle_distance_m) < cfg.safe_distance_m {
+                DriveReason::ObstacleTooClose
+            } else {
+                DriveReason::UnknownAhead
+            };
         if user_mode {
             out.reason = DriveReason::UserCommand;
             match head_in {
                 HeadInput::Lost => out.reason = DriveReason::HeadLost,
                 _ if nearest_in_path < cfg.safe_distance_m => {
-                    out.reason = DriveReason::ObstacleTooClose;
+                    out.reason = too_close;
                 }
                 HeadInput::Neutral => out.mode = DriveMode::User,
                 HeadInput::Command { forward, turn } => {
@@ -652,7 +669,7 @@ impl Estimator {
         } else if goal_reached {
             out.reason = DriveReason::GoalReached;
         } else if nearest_in_path < cfg.safe_distance_m {
-            out.reason = DriveReason::ObstacleTooClose;
+            out.reason = too_close;
         } else {
             // heading through the chosen freespace: its own edges do not shorten d_f (the
             // mouth distance is from the base origin, d_f from the chair's front)
@@ -663,12 +680,18 @@ impl Estimator {
                 }
                 _ => d,
             };
-            let mut d_f = through(path.free_distance_m);
+            // the unknown is never the freespace's own edge but at its mouth
+            // (`scan_path_via`), and never extended through it
+            let mut d_f = through(path.obstacle_distance_m).min(path.unknown_distance_m);
             let mut v_max = cfg.max_auto_speed_mps;
             if !dynamic.passing {
-                d_f = d_f.min(through(path.safe_free_distance_m));
+                d_f = d_f
+                    .min(through(path.safe_obstacle_distance_m))
+                    .min(path.safe_unknown_distance_m);
                 v_max *= cfg.slow_down_factor;
             }
+            let unknown_limits = d_f >= path.unknown_distance_m
+                || (!dynamic.passing && d_f >= path.safe_unknown_distance_m);
             let (speed, yaw) = steer_toward_angle(theta, d_f, v_max, cfg);
             out.free_distance_m = d_f;
             out.reason = if chosen.is_some() || through_passage.is_some() || dynamic.passing {
@@ -705,7 +728,10 @@ impl Estimator {
                     self.user_bearing_w = None;
                 }
             }
-            if !dynamic.passing && d_f <= cfg.safe_distance_m {
+            if unknown_limits && d_f <= cfg.safe_distance_m {
+                // at k_s before the unknown: stop (nothing seen there can be waited for)
+                out.reason = DriveReason::UnknownAhead;
+            } else if !dynamic.passing && d_f <= cfg.safe_distance_m {
                 // at k_s: stop and wait until the belief recovers
                 out.reason = DriveReason::NoPassableFreespace;
             } else {
@@ -752,7 +778,7 @@ impl Estimator {
 mod tests {
     use super::*;
     use crate::eval::{chair_at, open_map};
-    use crate::path::tests::{put_gap_wall, put_point};
+    use crate::path::tests::{put_gap_wall, put_point, put_unknown};
     use ipc_types::Freespace;
     use proptest::prelude::*;
 
@@ -875,6 +901,50 @@ mod tests {
         assert_eq!(near.mode, DriveMode::Stop, "{near:?}");
         assert_eq!(near.reason, DriveReason::NoPassableFreespace);
         assert_eq!(near.speed_mps, 0.0);
+    }
+
+    /// A frame with nothing seen where the view begins: zero free distance, a stop with
+    /// its own reason, in every mode.
+    #[test]
+    fn nothing_seen_ahead_stops_with_unknown_ahead_in_every_mode() {
+        let mut m = open_map();
+        put_unknown(&mut m, 0.0, 0.6, 0.0);
+        let mut est = estimator();
+        let out = run(&mut est, &m, 5, 0, &neutral);
+        assert_eq!(out.mode, DriveMode::Stop, "{out:?}");
+        assert_eq!(out.reason, DriveReason::UnknownAhead);
+        assert_eq!(out.path.free_distance_m, 0.0);
+        let mut est = estimator();
+        let forward = |now| Some(head(HeadWindow::Command, 1.0, 0.0, now));
+        let out = run(&mut est, &m, 5, 0, &forward);
+        assert!(out.p_user > 0.8);
+        assert_eq!(out.mode, DriveMode::Stop);
+        assert_eq!(out.reason, DriveReason::UnknownAhead);
+    }
+
+    /// The unknown 2 m ahead (a plain wall): the chair slows for it like for an obstacle
+    /// and, at k_s, stops with reason `unknown_ahead`.
+    #[test]
+    fn the_chair_slows_for_the_unknown_and_stops_at_the_safe_distance() {
+        let mut far = open_map();
+        put_unknown(&mut far, 0.0, 0.6, 2.0);
+        let out = run(&mut estimator(), &far, 5, 0, &neutral);
+        assert_eq!(out.mode, DriveMode::Auto, "{out:?}");
+        // d_f = 2.0 - 0.85 (the front) = 1.15 m (1.12 where the corridor's edge meets it);
+        // across the path the unknown closes the dynamic freespace too, so at most
+        // (1.15 - 0.5) / 1.5 of the slowed speed
+        assert!((out.free_distance_m - 1.12).abs() < 0.03, "{out:?}");
+        assert!(!out.dynamic.passing);
+        let slowed = 0.6 * EstimationConfig::default().slow_down_factor;
+        assert!(
+            out.speed_mps > 0.0 && out.speed_mps <= slowed * 0.65 / 1.5 + 1e-3,
+            "{out:?}"
+        );
+        let mut near = open_map();
+        put_unknown(&mut near, 0.0, 0.6, 1.3);
+        let out = run(&mut estimator(), &near, 5, 0, &neutral);
+        assert_eq!(out.mode, DriveMode::Stop, "{out:?}");
+        assert_eq!(out.reason, DriveReason::UnknownAhead);
     }
 
     #[test]

@@ -23,6 +23,7 @@
 //! | [`eval`] | the evaluation harness's simulations (used by `estimation-eval` and a test) |
 //! | [`rendered`] | rendered frames through the real matcher and mapper (the harness's rendered approaches, the approach tests) |
 //! | [`rng`] | seeded xoshiro256** with normals |
+//! | [`drops`], [`unseen`] | drop-offs and the unknown's boundaries remembered in the world frame for the blind zone |
 //! | [`service`] | the `freespace-estimation` service (IPC): `[estimation]` config, goal, command rate |
 
 pub mod binary;
@@ -39,6 +40,7 @@ pub mod rendered;
 pub mod rng;
 pub mod service;
 pub mod tracks;
+pub mod unseen;
 
 pub use config::{ConfigError, DecisionMode, EstimationConfig};
 pub use estimator::{EstimationError, Estimator, EstimatorOutput, Goal};

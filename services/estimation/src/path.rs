@@ -18,8 +18,19 @@
 //!   obstacle within the look-ahead is "open"). Its sigma is the two bounding points'
 //!   lateral sigmas added in quadrature, each `max(floor, k r^2)`.
 //!
+//! The unknown counts like an obstacle, never as free (`algorithms.md` section 3): each bin
+//! whose floor was in view carries the range at which its unknown begins
+//! (`DistanceMap::polar_unknown_m`: where the seen floor ends short of an obstacle and of
+//! the view's end). That boundary is a point on the bin's centre ray like an obstacle's,
+//! and the whole unknown beyond it along the bin is behind it: a corridor from the base
+//! origin meets the bin's ray beyond the boundary only farther along (or not at all). A bin
+//! whose view begins unseen (range 0) may hide something anywhere from the chair on: its
+//! point sits at the chair's front. The unknown shortens both free distances and the path
+//! width exactly as an obstacle does; [`PathScan`] keeps the unknown's own distances apart,
+//! so that a stop can say which of the two it was.
+//!
 //! Limits: the scan only covers the camera's field of view, so obstacles right beside the
-//! chair are not seen, and "no obstacle seen" counts as free.
+//! chair are not seen; a bin out of view altogether (beside the chair) makes no statement.
 
 use ipc_types::{DistanceMap, POLAR_BINS};
 use serde::Serialize;
@@ -31,16 +42,32 @@ use crate::config::EstimationConfig;
 pub struct PathScan {
     /// direction of the path in `base`, radians
     pub direction_rad: f32,
-    /// nearest obstacle in the swept corridor along the path, from the chair's front,
-    /// metres (capped)
+    /// nearest obstacle or unknown in the swept corridor along the path, from the chair's
+    /// front, metres (capped): the free distance d_f
     pub free_distance_m: f32,
-    /// nearest obstacle in the corridor of the safe diameter, from the chair's front,
-    /// metres (capped)
+    /// nearest obstacle or unknown in the corridor of the safe diameter, from the chair's
+    /// front, metres (capped)
     pub safe_free_distance_m: f32,
-    /// measured path width W_d, metres
+    /// measured path width W_d (obstacles and the unknown bound it), metres
     pub width_m: f32,
     /// one-sigma uncertainty of `width_m`, metres
     pub width_sigma_m: f32,
+    /// nearest obstacle alone in the swept corridor, from the chair's front, metres (capped)
+    pub obstacle_distance_m: f32,
+    /// nearest obstacle alone in the corridor of the safe diameter, metres (capped)
+    pub safe_obstacle_distance_m: f32,
+    /// nearest unknown alone (where the seen floor ends) in the swept corridor, from the
+    /// chair's front, metres (capped)
+    pub unknown_distance_m: f32,
+    /// nearest unknown alone in the corridor of the safe diameter, metres (capped)
+    pub safe_unknown_distance_m: f32,
+}
+
+impl PathScan {
+    /// Whether the unknown, not an obstacle, is what comes first in the swept corridor.
+    pub fn unknown_first(&self) -> bool {
+        self.unknown_distance_m < self.obstacle_distance_m
+    }
 }
 
 /// The centre angle of polar bin `i`, radians.
@@ -48,36 +75,56 @@ pub fn bin_angle_rad(map: &DistanceMap, i: usize) -> f32 {
     map.polar_start_rad + (i as f32 + 0.5) * map.polar_bin_rad
 }
 
+/// The range at which bin `i`'s unknown begins, as a point of the scan: `None` when nothing
+/// on it is unknown; a bin unseen from where its view begins (0) at the chair's front.
+pub fn unknown_range_m(map: &DistanceMap, i: usize, cfg: &EstimationConfig) -> Option<f32> {
+    let r = *map.polar_unknown_m.get(i)?;
+    r.is_finite().then(|| r.max(cfg.chair_front_m))
+}
+
 /// Scans the path in direction `direction_rad`.
 pub fn scan_path(map: &DistanceMap, direction_rad: f32, cfg: &EstimationConfig) -> PathScan {
+    scan_path_via(map, direction_rad, None, cfg)
+}
+
+/// [`scan_path`] heading through a freespace whose mouth is `mouth_m` from the base origin:
+/// the unknown at the mouth (within `mouth_tolerance_m` of it along the path) is the
+/// freespace's own edges (a door frame without texture) and does not shorten the free
+/// distances; it still bounds the path width. Obstacles count as in [`scan_path`] (the
+/// estimator treats those at the mouth itself).
+pub fn scan_path_via(
+    map: &DistanceMap,
+    direction_rad: f32,
+    mouth_m: Option<f32>,
+    cfg: &EstimationConfig,
+) -> PathScan {
     let cap = cfg.free_distance_cap_m;
     let half = cfg.corridor_half_width_m();
     let safe_half = 0.5 * cfg.safe_diameter_m;
     let side_cap = 0.5 * cfg.dynamic_width_max_m;
     let look = cfg.look_ahead_m;
     let front = cfg.chair_front_m;
+    let tol = cfg.mouth_tolerance_m;
     let (sin_t, cos_t) = direction_rad.sin_cos();
-    let mut free = cap;
-    let mut safe = cap;
+    // [obstacles, unknown] per corridor
+    let mut free = [cap; 2];
+    let mut safe = [cap; 2];
     let (mut left, mut left_r) = (side_cap, f32::NAN);
     let (mut right, mut right_r) = (side_cap, f32::NAN);
-    for (i, &r) in map.polar_range_m.iter().enumerate().take(POLAR_BINS) {
-        if !r.is_finite() || r < 0.0 {
-            continue;
-        }
-        let a = bin_angle_rad(map, i);
+    let mut take = |kind: usize, a: f32, r: f32| {
         let (x, y) = (r * a.cos(), r * a.sin());
         let s = x * cos_t + y * sin_t;
         let l = -x * sin_t + y * cos_t;
         if s <= 0.0 {
-            continue;
+            return;
         }
         let ahead = (s - front).max(0.0);
-        if l.abs() <= half && ahead < free {
-            free = ahead;
+        let own_edge = kind == 1 && mouth_m.is_some_and(|m| (s - m).abs() <= tol);
+        if !own_edge && l.abs() <= half && ahead < free[kind] {
+            free[kind] = ahead;
         }
-        if l.abs() <= safe_half && ahead < safe {
-            safe = ahead;
+        if !own_edge && l.abs() <= safe_half && ahead < safe[kind] {
+            safe[kind] = ahead;
         }
         if r < look && s <= look {
             if l >= 0.0 {
@@ -89,6 +136,15 @@ pub fn scan_path(map: &DistanceMap, direction_rad: f32, cfg: &EstimationConfig) 
                 right = -l;
                 right_r = r;
             }
+        }
+    };
+    for (i, &r) in map.polar_range_m.iter().enumerate().take(POLAR_BINS) {
+        let a = bin_angle_rad(map, i);
+        if r.is_finite() && r >= 0.0 {
+            take(0, a, r);
+        }
+        if let Some(u) = unknown_range_m(map, i, cfg) {
+            take(1, a, u);
         }
     }
     let sigma = |r: f32| {
@@ -102,10 +158,14 @@ pub fn scan_path(map: &DistanceMap, direction_rad: f32, cfg: &EstimationConfig) 
     let (sl, sr) = (sigma(left_r), sigma(right_r));
     PathScan {
         direction_rad,
-        free_distance_m: free,
-        safe_free_distance_m: safe,
+        free_distance_m: free[0].min(free[1]),
+        safe_free_distance_m: safe[0].min(safe[1]),
         width_m: left + right,
         width_sigma_m: (sl * sl + sr * sr).sqrt().max(cfg.dynamic_sigma_floor_m),
+        obstacle_distance_m: free[0],
+        safe_obstacle_distance_m: safe[0],
+        unknown_distance_m: free[1],
+        safe_unknown_distance_m: safe[1],
     }
 }
 
@@ -148,6 +208,92 @@ pub(crate) mod tests {
     pub(crate) fn put_gap_wall(map: &mut DistanceMap, x: f32, gap_right: f32, gap_left: f32) {
         put_wall(map, x, -2.0, gap_right);
         put_wall(map, x, gap_left, 2.0);
+    }
+
+    /// Marks the bins whose centre lies within `half_angle_rad` of `dir_rad` as unknown
+    /// from `range_m` on.
+    pub(crate) fn put_unknown(
+        map: &mut DistanceMap,
+        dir_rad: f32,
+        half_angle_rad: f32,
+        range_m: f32,
+    ) {
+        for i in 0..POLAR_BINS {
+            if (bin_angle_rad(map, i) - dir_rad).abs() <= half_angle_rad {
+                map.polar_unknown_m[i] = range_m;
+            }
+        }
+    }
+
+    #[test]
+    fn the_unknown_ends_the_free_distance_like_an_obstacle() {
+        let cfg = EstimationConfig::default();
+        // the unknown 3 m ahead across the path (a plain surface): floor seen up to it,
+        // nothing on it; the corridor's edge (0.37 m aside) meets it at s = 2.977 m
+        let mut m = empty_map();
+        put_unknown(&mut m, 0.0, 0.6, 3.0);
+        let p = scan_path(&m, 0.0, &cfg);
+        assert!((p.free_distance_m - 2.13).abs() < 0.02, "{p:?}");
+        assert!((p.unknown_distance_m - 2.13).abs() < 0.02, "{p:?}");
+        assert_eq!(p.obstacle_distance_m, cfg.free_distance_cap_m);
+        assert!(p.unknown_first());
+        assert!((p.safe_free_distance_m - 2.13).abs() < 0.02, "{p:?}");
+        // an obstacle nearer than the unknown comes first
+        put_point(&mut m, 2.0, 0.0);
+        let p = scan_path(&m, 0.0, &cfg);
+        assert!(!p.unknown_first(), "{p:?}");
+        assert!((p.free_distance_m - 1.15).abs() < 0.02, "{p:?}");
+    }
+
+    /// A frame with no floor seen where the view begins: the free distance is zero (the
+    /// unknown may begin right at the chair's front).
+    #[test]
+    fn nothing_seen_in_front_is_a_zero_free_distance() {
+        let cfg = EstimationConfig::default();
+        let mut m = empty_map();
+        put_unknown(&mut m, 0.0, 0.6, 0.0);
+        let p = scan_path(&m, 0.0, &cfg);
+        assert_eq!(p.free_distance_m, 0.0, "{p:?}");
+        assert_eq!(p.safe_free_distance_m, 0.0, "{p:?}");
+        assert!(p.unknown_first());
+    }
+
+    #[test]
+    fn the_unknown_beside_the_corridor_narrows_the_path_but_does_not_stop_it() {
+        let cfg = EstimationConfig::default();
+        let mut m = empty_map();
+        // plain walls 0.6 m to either side from 1.7 m on (their bases, where the floor ends)
+        for k in 0..=30 {
+            let x = 1.7 + 0.1 * k as f32;
+            for y in [0.6f32, -0.6] {
+                let a = y.atan2(x);
+                let b = ((a - m.polar_start_rad) / m.polar_bin_rad).floor() as usize;
+                m.polar_unknown_m[b] = m.polar_unknown_m[b].min(x.hypot(y));
+            }
+        }
+        let p = scan_path(&m, 0.0, &cfg);
+        assert_eq!(p.free_distance_m, cfg.free_distance_cap_m, "{p:?}");
+        assert!((p.width_m - 1.2).abs() < 0.05, "{p:?}");
+    }
+
+    #[test]
+    fn the_unknown_at_a_freespace_mouth_is_its_edges() {
+        let cfg = EstimationConfig::default();
+        // a plain door frame 2.5 m ahead: the unknown at its jambs, slightly in the path
+        let mut m = empty_map();
+        for y in [0.36f32, -0.36] {
+            let a = y.atan2(2.5);
+            let b = ((a - m.polar_start_rad) / m.polar_bin_rad).floor() as usize;
+            m.polar_unknown_m[b] = 2.5f32.hypot(y);
+        }
+        let plain = scan_path(&m, 0.0, &cfg);
+        assert!((plain.free_distance_m - 1.65).abs() < 0.03, "{plain:?}");
+        let via = scan_path_via(&m, 0.0, Some(2.5), &cfg);
+        assert_eq!(via.free_distance_m, cfg.free_distance_cap_m, "{via:?}");
+        // a plain wall behind the door is no edge of it
+        put_unknown(&mut m, 0.0, 0.05, 3.3);
+        let via = scan_path_via(&m, 0.0, Some(2.5), &cfg);
+        assert!((via.free_distance_m - 2.45).abs() < 0.03, "{via:?}");
     }
 
     #[test]

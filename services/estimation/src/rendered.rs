@@ -9,7 +9,7 @@
 use capture::render::{CameraModel, CameraMount, ChairPose, RenderError, Renderer};
 use capture::scenario::Scenario;
 use ipc_types::DistanceMap;
-use mapping::{DisparityView, Mapper, MappingConfig, MappingError};
+use mapping::{DisparitySearch, DisparityView, Mapper, MappingConfig, MappingError};
 use stereo::matcher::{MatchError, MatcherConfig, StereoMatcher};
 
 /// Errors of one stage of the rendered pipeline.
@@ -86,8 +86,15 @@ impl RenderedPipeline {
         self.matcher
             .compute_u16_into(&self.left, &self.right, &mut self.q4)?;
         let c = *self.renderer.camera();
+        let mc = self.matcher.config();
+        let search = DisparitySearch {
+            min_disparity_px: mc.min_disparity,
+            num_disparities: mc.num_disparities,
+            block_px: mc.block_size,
+        };
         self.mapper.process_into(
-            DisparityView::q4(&self.q4, c.width_px, c.height_px, c.stereo_geometry()),
+            DisparityView::q4(&self.q4, c.width_px, c.height_px, c.stereo_geometry())
+                .with_search(search),
             map,
         )?;
         Ok(())

@@ -46,6 +46,22 @@ pub struct MappingConfig {
     pub grid_origin_x_m: f32,
     /// obstacle (and overhead, drop-off) points a cell needs to count as such
     pub min_points_per_cell: u32,
+    /// floor points a cell needs to count as seen floor (free); with fewer, and no other
+    /// evidence, it is unknown
+    pub floor_min_points: u32,
+    /// a stretch of floor in view that was not seen counts as seen when nothing taller than
+    /// this could stand in it unseen (the floor seen again beyond it would be hidden);
+    /// a longer stretch ends the seen floor, metres
+    pub floor_hide_height_m: f32,
+    /// share of a gap's mouth (its polar bins) through which floor must be seen from the
+    /// mouth to `corridor_beyond_m` beyond it: with less, the gap is no freespace, in
+    /// (0, 1]
+    pub floor_through_share: f32,
+    /// a freespace's clear height ends at the lowest height (from `standing_max_base_m`
+    /// up to `chair_height_m`, across its mouth) at which at least this share of the rays
+    /// through the mouth has no disparity that nothing seen behind the gap explains, in
+    /// (0, 1]
+    pub unseen_height_share: f32,
     /// width of one polar bin, degrees (`POLAR_BINS` bins, centred on straight ahead)
     pub polar_bin_deg: f32,
     /// fit the floor plane per frame and measure heights from it
@@ -107,6 +123,10 @@ impl Default for MappingConfig {
             grid_cell_m: 0.05,
             grid_origin_x_m: 0.0,
             min_points_per_cell: 3,
+            floor_min_points: 2,
+            floor_hide_height_m: 0.10,
+            floor_through_share: 0.9,
+            unseen_height_share: 0.5,
             polar_bin_deg: 0.5,
             ground_plane_fit: true,
             ground_fit_seed_band_m: 0.15,
@@ -196,6 +216,9 @@ impl MappingConfig {
             ("cluster_break_m", self.cluster_break_m, 10.0),
             ("corridor_beyond_m", self.corridor_beyond_m, 10.0),
             ("fringe_step_px", self.fringe_step_px, 64.0),
+            ("floor_hide_height_m", self.floor_hide_height_m, 1.0),
+            ("floor_through_share", self.floor_through_share, 1.0),
+            ("unseen_height_share", self.unseen_height_share, 1.0),
         ] {
             positive(&mut p, name, f64::from(v), max);
         }
@@ -247,6 +270,12 @@ impl MappingConfig {
             p.push(format!(
                 "min_points_per_cell: {} must be in 1..=10000",
                 self.min_points_per_cell
+            ));
+        }
+        if self.floor_min_points == 0 || self.floor_min_points > 10_000 {
+            p.push(format!(
+                "floor_min_points: {} must be in 1..=10000",
+                self.floor_min_points
             ));
         }
         if self.edge_search_bins == 0 || self.edge_search_bins as usize > ipc_types::POLAR_BINS {

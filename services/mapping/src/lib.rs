@@ -36,11 +36,13 @@ mod config;
 mod mapper;
 pub mod pictures;
 mod scan_csv;
+mod seen;
 pub mod service;
 
 pub use config::MappingConfig;
 pub use mapper::Mapper;
 pub use scan_csv::write_urg_csv;
+pub use seen::DisparitySearch;
 
 use ipc_types::StereoGeometry;
 
@@ -130,6 +132,9 @@ pub struct DisparityView<'a> {
     pub height_px: u32,
     /// focal lengths, principal point, baseline (as in `ipc_types::DisparityFrameHeader`)
     pub geometry: StereoGeometry,
+    /// what the matcher searched (range and mask), so the mapping knows where it could
+    /// have measured the floor at all; `None` (ground truth): every pixel, every depth
+    pub search: Option<DisparitySearch>,
 }
 
 impl<'a> DisparityView<'a> {
@@ -140,6 +145,7 @@ impl<'a> DisparityView<'a> {
             width_px,
             height_px,
             geometry,
+            search: None,
         }
     }
 
@@ -150,7 +156,37 @@ impl<'a> DisparityView<'a> {
             width_px,
             height_px,
             geometry,
+            search: None,
         }
+    }
+
+    /// The same view, made by a matcher that searched `search`.
+    pub fn with_search(self, search: DisparitySearch) -> Self {
+        Self {
+            search: Some(search),
+            ..self
+        }
+    }
+
+    /// The disparity at pixel (u, v), pixels; `None` where it is invalid or outside.
+    fn disparity_px(&self, u: usize, v: usize) -> Option<f32> {
+        let w = self.width_px as usize;
+        if u >= w || v >= self.height_px as usize {
+            return None;
+        }
+        let i = v * w + u;
+        let d = match self.data {
+            DisparityData::Q4(d) => {
+                let c = *d.get(i)?;
+                if c == ipc_types::DISPARITY_INVALID {
+                    return None;
+                }
+                f32::from(c) / (1u32 << ipc_types::DISPARITY_FRACTION_BITS) as f32
+            }
+            DisparityData::F32(d) => *d.get(i)?,
+        };
+        // NaN, +inf and d <= 0 are all invalid
+        (d > 0.0 && d < f32::INFINITY).then_some(d)
     }
 
     fn len(&self) -> usize {
@@ -245,4 +281,13 @@ pub struct FrameStats {
     pub ground_plane_fitted: bool,
     /// freespaces found before the cut to `MAX_FREESPACES`
     pub freespaces_found: u32,
+    /// grid cells whose floor the camera can see from here ([`ipc_types::cell`] codes
+    /// other than `OUT_OF_VIEW`)
+    pub cells_in_view: u32,
+    /// of them, cells with nothing seen in them (`UNKNOWN`)
+    pub cells_unknown: u32,
+    /// gaps between obstacles refused because no floor was seen through them
+    pub gaps_without_floor: u32,
+    /// freespaces whose height was cut to where the rays through the mouth see nothing
+    pub heights_cut_by_unseen: u32,
 }

@@ -14,6 +14,10 @@ use ipc_types::{
 };
 use nalgebra::{Matrix3, Point3, Vector3};
 
+use crate::seen::{
+    empty_cell_code, trace_bins, CameraPose, CellEvidence, GridPlacement, ViewTable, WalkEnd,
+    WalkParams, Walks, VIEW_IN,
+};
 use crate::{
     ClassifiedPoint, DisparityData, DisparityView, FrameStats, GroundPlane, MappingConfig,
     MappingError, PointClass,
@@ -23,6 +27,9 @@ use crate::{
 const MAX_SIDE_PX: u32 = ipc_types::MAX_IMAGE_SIDE_PX;
 const CELLS: usize = GRID_ROWS * GRID_COLS;
 const NO_CELL: u32 = u32::MAX;
+/// A gap-scan owner at or above this is no cell but the unknown boundary of polar bin
+/// `owner - UNKNOWN_OWNER` (where the seen floor ends in the unknown).
+const UNKNOWN_OWNER: u32 = CELLS as u32;
 /// The floor fit uses every this many points.
 const FIT_STRIDE: usize = 4;
 /// Refits on the floor band after the seed fit.
@@ -123,6 +130,10 @@ impl Extremes {
 /// grid cells nearer than it (a cell's nearest point lies up to about a cell from the
 /// surface).
 const MOUTH_HIDDEN_CELLS: f32 = 2.0;
+
+/// Height step of the rows through a gap's mouth that [`Mapper::unseen_height_m`] samples,
+/// metres (also the sigma of a height cut there).
+const UNSEEN_ROW_M: f32 = 0.05;
 
 /// Pixels within this many columns of a row's outermost measured pixel are cuts of the
 /// field of view ([`EdgePoint::cut`]).
@@ -1188,6 +1199,53 @@ pub struct Mapper {
     found_gaps: Vec<GapInfo>,
     /// (height, sigma) of the cells over one gap's corridor
     gap_heights: Vec<(f32, f32)>,
+    /// which cells' floor the camera can see, for the last geometry and search
+    view: ViewTable,
+    /// this frame's floor walk per polar bin
+    walks: Walks,
+    /// this frame's counts of what was seen ([`FrameStats`])
+    seen_stats: SeenStats,
+}
+
+/// One frame's cells as the floor walk reads them.
+struct FrameCells<'a> {
+    grid: &'a [u8],
+    standing: &'a [bool],
+    counts: &'a [CellCounts],
+    floor_min: u32,
+}
+
+impl CellEvidence for FrameCells<'_> {
+    fn blocks(&self, idx: usize) -> bool {
+        match self.grid.get(idx).copied() {
+            Some(cell::OBSTACLE) => self.standing.get(idx).copied().unwrap_or(true),
+            Some(cell::DROP_OFF) => true,
+            _ => false,
+        }
+    }
+
+    /// Enough floor points, in a cell that is free, overhead, or a hanging obstacle (a bar
+    /// or a table top over seen floor).
+    fn floor_seen(&self, idx: usize) -> bool {
+        let code = self.grid.get(idx).copied().unwrap_or(cell::UNKNOWN);
+        let floor_kind = code == cell::FREE
+            || code == cell::OVERHEAD
+            || (code == cell::OBSTACLE && !self.standing.get(idx).copied().unwrap_or(true));
+        floor_kind
+            && self
+                .counts
+                .get(idx)
+                .is_some_and(|c| c.floor >= self.floor_min)
+    }
+}
+
+/// What one frame saw and did not see.
+#[derive(Debug, Clone, Copy, Default)]
+struct SeenStats {
+    cells_in_view: u32,
+    cells_unknown: u32,
+    gaps_without_floor: u32,
+    heights_cut_by_unseen: u32,
 }
 
 /// What a stereo camera's geometry can be: focal lengths of 1 px to 100 000 px, a baseline
@@ -1266,6 +1324,9 @@ impl Mapper {
             found: Vec::with_capacity(POLAR_BINS),
             found_gaps: Vec::with_capacity(POLAR_BINS),
             gap_heights: Vec::with_capacity(CELLS),
+            view: ViewTable::new(),
+            walks: Walks::default(),
+            seen_stats: SeenStats::default(),
             cfg,
         };
         mapper.set_rays(StereoGeometry {
@@ -1366,6 +1427,16 @@ impl Mapper {
         if g != self.rays.geometry {
             self.set_rays(g);
         }
+        let (camera, placement) = (self.camera_pose(), self.placement());
+        self.view.update(
+            g,
+            disparity.search,
+            &camera,
+            &placement,
+            (self.width_px, self.height_px),
+            self.cfg.max_range_m,
+        );
+        self.seen_stats = SeenStats::default();
         let fb = g.fx_px * g.baseline_m;
         if let DisparityData::Q4(_) = disparity.data {
             self.depth_table.set(fb);
@@ -1464,7 +1535,8 @@ impl Mapper {
         self.points_len = if self.keep_points { points as usize } else { 0 };
         self.fill_grid(out);
         self.fill_scans(out);
-        self.find_freespaces(out, g.fx_px);
+        self.trace_floor(out);
+        self.find_freespaces(out, &disparity);
         let found = self.found.len() as u32;
         self.mark_low_gaps(out);
         out.freespace_count = self.found.len().min(MAX_FREESPACES) as u32;
@@ -1492,7 +1564,83 @@ impl Mapper {
             ground_plane: plane,
             ground_plane_fitted: fitted,
             freespaces_found: found,
+            cells_in_view: self.seen_stats.cells_in_view,
+            cells_unknown: self.seen_stats.cells_unknown,
+            gaps_without_floor: self.seen_stats.gaps_without_floor,
+            heights_cut_by_unseen: self.seen_stats.heights_cut_by_unseen,
         })
+    }
+
+    /// The camera's pose in `base`, as the view table and the unknown's edge points use it.
+    fn camera_pose(&self) -> CameraPose {
+        CameraPose {
+            axes: self.rotation,
+            translation_m: self.translation_m,
+        }
+    }
+
+    fn placement(&self) -> GridPlacement {
+        GridPlacement {
+            origin_x_m: self.cfg.grid_origin_x_m,
+            origin_y_m: self.cfg.grid_origin_y_m(),
+            cell_m: self.cfg.grid_cell_m,
+        }
+    }
+
+    /// The seen floor per polar bin ([`crate::seen::trace_bins`]) into the map's
+    /// `polar_view_m`, `polar_floor_m` and `polar_unknown_m`; then the unknown within the
+    /// look-ahead into the gap scan as standing obstacles: a surface no disparity was
+    /// measured on stands where the seen floor ends, and it bounds gaps like any other.
+    fn trace_floor(&mut self, out: &mut DistanceMap) {
+        let params = WalkParams {
+            polar_start_rad: self.cfg.polar_start_rad(),
+            polar_bin_rad: self.cfg.polar_bin_rad(),
+            step_m: 0.5 * self.cfg.grid_cell_m,
+            max_range_m: self.cfg.max_range_m,
+            hide_height_m: self.cfg.floor_hide_height_m,
+        };
+        let evidence = FrameCells {
+            grid: &out.grid,
+            standing: &self.standing,
+            counts: &self.cells.counts,
+            floor_min: self.cfg.floor_min_points,
+        };
+        trace_bins(
+            &evidence,
+            &self.view,
+            &self.placement(),
+            &self.camera_pose(),
+            &params,
+            &mut self.walks,
+        );
+        out.polar_view_m = self.walks.view_m;
+        out.polar_floor_m = self.walks.floor_m;
+        out.polar_unknown_m = self.walks.unknown_m;
+        let look_ahead = self.cfg.look_ahead_m;
+        for (b, &r) in self.walks.unknown_m.iter().enumerate() {
+            if r > 0.0 && r <= look_ahead && r < self.gap_range_m[b] {
+                self.gap_range_m[b] = r;
+                self.gap_owner[b] = UNKNOWN_OWNER + b as u32;
+            }
+        }
+    }
+
+    /// The edge point of the unknown boundary of bin `b`: on the bin's centre ray where its
+    /// seen floor ends, with the depth and depth sigma of that floor point.
+    fn unknown_edge_point(&self, out: &DistanceMap, b: usize) -> EdgePoint {
+        let r = out.polar_unknown_m.get(b).copied().unwrap_or(0.0);
+        let theta = self.cfg.polar_start_rad() + (b as f32 + 0.5) * self.cfg.polar_bin_rad();
+        let (x, y) = (r * theta.cos(), r * theta.sin());
+        let depth = self.camera_pose().in_camera([x, y, 0.0])[2].max(1.0e-3);
+        let g = &self.rays.geometry;
+        let sigma_k = self.cfg.sigma_disparity_px / (g.fx_px * g.baseline_m);
+        EdgePoint {
+            x_m: x,
+            y_m: y,
+            depth_m: depth,
+            sigma_z_m: depth * depth * sigma_k,
+            cut: false,
+        }
     }
 
     /// Least-squares floor plane z = a x + b y + c on the fit's candidates: first on the
@@ -1575,12 +1723,14 @@ impl Mapper {
     /// Cell codes, and which cells are standing obstacles (they shape widths).
     fn fill_grid(&mut self, out: &mut DistanceMap) {
         let min = self.cfg.min_points_per_cell;
+        let floor_min = self.cfg.floor_min_points;
         let standing_max = self.cfg.standing_max_base_m;
-        for ((code, stand), c) in out
+        for (idx, ((code, stand), c)) in out
             .grid
             .iter_mut()
             .zip(self.standing.iter_mut())
             .zip(&self.cells.counts)
+            .enumerate()
         {
             // floor points a disparity error lifts out of the floor band (at depth
             // discontinuities) are low and a minority among the cell's floor points: a
@@ -1595,13 +1745,17 @@ impl Mapper {
                 (cell::DROP_OFF, true)
             } else if c.overhead >= min {
                 (cell::OVERHEAD, false)
-            } else if c.floor > 0 {
+            } else if c.floor >= floor_min {
                 (cell::FREE, false)
             } else {
-                (cell::UNKNOWN, false)
+                (empty_cell_code(self.view.code(idx)), false)
             };
             *code = k;
             *stand = s;
+            if self.view.code(idx) == VIEW_IN {
+                self.seen_stats.cells_in_view += 1;
+                self.seen_stats.cells_unknown += u32::from(k == cell::UNKNOWN);
+            }
         }
         out.grid_cell_m = self.cfg.grid_cell_m;
         out.grid_origin_x_m = self.cfg.grid_origin_x_m;
@@ -1669,14 +1823,20 @@ impl Mapper {
 
     fn owner_points(&self, out: &DistanceMap, bin: usize) -> Option<[EdgePoint; 3]> {
         let owner = self.gap_owner[bin];
-        (owner != NO_CELL).then(|| {
-            let idx = owner as usize;
-            self.cell_extremes(out.grid[idx], idx).points()
-        })
+        if owner == NO_CELL {
+            return None;
+        }
+        if owner >= UNKNOWN_OWNER {
+            let p = self.unknown_edge_point(out, (owner - UNKNOWN_OWNER) as usize);
+            return Some([p; 3]);
+        }
+        let idx = owner as usize;
+        Some(self.cell_extremes(out.grid[idx], idx).points())
     }
 
     /// Clusters in the gap scan, then one freespace per pair of neighbouring clusters.
-    fn find_freespaces(&mut self, out: &DistanceMap, fx_px: f32) {
+    fn find_freespaces(&mut self, out: &DistanceMap, disparity: &DisparityView<'_>) {
+        let fx_px = disparity.geometry.fx_px;
         self.clusters.clear();
         self.found.clear();
         self.found_gaps.clear();
@@ -1749,9 +1909,21 @@ impl Mapper {
                 if self.mouth_along_a_cut(&edge_left, &edge_right) {
                     continue;
                 }
+                let interior = right.last_bin + 1..left.first_bin;
+                if !self.floor_seen_through(out, interior, &edge_left, &edge_right) {
+                    self.seen_stats.gaps_without_floor += 1;
+                    continue;
+                }
                 let mut heights = std::mem::take(&mut self.gap_heights);
-                let f = self.measure_gap(edge_left, edge_right, fx_px, &mut heights);
+                let mut f = self.measure_gap(edge_left, edge_right, fx_px, &mut heights);
                 self.gap_heights = heights;
+                if let Some(h) = self.unseen_height_m(out, disparity, &edge_left, &edge_right) {
+                    if h < f.height_m {
+                        f.height_m = h;
+                        f.height_sigma_m = f.height_sigma_m.max(UNSEEN_ROW_M);
+                        self.seen_stats.heights_cut_by_unseen += 1;
+                    }
+                }
                 self.found.push(f);
                 self.found_gaps.push(GapInfo {
                     right_bin: right.last_bin,
@@ -1855,6 +2027,127 @@ impl Mapper {
             norms > 0.0 && (rx * my - ry * mx).abs() < CUT_MOUTH_MAX_DEG.to_radians().sin() * norms
         };
         (left.cut && along(left, right)) || (right.cut && along(right, left))
+    }
+
+    /// Whether floor is seen through a gap's mouth: in at least `floor_through_share` of
+    /// the polar bins between its two clusters (`interior`), floor was seen from the view's
+    /// start to `corridor_beyond_m` beyond the mouth, or up to an obstacle seen beyond the
+    /// mouth (the passage's own sides, seen obliquely, or a wall behind it). A bin whose
+    /// seen floor ends sooner in the unknown or at the end of the view fails. A gap with
+    /// nothing seen inside it is unknown, not a freespace; so is one seen end-on (no bin
+    /// between its edges).
+    fn floor_seen_through(
+        &self,
+        out: &DistanceMap,
+        interior: std::ops::Range<usize>,
+        left: &EdgePoint,
+        right: &EdgePoint,
+    ) -> bool {
+        let beyond = self.cfg.corridor_beyond_m;
+        let (mut bins, mut seen) = (0u32, 0u32);
+        for b in interior {
+            bins += 1;
+            let Some(mouth_m) = self.bin_range_to_segment_m(b, left, right) else {
+                continue;
+            };
+            let floor_m = out.polar_floor_m[b];
+            let through = floor_m >= mouth_m + beyond;
+            let at_obstacle = self.walks.end[b] == WalkEnd::Obstacle
+                && floor_m >= mouth_m - 2.0 * self.cfg.grid_cell_m;
+            seen += u32::from(through || at_obstacle);
+        }
+        bins > 0 && seen as f32 >= self.cfg.floor_through_share * bins as f32
+    }
+
+    /// Where the rays through a gap's mouth stop being seen: the lowest height (in steps of
+    /// [`UNSEEN_ROW_M`] from `standing_max_base_m` up to `chair_height_m`) at which at
+    /// least `unseen_height_share` of the samples across the mouth (inside the image and
+    /// the matcher's reach) have no disparity that nothing seen explains. A ray without
+    /// disparity is explained when it passes beyond the seen floor of its polar bin and
+    /// that floor ended in the unknown (it meets the unseen surface standing there) or at
+    /// the end of the view; it is unexplained when it comes down to seen floor (something
+    /// hangs in its way: a bar or a table top without texture) or runs into an obstacle
+    /// that was seen (which would have given a disparity). `None`: every row is seen.
+    fn unseen_height_m(
+        &self,
+        out: &DistanceMap,
+        disparity: &DisparityView<'_>,
+        left: &EdgePoint,
+        right: &EdgePoint,
+    ) -> Option<f32> {
+        let width = left.dist_m(right);
+        let inset = self.cfg.corridor_inset_m;
+        if width <= 2.0 * inset {
+            return None;
+        }
+        let camera = self.camera_pose();
+        let g = &disparity.geometry;
+        let h_cam = camera.translation_m[2];
+        let (border, d_max) = disparity.search.map_or((0.0, f32::INFINITY), |s| {
+            (
+                (s.block_px / 2) as f32,
+                (s.min_disparity_px + s.num_disparities.max(1) - 1) as f32,
+            )
+        });
+        let (w, h) = (self.width_px as f32, self.height_px as f32);
+        let samples = ((width - 2.0 * inset) / 0.025).ceil().clamp(4.0, 48.0) as usize;
+        let rows = ((self.cfg.chair_height_m - self.cfg.standing_max_base_m) / UNSEEN_ROW_M)
+            .floor()
+            .max(0.0) as usize;
+        let fb = g.fx_px * g.baseline_m;
+        for row in 0..=rows {
+            let z = self.cfg.standing_max_base_m + row as f32 * UNSEEN_ROW_M;
+            let (mut counted, mut unexplained) = (0u32, 0u32);
+            for k in 0..samples {
+                let a = (inset + (width - 2.0 * inset) * (k as f32 + 0.5) / samples as f32) / width;
+                let (px, py) = (
+                    left.x_m + a * (right.x_m - left.x_m),
+                    left.y_m + a * (right.y_m - left.y_m),
+                );
+                let [cx, cy, cz] = camera.in_camera([px, py, z]);
+                if cz <= 1.0e-3 {
+                    continue;
+                }
+                let (u, v) = (g.fx_px * cx / cz + g.cx_px, g.fy_px * cy / cz + g.cy_px);
+                if !(u >= border && u <= w - 1.0 - border && v >= border && v <= h - 1.0 - border) {
+                    continue;
+                }
+                let d_here = fb / cz;
+                if disparity.search.is_some() && (d_here > d_max || d_here > u - border) {
+                    // the matcher cannot measure this ray at the mouth's depth
+                    continue;
+                }
+                counted += 1;
+                if disparity
+                    .disparity_px(u.round() as usize, v.round() as usize)
+                    .is_some()
+                {
+                    continue;
+                }
+                let Some(b) = self.bin_of(py.atan2(px)) else {
+                    continue;
+                };
+                let d_mouth = camera.ground_distance_m(px, py);
+                // where the ray comes down to the floor (never, going up)
+                let d_floor = if z < h_cam {
+                    d_mouth * h_cam / (h_cam - z)
+                } else {
+                    f32::INFINITY
+                };
+                let floor_r = out.polar_floor_m[b];
+                let theta =
+                    self.cfg.polar_start_rad() + (b as f32 + 0.5) * self.cfg.polar_bin_rad();
+                let d_seen = camera.ground_distance_m(floor_r * theta.cos(), floor_r * theta.sin());
+                let ends_at_obstacle = self.walks.end[b] == WalkEnd::Obstacle;
+                if d_floor <= d_seen || ends_at_obstacle {
+                    unexplained += 1;
+                }
+            }
+            if counted >= 3 && unexplained as f32 >= self.cfg.unseen_height_share * counted as f32 {
+                return Some(z);
+            }
+        }
+        None
     }
 
     /// Range along the centre ray of bin `b` to the segment from `a` to `c` (the line
@@ -2058,6 +2351,7 @@ mod tests {
     }
 
     use super::*;
+    use crate::DisparitySearch;
 
     #[test]
     fn sliding_max_matches_the_plain_window_maximum() {
@@ -2324,11 +2618,97 @@ mod tests {
         assert_eq!(at(3.0, 0.0), cell::FREE);
         assert_eq!(at(4.01, 0.0), cell::OBSTACLE);
         assert_eq!(at(4.01, 0.5), cell::OBSTACLE);
-        assert_eq!(at(1.0, 0.0), cell::UNKNOWN, "below the field of view");
+        assert_eq!(at(1.0, 0.0), cell::OUT_OF_VIEW, "below the field of view");
         let ahead = ((0.0 - out.polar_start_rad) / out.polar_bin_rad) as usize;
         assert!((out.polar_range_m[ahead] - 4.0).abs() < 0.01);
         assert_eq!(stats.drop_off_points, 0);
         assert_eq!(out.freespace_count, 0, "a wall has no gap");
+    }
+
+    /// The ahead bin's index.
+    fn ahead_bin(out: &DistanceMap) -> usize {
+        ((0.0 - out.polar_start_rad) / out.polar_bin_rad) as usize
+    }
+
+    /// A frame with no disparity at all (a camera looking at nothing it can match): no
+    /// freespace, nothing free, and the unknown begins at the chair (a zero free distance).
+    #[test]
+    fn a_frame_without_disparity_is_unknown_from_the_chair_with_no_freespace() {
+        let mut m = Mapper::new(MappingConfig::default(), W, H).unwrap();
+        let mut out = DistanceMap::default();
+        let q4 = vec![DISPARITY_INVALID; (W * H) as usize];
+        let search = DisparitySearch {
+            min_disparity_px: 0,
+            num_disparities: 16,
+            block_px: 5,
+        };
+        let stats = m
+            .process_into(
+                DisparityView::q4(&q4, W, H, geometry()).with_search(search),
+                &mut out,
+            )
+            .unwrap();
+        assert_eq!(out.freespace_count, 0);
+        assert!(out
+            .grid
+            .iter()
+            .all(|&c| c == cell::UNKNOWN || c == cell::OUT_OF_VIEW));
+        assert!(stats.cells_in_view > 0 && stats.cells_unknown == stats.cells_in_view);
+        let ahead = ahead_bin(&out);
+        assert!(out.polar_view_m[ahead].is_finite());
+        assert_eq!(out.polar_floor_m[ahead], 0.0);
+        assert_eq!(out.polar_unknown_m[ahead], 0.0);
+        assert!(out.polar_range_m.iter().all(|r| r.is_infinite()));
+        out.header = ipc_types::Header::new(1, 10, 5);
+        assert!(out.validate().is_ok(), "{:?}", out.validate());
+    }
+
+    /// A wall without texture across the way 3 m ahead (its pixels have no disparity): the
+    /// floor is seen up to its base, the unknown begins there, and the wide stretch of
+    /// nothing between the corridor's sides is no freespace.
+    #[test]
+    fn a_plain_wall_is_where_the_unknown_begins() {
+        let cfg = MappingConfig::default();
+        let floor_only = synthetic(&cfg, None);
+        let with_wall = synthetic(&cfg, Some(3.0));
+        // the wall's pixels (nearer than the floor behind them) lose their disparity
+        let plain: Vec<f32> = with_wall
+            .iter()
+            .zip(&floor_only)
+            .map(|(&w, &f)| {
+                if w > f || f.is_infinite() && w.is_finite() {
+                    f32::INFINITY
+                } else {
+                    w
+                }
+            })
+            .collect();
+        let mut m = Mapper::new(cfg, W, H).unwrap();
+        let mut out = DistanceMap::default();
+        m.process_into(DisparityView::f32(&plain, W, H, geometry()), &mut out)
+            .unwrap();
+        let ahead = ahead_bin(&out);
+        assert!(
+            (out.polar_floor_m[ahead] - 3.0).abs() < 0.06,
+            "{}",
+            out.polar_floor_m[ahead]
+        );
+        assert!(
+            (out.polar_unknown_m[ahead] - 3.0).abs() < 0.06,
+            "{}",
+            out.polar_unknown_m[ahead]
+        );
+        assert!(
+            out.polar_range_m[ahead].is_infinite(),
+            "nothing was seen on the wall"
+        );
+        assert_eq!(out.freespace_count, 0);
+        // the textured wall: an obstacle, nothing unknown
+        let mut out = DistanceMap::default();
+        m.process_into(DisparityView::f32(&with_wall, W, H, geometry()), &mut out)
+            .unwrap();
+        assert!((out.polar_range_m[ahead] - 3.0).abs() < 0.02);
+        assert!(out.polar_unknown_m[ahead].is_infinite());
     }
 
     #[test]

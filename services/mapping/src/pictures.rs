@@ -139,8 +139,12 @@ pub mod palette {
     pub const OVERHEAD: Rgb<u8> = Rgb([50, 100, 230]);
     /// drop-off points and cells (below the floor band, missing floor)
     pub const DROP_OFF: Rgb<u8> = Rgb([240, 150, 0]);
-    /// cells nothing was seen in
-    pub const UNKNOWN: Rgb<u8> = Rgb([196, 196, 196]);
+    /// cells in view nothing was seen in
+    pub const UNKNOWN: Rgb<u8> = Rgb([176, 176, 176]);
+    /// cells whose floor the camera cannot see from where it is
+    pub const OUT_OF_VIEW: Rgb<u8> = Rgb([236, 236, 236]);
+    /// where the seen floor ends in the unknown (the polar scan's `polar_unknown_m`)
+    pub const UNKNOWN_EDGE: Rgb<u8> = Rgb([150, 0, 150]);
     /// cells with floor and no obstacle
     pub const FREE: Rgb<u8> = Rgb([222, 242, 212]);
     /// cells with a code outside `ipc_types::cell`
@@ -178,6 +182,7 @@ pub fn cell_colour(code: u8) -> Rgb<u8> {
         cell::OBSTACLE => palette::OBSTACLE,
         cell::OVERHEAD => palette::OVERHEAD,
         cell::DROP_OFF => palette::DROP_OFF,
+        cell::OUT_OF_VIEW => palette::OUT_OF_VIEW,
         _ => palette::INVALID_CELL,
     }
 }
@@ -1143,13 +1148,15 @@ pub fn side_view(
     Ok(img)
 }
 
-const MAP_LEGEND: [(Swatch, &str); 9] = [
+const MAP_LEGEND: [(Swatch, &str); 11] = [
+    (Swatch::Fill(palette::OUT_OF_VIEW), "out of view"),
     (Swatch::Fill(palette::UNKNOWN), "unknown"),
     (Swatch::Fill(palette::FREE), "free"),
     (Swatch::Fill(palette::OBSTACLE), "obstacle"),
     (Swatch::Fill(palette::OVERHEAD), "overhead"),
     (Swatch::Fill(palette::DROP_OFF), "drop-off"),
     (Swatch::Dot(palette::SCAN), "scan"),
+    (Swatch::Dot(palette::UNKNOWN_EDGE), "unknown from"),
     (Swatch::Line(Pen::solid(palette::CHAIR, 2)), "chair"),
     (Swatch::Line(Pen::solid(palette::FREESPACE, 3)), "freespace"),
     (Swatch::Line(Pen::solid(palette::RING, 1)), "range ring"),
@@ -1226,6 +1233,7 @@ pub fn distance_map_view(
     }
     draw_grid(&mut img, &axes, t, 1.0_f32.max(style.grid_step_m), false);
     draw_rings(&mut img, &axes, t, view);
+    draw_unknown_edge(&mut img, &axes, map);
     draw_scan(&mut img, &axes, map, view.scan_break_m);
     draw_footprint(&mut img, &axes, chair);
     draw_map_freespaces(&mut img, &axes, t, freespaces(map));
@@ -1291,6 +1299,32 @@ fn draw_scan(img: &mut RgbImage, axes: &PlotAxes, map: &DistanceMap, break_m: f3
         }
         draw::disc(img, axes.plot, axes.px(y, x), 1.6, palette::SCAN);
         prev = Some((x, y));
+    }
+}
+
+/// A dot per bin where the seen floor ends in the unknown; a bin unknown from the chair on
+/// (0) gets a short dash from the base origin along it.
+fn draw_unknown_edge(img: &mut RgbImage, axes: &PlotAxes, map: &DistanceMap) {
+    let bin = map.polar_bin_rad;
+    for (i, &r) in map.polar_unknown_m.iter().enumerate() {
+        let a = map.polar_start_rad + (i as f32 + 0.5) * bin;
+        if !(r.is_finite() && r >= 0.0 && a.is_finite()) {
+            continue;
+        }
+        let (c, s) = (a.cos(), a.sin());
+        if r == 0.0 {
+            let (r0, r1) = (0.9, 1.2);
+            let pen = Pen::solid(palette::UNKNOWN_EDGE, 1);
+            axes.line(img, (r0 * s, r0 * c), (r1 * s, r1 * c), pen);
+        } else {
+            draw::disc(
+                img,
+                axes.plot,
+                axes.px(r * s, r * c),
+                1.6,
+                palette::UNKNOWN_EDGE,
+            );
+        }
     }
 }
 

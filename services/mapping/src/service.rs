@@ -13,7 +13,7 @@ use service_runtime::{
     monotonic_ns, open_slice_topic, open_topic, ServiceContext, Throttle, Validate,
 };
 
-use crate::{DisparityView, Mapper, MappingConfig};
+use crate::{DisparitySearch, DisparityView, Mapper, MappingConfig};
 
 /// The `[mapping]` section.
 #[derive(Debug, Clone, Deserialize)]
@@ -121,7 +121,8 @@ pub fn run(ctx: &mut ServiceContext, cfg: &MappingServiceConfig) -> anyhow::Resu
                 if let (Some(m), Ok(out)) = (mapper.as_mut(), publisher.loan()) {
                     let mut out = out;
                     let view =
-                        DisparityView::q4(sample.payload(), h.width_px, h.height_px, h.geometry);
+                        DisparityView::q4(sample.payload(), h.width_px, h.height_px, h.geometry)
+                            .with_search(DisparitySearch::from_header(&h));
                     match m.process_into(view, &mut out) {
                         Ok(_) => {
                             out.header = Header::new(seq, monotonic_ns(), h.header.source_stamp_ns);

@@ -187,9 +187,10 @@ fn the_distance_map_shows_the_boxes_the_floor_and_both_freespaces() {
         palette::BACKGROUND,
         palette::INK,
         palette::FLOOR_LINE,
+        palette::UNKNOWN_EDGE,
     ];
-    let mut shown = [0usize; 5];
-    let mut cells = [0usize; 5];
+    let mut shown = [0usize; 6];
+    let mut cells = [0usize; 6];
     for r in 0..GRID_ROWS {
         for k in 0..GRID_COLS {
             let code = f.map.grid[r * GRID_COLS + k];
@@ -208,7 +209,7 @@ fn the_distance_map_shows_the_boxes_the_floor_and_both_freespaces() {
             }
         }
     }
-    for code in [cell::UNKNOWN, cell::FREE, cell::OBSTACLE] {
+    for code in [cell::OUT_OF_VIEW, cell::FREE, cell::OBSTACLE] {
         let (s, n) = (shown[code as usize], cells[code as usize]);
         assert!(n > 0 && s * 10 >= n * 7, "code {code}: {s} of {n} shown");
     }

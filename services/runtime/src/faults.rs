@@ -447,7 +447,7 @@ mod tests {
                 encoding: ipc_types::DISPARITY_ENCODING_U16_Q4,
                 min_disparity_px: 0,
                 num_disparities: 64,
-                reserved: 0,
+                block_px: 9,
                 geometry,
             };
             assert!(d.validate(320 * 240).is_ok());

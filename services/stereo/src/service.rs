@@ -228,7 +228,7 @@ pub fn run(ctx: &mut ServiceContext, cfg: &StereoConfig) -> anyhow::Result<()> {
                                             encoding: DISPARITY_ENCODING_U16_Q4,
                                             min_disparity_px: mc.min_disparity,
                                             num_disparities: mc.num_disparities,
-                                            reserved: 0,
+                                            block_px: mc.block_size,
                                             geometry: h.geometry,
                                         };
                                         ctx.tamper(out.user_header_mut());

@@ -318,6 +318,56 @@ fn shifted_texture_recovers_the_disparity() {
     }
 }
 
+/// A surface without texture (a plain painted wall filling the view) gives no disparity
+/// anywhere, in both cost modes: the matcher never invents a depth where there is nothing
+/// to match. With a little sensor noise (+-2 grey levels, independent in the two cameras)
+/// the texture test lets the noise through, and a few pixels get a disparity by chance:
+/// the mapping must not take them for a surface (`mapping`'s tests), and their share is
+/// kept small here.
+#[test]
+fn a_plain_pair_has_no_disparity() {
+    let (w, h) = (96u32, 48u32);
+    let n = (w * h * 3) as usize;
+    let flat = vec![140u8; n];
+    // independent in the two cameras (sensor noise): nothing to match
+    let noisy = |k: u64| -> Vec<u8> {
+        let (up, down) = (random_bytes(k, n), random_bytes(k + 100, n));
+        flat.iter()
+            .zip(up.iter().zip(&down))
+            .map(|(&v, (&a, &b))| v.saturating_add(a % 3).saturating_sub(b % 3))
+            .collect()
+    };
+    for mode in [CostMode::Color, CostMode::Grey] {
+        let cfg = MatcherConfig {
+            mode,
+            num_disparities: 32,
+            threads: 2,
+            ..MatcherConfig::default()
+        };
+        let mut m = match StereoMatcher::new(cfg, w, h) {
+            Ok(m) => m,
+            Err(e) => panic!("{e}"),
+        };
+        for (what, l, r) in [
+            ("flat", flat.clone(), flat.clone()),
+            ("noisy", noisy(1), noisy(2)),
+        ] {
+            let mut out = vec![0f32; (w * h) as usize];
+            let stats = match m.compute_into(&l, &r, &mut out) {
+                Ok(s) => s,
+                Err(e) => panic!("{e}"),
+            };
+            let found = out.iter().filter(|d| d.is_finite()).count();
+            let most = if what == "flat" { 0 } else { out.len() / 20 };
+            assert!(
+                found <= most,
+                "{mode:?} {what}: {found} pixels with a disparity"
+            );
+            assert!(stats.density() <= 0.05, "{mode:?} {what}");
+        }
+    }
+}
+
 #[test]
 fn errors_carry_the_offending_values() {
     let cfg = MatcherConfig {
