@@ -67,6 +67,8 @@
 //!
 //! A window is drawn as its own surface: `brightness` times its albedo over the texture
 //! mean, independent of the light (2.5 saturates the camera, which is what a window does).
+//! The sky (where there is no ceiling) has the ceiling's surface look and is lit by
+//! `ambient + directional` (0.9 of that times 255 before the camera).
 //!
 //! The camera, per image (left and right):
 //!

@@ -73,7 +73,8 @@ pub const MAX_DEPTH_M: f64 = 1000.0;
 const NEAR_M: f64 = 1e-3;
 /// The sky is textured as if on a cube this far away (metres), at infinite depth.
 const SKY_DISTANCE_M: f64 = 20.0;
-/// The sky's brightness (share of 255 before the camera).
+/// The sky's brightness (share of 255 before the camera) under the full light (ambient plus
+/// directional 1, the textured look's); it scales with the look's light.
 const SKY_GAIN: f64 = 0.9;
 /// The footprint's incidence term is clamped here so grazing surfaces keep some detail.
 const MIN_INCIDENCE: f64 = 0.05;
@@ -1896,7 +1897,8 @@ impl View {
     }
 
     /// The sky at infinity: a cube map of the direction, so both cameras see the same
-    /// colour for the same direction (zero disparity). It has the ceiling's look.
+    /// colour for the same direction (zero disparity). It has the ceiling's look and the
+    /// look's full light (ambient plus directional, as a surface facing the light).
     #[inline]
     fn sky(&self, d: [f64; 3]) -> Lookup<'_> {
         let a = d.map(f64::abs);
@@ -1915,7 +1917,7 @@ impl View {
                 uv[1] * SKY_DISTANCE_M * skin.inv_scale,
             ],
             footprint_m: SKY_DISTANCE_M / self.fx * skin.inv_scale,
-            gain: SKY_GAIN * 255.0,
+            gain: SKY_GAIN * (self.light.ambient + self.light.directional) * 255.0,
             contrast: skin.contrast,
             add: 0.0,
         }

@@ -540,7 +540,7 @@ impl SurfaceTexture {
 
 /// A deterministic stream of numbers in [0, 1) from `seed`, for the tests.
 #[cfg(test)]
-fn unit_random(seed: u64) -> impl FnMut() -> f64 {
+pub(crate) fn unit_random(seed: u64) -> impl FnMut() -> f64 {
     let mut state = seed;
     move || {
         state = hash_u64(state);

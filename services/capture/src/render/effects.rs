@@ -15,8 +15,10 @@ use crate::texture::hash_u64;
 
 /// The most taps of the motion blur per pixel (longer flows get sparser taps).
 const MAX_TAPS: usize = 12;
+/// Flows are clamped to this length per axis, pixels (the largest image side).
+const MAX_FLOW_PX: f32 = super::MAX_SIDE_PX as f32;
 /// Flows shorter than this (pixels over the exposure) leave the pixel as it is.
-const MIN_FLOW_PX: f64 = 0.5;
+const MIN_FLOW_PX: f32 = 0.5;
 /// Standard deviation of a sum of four uniform bytes: `sqrt(4 (256^2 - 1) / 12)`.
 const SUM4_SD: f32 = 147.800_54;
 
@@ -151,7 +153,8 @@ impl FlowModel {
     /// The image motion (pixels) over the exposure of the static point seen at pixel
     /// (u, v) at depth `depth_m` (the rigid-scene motion field; infinite depth: rotation
     /// only).
-    #[inline]
+    /// The plain reference the blur's row form ([`FlowModel::row`]) is checked against.
+    #[cfg(test)]
     pub(super) fn flow_px(&self, u: f64, v: f64, depth_m: f64) -> (f64, f64) {
         let x = (u - self.cx) / self.fx;
         let y = (v - self.cy) / self.fy;
@@ -171,8 +174,69 @@ impl FlowModel {
     }
 }
 
+/// `x * 2^16` rounded to the nearest integer, as i32 (two's complement), for `|x| < 2^14`:
+/// the 2^52 + 2^51 trick, a few instructions where `as i32` checks for saturation.
+#[inline]
+fn to_fixed_16(x: f64) -> i32 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    // the low 32 bits of the sum's mantissa are the rounded value
+    (x * 65536.0 + MAGIC).to_bits() as u32 as i32
+}
+
+/// [`FlowModel::flow_px`] along one image row: the terms that depend on the row only.
+#[derive(Debug, Clone, Copy)]
+struct RowFlow {
+    // x flow = (-vx + x vz) iz + x (x_rot_a - wy x) + x_rot_b
+    vx: f64,
+    vz: f64,
+    wy: f64,
+    x_rot_a: f64,
+    x_rot_b: f64,
+    // y flow = y_trans iz + x y_rot_a + y_rot_b
+    y_trans: f64,
+    y_rot_a: f64,
+    y_rot_b: f64,
+    /// pixels per unit of normalised flow over the exposure
+    kx: f64,
+    ky: f64,
+}
+
+impl RowFlow {
+    /// The flow (pixels over the exposure) at normalised column `x` and inverse depth
+    /// `iz` (0 at infinity).
+    #[inline]
+    fn at(&self, x: f64, iz: f64) -> (f64, f64) {
+        let xd = (-self.vx + x * self.vz) * iz + x * (self.x_rot_a - self.wy * x) + self.x_rot_b;
+        let yd = self.y_trans * iz + x * self.y_rot_a + self.y_rot_b;
+        (self.kx * xd, self.ky * yd)
+    }
+}
+
+impl FlowModel {
+    /// The row terms of the flow at image row `v`.
+    fn row(&self, v: f64) -> RowFlow {
+        let y = (v - self.cy) / self.fy;
+        let [vx, vy, vz] = self.v_cam;
+        let [wx, wy, wz] = self.w_cam;
+        RowFlow {
+            vx,
+            vz,
+            wy,
+            x_rot_a: wx * y,
+            x_rot_b: -wy + wz * y,
+            y_trans: -vy + y * vz,
+            y_rot_a: -wy * y - wz,
+            y_rot_b: wx * (1.0 + y * y),
+            kx: self.fx * self.exposure_s,
+            ky: self.fy * self.exposure_s,
+        }
+    }
+}
+
 /// The gather blur: each pixel of `dst` is the mean of taps of `src` spread evenly along
-/// its flow, centred on it (nearest-pixel taps, clamped to the image).
+/// its flow, centred on it (nearest-pixel taps, clamped to the image; about one tap per
+/// pixel of flow, at most [`MAX_TAPS`]). The flow is [`FlowModel::flow_px`] with its row
+/// terms taken once per row; no libm call and no integer division in the pixel loop.
 fn blur_into(
     src: &[u8],
     depth: &[f32],
@@ -184,37 +248,69 @@ fn blur_into(
     if width == 0 || height == 0 {
         return;
     }
-    let (max_u, max_v) = ((width - 1) as f64, (height - 1) as f64);
+    let (max_u, max_v) = ((width - 1) as i32, (height - 1) as i32);
+    let inv_fx = 1.0 / flow.fx;
+    // 1 / (taps - 1), per tap count
+    let inv_steps: [f32; MAX_TAPS + 1] =
+        std::array::from_fn(|n| 1.0 / n.saturating_sub(1).max(1) as f32);
+    // 2^16 / taps, rounded
+    let recip_taps: [u32; MAX_TAPS + 1] =
+        std::array::from_fn(|n| ((1u32 << 16) + n as u32 / 2) / n.max(1) as u32);
     dst.par_chunks_mut(width * 3)
         .zip(depth.par_chunks(width))
         .enumerate()
         .for_each(|(v, (row, depth_row))| {
-            let vf = v as f64;
+            let row_flow = flow.row(v as f64);
             for (u, (px, &z)) in row.chunks_exact_mut(3).zip(depth_row).enumerate() {
-                let uf = u as f64;
-                let (du, dv) = flow.flow_px(uf, vf, f64::from(z));
-                let len = du.hypot(dv);
-                if len.is_nan() || len < MIN_FLOW_PX {
+                let z = f64::from(z);
+                let iz = if z > 0.0 && z < MAX_DEPTH_M {
+                    1.0 / z
+                } else {
+                    0.0
+                };
+                let (du, dv) = row_flow.at((u as f64 - flow.cx) * inv_fx, iz);
+                // a flow longer than the largest image is no blur anyone can tell from that
+                let (du, dv) = (
+                    (du as f32).clamp(-MAX_FLOW_PX, MAX_FLOW_PX),
+                    (dv as f32).clamp(-MAX_FLOW_PX, MAX_FLOW_PX),
+                );
+                let len2 = du * du + dv * dv;
+                if len2.is_nan() || len2 < MIN_FLOW_PX * MIN_FLOW_PX {
                     continue;
                 }
-                let taps = ((len.ceil() as usize) + 1).clamp(2, MAX_TAPS);
-                let step = 1.0 / (taps - 1) as f64;
+                // ceil(len) + 1 taps (len is not an integer but on a set of measure zero):
+                // 2 plus the whole pixels in len
+                let mut taps = 2;
+                while taps < MAX_TAPS && ((taps - 1) * (taps - 1)) as f32 <= len2 {
+                    taps += 1;
+                }
+                // the taps in 16.16 fixed point (the image and the flow are below 2^13 px,
+                // so every tap is inside +-2^14 px); the first tap + 0.5 so that the floor
+                // rounds
+                let fixed = |x: f32| to_fixed_16(f64::from(x));
+                let (step_u, step_v) = (fixed(du * inv_steps[taps]), fixed(dv * inv_steps[taps]));
+                let (mut tu, mut tv) = (
+                    fixed(u as f32 - 0.5 * du + 0.5),
+                    fixed(v as f32 - 0.5 * dv + 0.5),
+                );
                 let mut acc = [0u32; 3];
-                for k in 0..taps {
-                    let s = k as f64 * step - 0.5;
-                    let su = (uf + s * du).round().clamp(0.0, max_u) as usize;
-                    let sv = (vf + s * dv).round().clamp(0.0, max_v) as usize;
+                for _ in 0..taps {
+                    let su = (tu >> 16).clamp(0, max_u) as usize;
+                    let sv = (tv >> 16).clamp(0, max_v) as usize;
                     let i = (sv * width + su) * 3;
                     if let Some(p) = src.get(i..i + 3) {
                         for c in 0..3 {
                             acc[c] += u32::from(p[c]);
                         }
                     }
+                    tu = tu.wrapping_add(step_u);
+                    tv = tv.wrapping_add(step_v);
                 }
-                let n = taps as u32;
+                let recip = recip_taps[taps];
                 for c in 0..3 {
-                    // the mean of bytes is a byte
-                    px[c] = ((acc[c] + n / 2) / n) as u8;
+                    // the mean of bytes, rounded: a byte (acc <= 12 * 255, so the product
+                    // stays far inside u32)
+                    px[c] = ((acc[c] * recip + (1 << 15)) >> 16).min(255) as u8;
                 }
             }
         });
@@ -353,5 +449,54 @@ mod tests {
             near > 0.0 && (near - 2.0 * far).abs() < 1e-9,
             "{near} {far}"
         );
+    }
+
+    #[test]
+    fn the_fixed_point_conversion_rounds() {
+        for x in [
+            0.0,
+            1.0,
+            -1.0,
+            0.25,
+            -3.5,
+            1000.123,
+            -8191.99,
+            0.5 / 65536.0 * 3.0,
+        ] {
+            assert_eq!(to_fixed_16(x), (x * 65536.0).round() as i32, "{x}");
+        }
+    }
+
+    #[test]
+    fn the_blurs_row_form_of_the_flow_is_the_motion_field() {
+        let cam = CameraModel::default();
+        let mut next = crate::texture::unit_random(0xF10);
+        for camera in [0, 1] {
+            for _ in 0..200 {
+                let frame = FrameInput {
+                    speed_mps: (next() - 0.3) * 2.0,
+                    yaw_rate_radps: (next() - 0.5) * 2.0,
+                    ..FrameInput::default()
+                };
+                let f = FlowModel::new(&cam, &CameraMount::default(), camera, &frame, 0.02);
+                let (u, v) = (next() * 640.0, next() * 480.0);
+                let depth = if next() < 0.1 {
+                    MAX_DEPTH_M
+                } else {
+                    0.3 + next() * 20.0
+                };
+                let (a, b) = f.flow_px(u, v, depth);
+                let iz = if depth < MAX_DEPTH_M {
+                    1.0 / depth
+                } else {
+                    0.0
+                };
+                let (c, d) = f.row(v).at((u - cam.cx_px) / cam.fx_px, iz);
+                assert!(
+                    (a - c).abs() < 1e-9 && (b - d).abs() < 1e-9,
+                    "{a} {b} vs {c} {d}"
+                );
+            }
+        }
     }
 }
