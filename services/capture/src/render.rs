@@ -2503,6 +2503,9 @@ mod tests {
         let mut scenarios = 0;
         for entry in std::fs::read_dir(&dir).unwrap() {
             let path = entry.unwrap().path();
+            if !(path.is_file() && path.extension().is_some_and(|e| e == "toml")) {
+                continue;
+            }
             let s = crate::scenario::load_scenario(&path).unwrap();
             scenarios += 1;
             let pose = ChairPose {
@@ -2510,7 +2513,13 @@ mod tests {
                 y_m: s.start.y_m,
                 yaw_rad: s.start.yaw_rad + 0.05,
             };
-            for (k, s) in look_variants(&s).iter().enumerate() {
+            // a scenario with a look of its own is checked in it; the others in the variants
+            let variants = if s.look_spec == crate::look::LookSpec::default() {
+                look_variants(&s)
+            } else {
+                vec![s.clone()]
+            };
+            for (k, s) in variants.iter().enumerate() {
                 s.validate("variant").unwrap();
                 for r in &renderers {
                     let portable = r.clone().with_shade_isa(ShadeIsa::Portable);

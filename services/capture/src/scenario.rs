@@ -30,7 +30,8 @@
 //! recursively, values and arrays replace), and the result is deserialized and validated as
 //! one scenario. So a realistic variant of a scenario is a few lines: `extends`, its own
 //! `[scenario]` name and description, and `[look] preset = "realistic"`.
-//! [`load_scenario`] follows `extends`; [`parse_scenario`] (text without a folder) refuses
+//! [`load_scenario`] follows `extends` ([`load_scenario_table`] gives the merged table, for
+//! readers of tables such as `[head]`); [`parse_scenario`] (text without a folder) refuses
 //! it with [`ScenarioError::ExtendsWithoutFolder`], and [`parse_scenario_in`] resolves it
 //! against a given folder. Errors in a merged scenario carry no line number (the merge has
 //! none); errors in a file without `extends` do.
@@ -733,6 +734,26 @@ pub fn load_scenario(path: &Path) -> Result<Scenario, ScenarioError> {
         &text,
         &path.display().to_string(),
         Some(path.parent().unwrap_or(Path::new("."))),
+        chain,
+    )
+}
+
+/// The TOML table of a scenario file with its `extends` chain merged in (as
+/// [`load_scenario`] merges it, without `extends`), neither deserialized nor validated: for
+/// readers of tables capture does not look into, such as `[head]`, which a file that
+/// extends another must find in the merged table, not in its own text.
+pub fn load_scenario_table(path: &Path) -> Result<toml::Table, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let origin = path.display().to_string();
+    let table: toml::Table = toml::from_str(&text).map_err(|e| parse_error(&origin, e))?;
+    let chain = vec![path.canonicalize().unwrap_or_else(|_| path.to_path_buf())];
+    with_bases(
+        table,
+        &origin,
+        path.parent().unwrap_or(Path::new(".")),
         chain,
     )
 }
@@ -2432,6 +2453,11 @@ size_m = [0.5, 0.5, 0.5]
         // the same through parse_scenario_in with the folder
         let text = std::fs::read_to_string(dir.path().join("top.toml")).unwrap();
         assert_eq!(parse_scenario_in(&text, "top", dir.path()).unwrap(), s);
+        // the merged table, for readers of tables capture does not look into
+        let table = load_scenario_table(&dir.path().join("top.toml")).unwrap();
+        assert!(!table.contains_key("extends"));
+        assert_eq!(table["scenario"]["description"].as_str(), Some("the base"));
+        assert_eq!(table["world"]["wall_height_m"].as_float(), Some(3.0));
         // a merged scenario is validated as one (the box named by the criteria is gone)
         let bad =
             "extends = \"base.toml\"\n[criteria]\noutcome = \"stop_before\"\nobstacle = \"c\"\n";
