@@ -27,7 +27,7 @@ use std::path::{Path, PathBuf};
 use actuation::drivers::{DriveDriver, Pose2, SimDrive};
 use actuation::gate::{CommandView, GateConfig, GateInputs, HealthView, SafetyGate};
 use capture::render::{ChairPose, FrameInput, RenderScratch, Renderer};
-use capture::scenario::load_scenario;
+use capture::scenario::{load_scenario, Scenario};
 use capture::service::CameraConfig;
 use estimation::rng::SplitMix64;
 use estimation::{EstimationConfig, Estimator, EstimatorOutput, Goal};
@@ -166,7 +166,15 @@ pub struct LockstepResult {
     pub final_pose: (f64, f64, f64),
     /// what the camera saw: disparity density per frame, the unknown share of each map
     pub seen: SeenReport,
+    /// freespaces reported where the world has an obstacle ([`phantom_freespaces`]),
+    /// summed over the frames
+    pub phantom_freespaces: u64,
+    /// the first few of them, described
+    pub phantoms: Vec<String>,
 }
+
+/// Phantom freespaces described in a [`LockstepResult`] at most.
+const KEEP_PHANTOMS: usize = 10;
 
 impl LockstepResult {
     /// One line: verdict, clearance, time to goal, frames.
@@ -203,13 +211,14 @@ impl LockstepResult {
                 .join(", ")
         };
         format!(
-            "{}: {verdict} | min clearance {clearance} | time to goal {goal} | contact {} | stops {stops} | density {} (lowest {}) | unknown {} (highest {}) | {} frames, {:.1} s | final pose ({:.2}, {:.2}, {:.1} deg)",
+            "{}: {verdict} | min clearance {clearance} | time to goal {goal} | contact {} | stops {stops} | density {} (lowest {}) | unknown {} (highest {}) | phantom freespaces {} | {} frames, {:.1} s | final pose ({:.2}, {:.2}, {:.1} deg)",
             self.scenario,
             if self.report.first_contact.is_some() { "yes" } else { "none" },
             pct(self.seen.density_mean),
             pct(self.seen.density_min),
             pct(self.seen.unknown_share_mean),
             pct(self.seen.unknown_share_max),
+            self.phantom_freespaces,
             self.frames,
             self.last_t_s,
             self.final_pose.0,
@@ -472,6 +481,7 @@ pub fn run_lockstep(
     let mut pending: VecDeque<ipc_types::DriveCommand> = VecDeque::new();
     // only its counts of what was seen (the stamps are simulated)
     let mut seen = LoopStats::new(BASE_NS);
+    let (mut phantom_count, mut phantoms) = (0u64, Vec::new());
     let mut rng = SplitMix64::new(opts.latency.map_or(0, |l| l.seed));
     let mut frame = 0;
     let mut t = 0.0;
@@ -548,6 +558,12 @@ pub fn run_lockstep(
             .map_err(|e| stage_error(frame, t, "mapping", e))?;
         if let Some(d) = q4_density(&q4) {
             seen.disparity_density(d);
+        }
+        for p in phantom_freespaces(&scenario, &map, pose, t) {
+            phantom_count += 1;
+            if phantoms.len() < KEEP_PHANTOMS {
+                phantoms.push(p);
+            }
         }
         if let Some(u) = map.unknown_share() {
             seen.map_unknown_share(u);
@@ -643,7 +659,67 @@ pub fn run_lockstep(
         last_t_s,
         final_pose: pose,
         seen: seen.seen(),
+        phantom_freespaces: phantom_count,
+        phantoms,
     })
+}
+
+/// How far beyond a freespace's reported centre the world must be clear for it to be real,
+/// metres: the mapping must have seen floor `corridor_beyond_m` (0.5 m) beyond the mouth
+/// through its middle; this leaves 0.15 m for the grid's cells and the edges' errors.
+const PHANTOM_BEYOND_M: f64 = 0.35;
+
+/// The freespaces of `map` (seen from `pose` at scenario time `t_s`) that the world does not
+/// have: an obstacle of the scenario stands on their centre, or within
+/// [`PHANTOM_BEYOND_M`] beyond it along the bearing from the chair, below its reported
+/// clear height (between 0.05 m above the floor and 1.3 m, under the chair's height: a
+/// bar over a gap whose height was measured at or below the bar is that freespace's
+/// height, not a phantom). A plain wall mapped as a freespace (issue 18) is one.
+pub fn phantom_freespaces(
+    scenario: &Scenario,
+    map: &DistanceMap,
+    pose: (f64, f64, f64),
+    t_s: f64,
+) -> Vec<String> {
+    let count = (map.freespace_count as usize).min(ipc_types::MAX_FREESPACES);
+    let (s, c) = pose.2.sin_cos();
+    let mut phantom = Vec::new();
+    for f in &map.freespaces[..count] {
+        let (bx, by) = (f64::from(f.centre_x_m), f64::from(f.centre_y_m));
+        let (wx, wy) = (pose.0 + c * bx - s * by, pose.1 + s * bx + c * by);
+        let bearing = pose.2 + by.atan2(bx);
+        let (ds, dc) = bearing.sin_cos();
+        let mut blocked: Option<String> = None;
+        scenario.for_each_obstacle_at(t_s, |b| {
+            for k in 0..=10 {
+                let a = PHANTOM_BEYOND_M * f64::from(k) / 10.0;
+                let (px, py) = (wx + a * dc, wy + a * ds);
+                if blocked.is_none()
+                    && [0.05, 0.5, 1.0, 1.3]
+                        .iter()
+                        .filter(|&&z| z < f64::from(f.height_m))
+                        .any(|&z| b.contains([px, py, z]))
+                {
+                    let item = scenario
+                        .item_name(capture::scenario::ItemRef {
+                            list: b.kind.list(),
+                            index: b.index,
+                        })
+                        .map_or_else(|| format!("{:?} {}", b.kind, b.index), str::to_owned);
+                    blocked = Some(format!(
+                        "t = {t_s:.2} s, chair at ({:.2}, {:.2}, {:.1} deg): freespace w = {:.2} m h = {:.2} m at ({wx:.2}, {wy:.2}), {a:.2} m beyond it: {item}",
+                        pose.0,
+                        pose.1,
+                        pose.2.to_degrees(),
+                        f.width_m,
+                        f.height_m.min(99.0),
+                    ));
+                }
+            }
+        });
+        phantom.extend(blocked);
+    }
+    phantom
 }
 
 #[cfg(test)]

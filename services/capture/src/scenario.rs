@@ -720,7 +720,7 @@ impl OrientedBox {
 }
 
 /// The most levels of `extends` a scenario may have (a file, its base, the base's base, ...).
-pub const MAX_EXTENDS_DEPTH: usize = 8;
+pub const MAX_EXTENDS_DEPTH: usize = service_runtime::extends::MAX_EXTENDS_DEPTH;
 
 /// Reads and validates a scenario file, following `extends` (a base file's path relative
 /// to the file that names it, see the module doc).
@@ -808,66 +808,36 @@ fn parse_with_bases(
     Ok(scenario)
 }
 
-/// `table` merged over the file its `extends` names (recursively), without `extends`.
+/// `table` merged over the file its `extends` names (recursively), without `extends`
+/// ([`service_runtime::extends`]), its errors as scenario errors.
 fn with_bases(
-    mut table: toml::Table,
+    table: toml::Table,
     origin: &str,
     dir: &Path,
-    mut chain: Vec<PathBuf>,
+    chain: Vec<PathBuf>,
 ) -> Result<toml::Table, ScenarioError> {
-    let Some(extends) = table.remove("extends") else {
-        return Ok(table);
-    };
-    let toml::Value::String(relative) = extends else {
-        return Err(ScenarioError::Invalid {
-            origin: origin.to_string(),
+    use service_runtime::extends::{merge_bases, ExtendsError};
+    merge_bases(table, origin, dir, chain).map_err(|e| match e {
+        ExtendsError::Io { path, source } => ScenarioError::Io { path, source },
+        ExtendsError::Parse { origin, message } => ScenarioError::Parse { origin, message },
+        ExtendsError::NotAPath { origin, value } => ScenarioError::Invalid {
+            origin,
             problems: vec![format!(
-                "extends: {extends} must be a string (a path relative to this file)"
+                "extends: {value} must be a string (a path relative to this file)"
             )],
-        });
-    };
-    if chain.len() > MAX_EXTENDS_DEPTH {
-        return Err(ScenarioError::ExtendsTooDeep {
-            origin: origin.to_string(),
-            limit: MAX_EXTENDS_DEPTH,
-        });
-    }
-    let base = dir.join(&relative);
-    let read_error = |source| ScenarioError::ExtendsBase {
-        origin: origin.to_string(),
-        base: base.clone(),
-        source,
-    };
-    let canonical = base.canonicalize().map_err(read_error)?;
-    if chain.contains(&canonical) {
-        chain.push(canonical);
-        return Err(ScenarioError::ExtendsCycle { chain });
-    }
-    chain.push(canonical);
-    let text = std::fs::read_to_string(&base).map_err(read_error)?;
-    let base_origin = base.display().to_string();
-    let base_table: toml::Table =
-        toml::from_str(&text).map_err(|e| parse_error(&base_origin, e))?;
-    let base_dir = base.parent().unwrap_or(Path::new("."));
-    let resolved = with_bases(base_table, &base_origin, base_dir, chain)?;
-    Ok(merge_tables(resolved, table))
-}
-
-/// `over` merged into `base` key by key: tables merge recursively, anything else (values,
-/// arrays, arrays of tables) replaces.
-fn merge_tables(mut base: toml::Table, over: toml::Table) -> toml::Table {
-    for (key, value) in over {
-        match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => {
-                let b_owned = std::mem::take(b);
-                *b = merge_tables(b_owned, o);
-            }
-            (_, value) => {
-                base.insert(key, value);
-            }
-        }
-    }
-    base
+        },
+        ExtendsError::Base {
+            origin,
+            base,
+            source,
+        } => ScenarioError::ExtendsBase {
+            origin,
+            base,
+            source,
+        },
+        ExtendsError::Cycle { chain } => ScenarioError::ExtendsCycle { chain },
+        ExtendsError::TooDeep { origin, limit } => ScenarioError::ExtendsTooDeep { origin, limit },
+    })
 }
 
 /// Every `*.toml` scenario in `dir`, sorted by file name, as (name, description, path).

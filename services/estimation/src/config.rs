@@ -193,6 +193,10 @@ pub struct EstimationConfig {
     pub max_yaw_rate_radps: f32,
     /// speed ramp: full speed at d_f - k_s >= this, metres
     pub speed_ramp_m: f32,
+    /// a forward speed below this is no speed: the ramp comes to a standstill a little
+    /// before k_s instead of creeping toward it for ever (a chair cannot creep that slowly
+    /// anyway), m/s
+    pub min_speed_mps: f32,
     /// speed limit in the autonomous mode, m/s
     pub max_auto_speed_mps: f32,
     /// speed limit in the user mode, m/s
@@ -289,6 +293,7 @@ impl Default for EstimationConfig {
             steer_gain_per_s: 1.5,
             max_yaw_rate_radps: 0.8,
             speed_ramp_m: 1.5,
+            min_speed_mps: 0.02,
             max_auto_speed_mps: 0.6,
             max_user_speed_mps: 1.0,
             max_reverse_speed_mps: 0.3,
@@ -448,6 +453,7 @@ impl EstimationConfig {
             ("open_near_margin_m", self.open_near_margin_m, 0.0, 5.0),
             ("dynamic_jump_prob", self.dynamic_jump_prob, 0.0, 0.5),
             ("slow_down_factor", self.slow_down_factor, 0.0, 1.0),
+            ("min_speed_mps", self.min_speed_mps, 0.0, 0.2),
             ("corridor_margin_m", self.corridor_margin_m, 0.0, 2.0),
             ("mouth_tolerance_m", self.mouth_tolerance_m, 0.0, 5.0),
             ("gap_depth_m", self.gap_depth_m, 0.0, 10.0),

@@ -10,13 +10,23 @@
 use crate::config::EstimationConfig;
 
 /// The speed limit that the free distance `free_distance_m` allows at top speed
-/// `v_max_mps`: zero at k_s and nearer, full at k_s + ramp and farther.
+/// `v_max_mps`: zero at k_s and nearer, full at k_s + ramp and farther, and zero where the
+/// ramp gives less than `min_speed_mps` (the approach to k_s ends in a standstill).
 pub fn speed_limit_mps(free_distance_m: f32, v_max_mps: f32, cfg: &EstimationConfig) -> f32 {
     if !free_distance_m.is_finite() || !v_max_mps.is_finite() {
         return 0.0;
     }
     let ramp = ((free_distance_m - cfg.safe_distance_m) / cfg.speed_ramp_m).clamp(0.0, 1.0);
-    v_max_mps.max(0.0) * ramp
+    at_least_min(v_max_mps.max(0.0) * ramp, cfg)
+}
+
+/// `speed_mps`, or 0 when it is below `min_speed_mps`.
+fn at_least_min(speed_mps: f32, cfg: &EstimationConfig) -> f32 {
+    if speed_mps < cfg.min_speed_mps {
+        0.0
+    } else {
+        speed_mps
+    }
 }
 
 /// Speed and yaw rate toward the point `(x_m, y_m)` in `base` with free distance
@@ -47,13 +57,30 @@ pub fn steer_toward_angle(
     let yaw =
         (cfg.steer_gain_per_s * theta_rad).clamp(-cfg.max_yaw_rate_radps, cfg.max_yaw_rate_radps);
     let speed = speed_limit_mps(free_distance_m, v_max_mps, cfg) * theta_rad.cos().max(0.0);
-    (speed, yaw)
+    (at_least_min(speed, cfg), yaw)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    /// The ramp ends in a standstill a little before k_s, not in a creep toward it.
+    #[test]
+    fn the_approach_to_the_safe_distance_ends_in_a_standstill() {
+        let cfg = EstimationConfig::default();
+        // 0.3 m/s (slowed) x (d_f - 0.5) / 1.5 < 0.02 below d_f = 0.6
+        assert!(speed_limit_mps(0.62, 0.3, &cfg) > 0.0);
+        assert_eq!(speed_limit_mps(0.59, 0.3, &cfg), 0.0);
+        let (v, yaw) = steer_toward_angle(0.3, 0.59, 0.3, &cfg);
+        assert_eq!(v, 0.0);
+        assert!(yaw > 0.0, "the chair may still turn");
+        let creeping = EstimationConfig {
+            min_speed_mps: 0.0,
+            ..EstimationConfig::default()
+        };
+        assert!(speed_limit_mps(0.51, 0.3, &creeping) > 0.0);
+    }
 
     #[test]
     fn straight_ahead_far_is_full_speed() {

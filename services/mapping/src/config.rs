@@ -57,6 +57,9 @@ pub struct MappingConfig {
     /// mouth to `corridor_beyond_m` beyond it: with less, the gap is no freespace, in
     /// (0, 1]
     pub floor_through_share: f32,
+    /// gaps narrower than this are not reported, metres: a few grid cells beside a surface
+    /// seen at a grazing angle are within the cells' error, and far below any chair
+    pub min_freespace_width_m: f32,
     /// a freespace's clear height ends at the lowest height (from `standing_max_base_m`
     /// up to `chair_height_m`, across its mouth) at which at least this share of the rays
     /// through the mouth has no disparity that nothing seen behind the gap explains, in
@@ -127,6 +130,7 @@ impl Default for MappingConfig {
             floor_hide_height_m: 0.10,
             floor_through_share: 0.9,
             unseen_height_share: 0.5,
+            min_freespace_width_m: 0.3,
             polar_bin_deg: 0.5,
             ground_plane_fit: true,
             ground_fit_seed_band_m: 0.15,
@@ -219,6 +223,7 @@ impl MappingConfig {
             ("floor_hide_height_m", self.floor_hide_height_m, 1.0),
             ("floor_through_share", self.floor_through_share, 1.0),
             ("unseen_height_share", self.unseen_height_share, 1.0),
+            ("min_freespace_width_m", self.min_freespace_width_m, 10.0),
         ] {
             positive(&mut p, name, f64::from(v), max);
         }

@@ -1909,6 +1909,9 @@ impl Mapper {
                 if self.mouth_along_a_cut(&edge_left, &edge_right) {
                     continue;
                 }
+                if edge_left.dist_m(&edge_right) < self.cfg.min_freespace_width_m {
+                    continue;
+                }
                 let interior = right.last_bin + 1..left.first_bin;
                 if !self.floor_seen_through(out, interior, &edge_left, &edge_right) {
                     self.seen_stats.gaps_without_floor += 1;
@@ -2031,11 +2034,12 @@ impl Mapper {
 
     /// Whether floor is seen through a gap's mouth: in at least `floor_through_share` of
     /// the polar bins between its two clusters (`interior`), floor was seen from the view's
-    /// start to `corridor_beyond_m` beyond the mouth, or up to an obstacle seen beyond the
-    /// mouth (the passage's own sides, seen obliquely, or a wall behind it). A bin whose
-    /// seen floor ends sooner in the unknown or at the end of the view fails. A gap with
-    /// nothing seen inside it is unknown, not a freespace; so is one seen end-on (no bin
-    /// between its edges).
+    /// start to `corridor_beyond_m` beyond the mouth, or up to an obstacle seen at or
+    /// beyond the mouth (the passage's own sides, seen obliquely), and in at least half of
+    /// them, the middle third of them included, through to `corridor_beyond_m`. A bin whose
+    /// seen floor ends sooner in the unknown or at the end of the view fails. A gap with nothing seen inside it is
+    /// unknown, not a freespace; so is one seen end-on (no bin between its edges), and a
+    /// recess (a wall right behind the whole mouth).
     fn floor_seen_through(
         &self,
         out: &DistanceMap,
@@ -2044,19 +2048,34 @@ impl Mapper {
         right: &EdgePoint,
     ) -> bool {
         let beyond = self.cfg.corridor_beyond_m;
-        let (mut bins, mut seen) = (0u32, 0u32);
+        let (first, n) = (interior.start, interior.len());
+        // the middle third of the bins (at least one): the way through the centre
+        let middle = first + n / 3..(first + n - n / 3).max(first + n / 3 + 1);
+        let (mut bins, mut through, mut sides, mut middle_blocked) = (0u32, 0u32, 0u32, false);
         for b in interior {
             bins += 1;
             let Some(mouth_m) = self.bin_range_to_segment_m(b, left, right) else {
+                middle_blocked |= middle.contains(&b);
                 continue;
             };
             let floor_m = out.polar_floor_m[b];
-            let through = floor_m >= mouth_m + beyond;
-            let at_obstacle = self.walks.end[b] == WalkEnd::Obstacle
-                && floor_m >= mouth_m - 2.0 * self.cfg.grid_cell_m;
-            seen += u32::from(through || at_obstacle);
+            if floor_m >= mouth_m + beyond {
+                through += 1;
+                continue;
+            }
+            middle_blocked |= middle.contains(&b);
+            if self.walks.end[b] == WalkEnd::Obstacle
+                && floor_m >= mouth_m - 2.0 * self.cfg.grid_cell_m
+            {
+                sides += 1;
+            }
         }
-        bins > 0 && seen as f32 >= self.cfg.floor_through_share * bins as f32
+        // every bin sees floor through the mouth or up to the passage's seen sides (but
+        // for `1 - floor_through_share` of them), at least half see through, and every
+        // bin of the middle third does: a wall right behind the mouth makes a recess, and
+        // a sliver along a wall seen at a grazing angle is no way through
+        let share = self.cfg.floor_through_share * bins as f32;
+        bins > 0 && (through + sides) as f32 >= share && 2 * through >= bins && !middle_blocked
     }
 
     /// Where the rays through a gap's mouth stop being seen: the lowest height (in steps of

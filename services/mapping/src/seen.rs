@@ -222,6 +222,9 @@ pub(crate) fn empty_cell_code(view: u8) -> u8 {
     }
 }
 
+/// Cells of seen floor in a row that end a stretch without floor (see [`walk_bin`]).
+const RESUME_CELLS: u32 = 2;
+
 /// What one frame's floor walk needs besides the grid.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct WalkParams {
@@ -329,6 +332,8 @@ fn walk_bin(
     // the range up to which floor is seen (the far edge of the last floor sample), and its
     // distance from the camera
     let mut seen: Option<(f32, f32)> = None;
+    // in a stretch without floor, and the floor cells seen in a row since it
+    let (mut in_gap, mut resumed) = (false, 0u32);
     let mut last_idx = usize::MAX;
     let mut r = 0.5 * p.step_m;
     while r <= p.max_range_m {
@@ -366,9 +371,22 @@ fn walk_bin(
             continue;
         }
         let d = camera.ground_distance_m(x, y);
-        if cells.floor_seen(idx) {
+        let floor = cells.floor_seen(idx);
+        // after a stretch without floor, floor counts again only once it is seen in
+        // RESUME_CELLS cells in a row: a stray floor point or two behind a plain wall (a
+        // chance match of its noise) must not carry the seen floor through the wall
+        if floor && in_gap {
+            resumed += 1;
+        }
+        if floor && (!in_gap || resumed >= RESUME_CELLS) {
             seen = Some((r + 0.5 * p.step_m, d));
+            in_gap = false;
+            resumed = 0;
         } else {
+            if !floor {
+                in_gap = true;
+                resumed = 0;
+            }
             // a stretch without floor: still bridgeable while floor seen at d would be
             // hidden by nothing taller than the limit
             let (from_r, from_d) = match seen {

@@ -15,6 +15,7 @@ pub mod clock;
 pub mod config;
 pub mod context;
 pub mod exit;
+pub mod extends;
 pub mod faults;
 pub mod logging;
 pub mod panic;

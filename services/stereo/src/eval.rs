@@ -26,6 +26,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::matcher::MatcherConfig;
+
 /// The data folder, from the repository root.
 pub const DATA_DIR_FROM_REPO_ROOT: &str = "tests/data/stereo";
 
@@ -73,6 +75,14 @@ pub enum EvalError {
         name: String,
         /// the names the manifest has
         known: Vec<String>,
+    },
+    /// A matcher configuration file is not TOML, not a matcher table, or has bad values.
+    #[error("{path}: {message}")]
+    MatcherConfig {
+        /// the file
+        path: PathBuf,
+        /// what is wrong (the parser's message, or every bad value)
+        message: String,
     },
     /// An image could not be decoded.
     #[error("cannot decode image {path}: {source}")]
@@ -656,6 +666,43 @@ pub struct Metrics {
     pub eval_px: usize,
     /// Region pixels with an estimate.
     pub est_px: usize,
+}
+
+/// A matcher configuration from a TOML file: its `[stereo.matcher]` table (a run config),
+/// or the whole file as a bare matcher table; validated.
+pub fn load_matcher_config(path: &Path) -> Result<MatcherConfig, EvalError> {
+    let bad = |message: String| EvalError::MatcherConfig {
+        path: path.to_path_buf(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|source| EvalError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let doc: toml::Table =
+        toml::from_str(&text).map_err(|e| bad(format!("not valid TOML: {e}")))?;
+    let table = match doc.get("stereo") {
+        Some(toml::Value::Table(stereo)) => match stereo.get("matcher") {
+            Some(toml::Value::Table(m)) => m.clone(),
+            Some(other) => {
+                return Err(bad(format!(
+                    "stereo.matcher is a {}, not a table",
+                    other.type_str()
+                )))
+            }
+            None => return Err(bad("has [stereo] but no [stereo.matcher]".into())),
+        },
+        _ => doc,
+    };
+    let cfg: MatcherConfig = toml::Value::Table(table)
+        .try_into()
+        .map_err(|e| bad(format!("not a valid matcher table: {e}")))?;
+    let problems = cfg.validate();
+    if problems.is_empty() {
+        Ok(cfg)
+    } else {
+        Err(bad(problems.join("; ")))
+    }
 }
 
 /// Whether an estimate counts as one: finite and not negative.

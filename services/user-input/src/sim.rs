@@ -208,6 +208,11 @@ impl HeadScript {
             origin: origin.to_owned(),
             message: e.to_string().trim_end().to_owned(),
         })?;
+        Self::checked(parsed, origin)
+    }
+
+    /// The `[head]` of a parsed scenario, validated (`None` when it has none).
+    fn checked(parsed: ScenarioHead, origin: &str) -> Result<Option<Self>, ScriptError> {
         let Some(script) = parsed.head else {
             return Ok(None);
         };
@@ -222,13 +227,27 @@ impl HeadScript {
         }
     }
 
-    /// Reads the `[head]` table of a scenario file.
+    /// Reads the `[head]` table of a scenario file, following its `extends` chain (a
+    /// scenario inherits `[head]` from its base like any other table).
     pub fn from_scenario_file(path: &Path) -> Result<Option<Self>, ScriptError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScriptError::Io {
-            path: path.to_owned(),
-            source,
+        let origin = path.display().to_string();
+        let table = service_runtime::extends::load_merged(path).map_err(|e| match e {
+            service_runtime::extends::ExtendsError::Io { path, source } => {
+                ScriptError::Io { path, source }
+            }
+            other => ScriptError::Parse {
+                origin: origin.clone(),
+                message: other.to_string(),
+            },
         })?;
-        Self::from_scenario_text(&text, &path.display().to_string())
+        let parsed: ScenarioHead =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| ScriptError::Parse {
+                    origin: origin.clone(),
+                    message: e.to_string().trim_end().to_owned(),
+                })?;
+        Self::checked(parsed, &origin)
     }
 
     /// The scripted `[pitch, roll]` head angles at scenario time `t_s`, without tremor, rad.
@@ -468,6 +487,28 @@ duration_s = 0.0
         let err = HeadScript::from_scenario_file(Path::new("/nonexistent/s.toml")).unwrap_err();
         assert!(err.to_string().contains("/nonexistent/s.toml"), "{err}");
     }
+    /// A scenario that extends another (a realistic variant of a thesis experiment) plays
+    /// its base's head script.
+    #[test]
+    fn a_scenario_inherits_the_head_script_of_its_base() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(
+            dir.path().join("base.toml"),
+            "[scenario]\nname = \"b\"\n[head]\n[[head.segment]]\nstart_s = 1.5\nduration_s = 2\nroll_deg = -25\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.path().join("look.toml"),
+            "extends = \"base.toml\"\n[scenario]\nname = \"l\"\n[look]\npreset = \"realistic\"\n",
+        )
+        .unwrap();
+        let script = HeadScript::from_scenario_file(&dir.path().join("look.toml"))
+            .unwrap()
+            .unwrap();
+        assert_eq!(script.segments.len(), 1);
+        assert!((script.angles_rad(2.5)[1] + 25f64.to_radians()).abs() < 1e-9);
+    }
+
     #[test]
     fn the_tremor_is_finite_at_any_finite_time() {
         let script = HeadScript::from_scenario_text(

@@ -149,6 +149,9 @@ fn main() -> ExitCode {
     match result {
         Ok(r) => {
             println!("summary: {}", r.summary());
+            for p in &r.phantoms {
+                println!("phantom freespace: {p}");
+            }
             if r.verdict == Verdict::Success {
                 ExitCode::SUCCESS
             } else {

@@ -184,7 +184,7 @@ fn run(args: &Args) -> Result<()> {
             .file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| path.display().to_string());
-        configs.push((format!("file {name}"), load_matcher_config(path)?));
+        configs.push((format!("file {name}"), eval::load_matcher_config(path)?));
     }
 
     let mut rows = Vec::new();
@@ -254,34 +254,6 @@ fn resolve(given: Option<&Path>, relative: &str, fallback: PathBuf) -> Result<Pa
     };
     path.canonicalize()
         .with_context(|| format!("{} does not exist", path.display()))
-}
-
-/// A matcher configuration from a TOML file: its `[stereo.matcher]` table, or the whole file.
-fn load_matcher_config(path: &Path) -> Result<MatcherConfig> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let doc: toml::Table =
-        toml::from_str(&text).with_context(|| format!("{} is not valid TOML", path.display()))?;
-    let table = match doc.get("stereo") {
-        Some(toml::Value::Table(stereo)) => match stereo.get("matcher") {
-            Some(toml::Value::Table(m)) => m.clone(),
-            Some(other) => bail!(
-                "{}: stereo.matcher is a {}, not a table",
-                path.display(),
-                other.type_str()
-            ),
-            None => bail!("{}: has [stereo] but no [stereo.matcher]", path.display()),
-        },
-        _ => doc,
-    };
-    let cfg: MatcherConfig = toml::Value::Table(table)
-        .try_into()
-        .with_context(|| format!("{}: not a valid matcher table", path.display()))?;
-    let problems = cfg.validate();
-    if !problems.is_empty() {
-        bail!("{}: {}", path.display(), problems.join("; "));
-    }
-    Ok(cfg)
 }
 
 /// `scripts/opencv_baseline.py --serve` for one pair: StereoBM timed on request.
