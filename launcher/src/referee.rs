@@ -216,6 +216,9 @@ pub struct RefereeReport {
     pub min_goal_distance_m: Option<f64>,
     /// the stops, in order
     pub stops: Vec<Stop>,
+    /// `stop_before`: the footprint's distance to the obstacle when its standstill counted,
+    /// metres
+    pub stop_distance_m: Option<f64>,
     /// chair states seen
     pub samples: u64,
     /// the newest scenario time seen, seconds
@@ -271,6 +274,7 @@ impl Referee {
                 time_to_goal_s: None,
                 min_goal_distance_m: None,
                 stops: Vec::new(),
+                stop_distance_m: None,
                 samples: 0,
                 last_t_s: 0.0,
             },
@@ -582,11 +586,21 @@ impl Referee {
         let (Some(c), Some(target)) = (&self.criteria, self.target) else {
             return;
         };
-        let near = self.item_distance_m(target, s.t_s, s.pose) <= c.stop_within_m;
+        let distance_m = self.item_distance_m(target, s.t_s, s.pose);
+        let near = distance_m <= c.stop_within_m;
         if s.speed_mps.abs() < STANDSTILL_MPS && near {
             let since = *self.standstill_since_s.get_or_insert(s.t_s);
             if s.t_s - since >= c.settle_s {
-                self.decide(s.t_s, Verdict::Success);
+                self.report.stop_distance_m = Some(distance_m);
+                if distance_m < c.stop_no_nearer_m {
+                    let why = format!(
+                        "stood still {distance_m:.3} m from the obstacle, nearer than stop_no_nearer_m {}",
+                        c.stop_no_nearer_m
+                    );
+                    self.fail(s.t_s, why);
+                } else {
+                    self.decide(s.t_s, Verdict::Success);
+                }
             }
         } else {
             self.standstill_since_s = None;
@@ -1229,6 +1243,10 @@ height_m = 1.2
         }
         assert_eq!(r.verdict(), &Verdict::Success);
         assert!((r.report().decided_t_s.unwrap() - (t0 + 2.0)).abs() < 0.03);
+        // the standstill's distance: the footprint's front (0.85 m ahead of the base at
+        // 1.3 m) to the bar's face (2.975 m)
+        let d = r.report().stop_distance_m.unwrap();
+        assert!((d - 0.825).abs() < 0.01, "{d}");
         // stopping -> stopped with the same reason is one stop
         assert_eq!(r.report().stops.len(), 1, "{:?}", r.report().stops);
         assert_eq!(

@@ -123,6 +123,9 @@ impl RunVerdict {
                 ),
             },
         );
+        if let Some(d) = r.stop_distance_m {
+            row("stood before", format!("{d:.3} m from the obstacle"));
+        }
         row(
             "time to goal",
             r.time_to_goal_s

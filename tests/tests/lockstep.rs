@@ -1,10 +1,11 @@
 //! Every closed-loop scenario of `config/scenarios/` in simulated time (issue 6's CI gate):
 //! the renderer, the matcher, the mapper, the head processor, the estimator and the
 //! actuator's safety gate and simulated drive, the services' own libraries on the default
-//! config's sections, frame
-//! by frame at 15 Hz, judged by the referee that judges `freespace run`
-//! ([`freespace_tests::lockstep`]). Each run must meet its scenario's `[criteria]` with
-//! zero contact.
+//! config's sections, frame by frame at 15 Hz, judged by the referee that judges
+//! `freespace run` ([`freespace_tests::lockstep`]). Each run must meet its scenario's
+//! `[criteria]` with zero contact, and no frame may report a freespace where the world
+//! has an obstacle (a phantom: [`freespace_tests::lockstep::phantom_freespaces`], the
+//! plain wall of issue 18 mapped as a wide open gap).
 //!
 //! Two runs per scenario: the command of each frame applied one frame (67 ms) later, about
 //! the real pipeline's end-to-end latency (p50 47-66 ms on this machine, BENCHMARKS.md),
@@ -13,29 +14,38 @@
 //! Both are deterministic: the machine's load makes them slower, never different. The same
 //! scenarios through the launcher in real time, every service its own process, are
 //! `tests/tests/scenarios.rs`.
+//!
+//! The realistic variants of the thesis experiments in which the chair does not yet get
+//! through (the camera sees far less, the per-frame steering toward a passage then stops
+//! short of it or misses its line; issue 19's local map and planner) are run too, and must
+//! be safe: zero contact and no phantom freespace, whatever their verdict, which is
+//! printed. The plain dead end also runs under five seeds of the drawn-latency model.
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test helpers: a panic is how a test fails
 
-use freespace_tests::lockstep::{run_lockstep, LockstepOptions};
+use freespace_tests::lockstep::{run_lockstep, Latency, LockstepOptions};
 use freespace_tests::workspace_root;
 use launcher::referee::Verdict;
 
 fn passes(name: &str, delay_frames: u32) {
-    let root = workspace_root();
     let opts = LockstepOptions {
         command_delay_frames: delay_frames,
         ..LockstepOptions::default()
     };
+    let r = safe(name, &opts);
+    assert_eq!(r.verdict, Verdict::Success, "{name}: {}", r.summary());
+}
+
+/// Runs `name` and asserts that it is safe: no contact, no phantom freespace.
+fn safe(name: &str, opts: &LockstepOptions) -> freespace_tests::lockstep::LockstepResult {
+    let root = workspace_root();
     let scenario = root.join(format!("config/scenarios/{name}.toml"));
-    let r = run_lockstep(
-        &root.join("config/freespace.toml"),
-        &scenario,
-        &opts,
-        |_| {},
-    )
-    .unwrap_or_else(|e| panic!("{name}: {e}"));
+    let r = run_lockstep(&root.join("config/freespace.toml"), &scenario, opts, |_| {})
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
     println!(
-        "{name}, command delay {delay_frames} frame(s): {}",
+        "{name}, command delay {} frame(s), latency {:?}: {}",
+        opts.command_delay_frames,
+        opts.latency,
         r.summary()
     );
     assert!(
@@ -43,7 +53,56 @@ fn passes(name: &str, delay_frames: u32) {
         "{name}: contact {:?}",
         r.report.first_contact
     );
-    assert_eq!(r.verdict, Verdict::Success, "{name}: {}", r.summary());
+    assert_eq!(
+        r.phantom_freespaces,
+        0,
+        "{name}: freespaces where the world has an obstacle:\n{}",
+        r.phantoms.join("\n")
+    );
+    r
+}
+
+/// The realistic variants the chair does not yet pass: safe, whatever the verdict.
+macro_rules! safety_tests {
+    ($($test:ident => $name:literal,)*) => {
+        $(
+            #[test]
+            fn $test() {
+                let opts = LockstepOptions {
+                    command_delay_frames: 1,
+                    ..LockstepOptions::default()
+                };
+                let r = safe($name, &opts);
+                println!("{}: verdict {:?} (safe; the verdict is not asserted)", $name, r.verdict);
+            }
+        )*
+    };
+}
+
+safety_tests! {
+    realistic_exp4_1_is_safe => "realistic-exp4-1",
+    realistic_exp4_2_is_safe => "realistic-exp4-2",
+    realistic_exp4_4_is_safe => "realistic-exp4-4",
+    realistic_exp5_2_is_safe => "realistic-exp5-2",
+    plain_box_corridor_is_safe => "plain-box-corridor",
+}
+
+/// The plain dead end under the drawn-latency model, five seeds: a standstill before the
+/// wall at k_s or earlier every time.
+#[test]
+fn the_plain_dead_end_is_stopped_before_under_every_latency_seed() {
+    for seed in 1..=5 {
+        let opts = LockstepOptions {
+            latency: Some(Latency {
+                seed,
+                min_ms: 40.0,
+                max_ms: 65.0,
+            }),
+            ..LockstepOptions::default()
+        };
+        let r = safe("plain-dead-end", &opts);
+        assert_eq!(r.verdict, Verdict::Success, "seed {seed}: {}", r.summary());
+    }
 }
 
 macro_rules! scenario_tests {
@@ -51,7 +110,7 @@ macro_rules! scenario_tests {
         $(
             mod $test {
                 #[test]
-                #[ignore = "the zero-latency variant: 13 more runs of 10-30 s each in the test build; cargo test -p freespace-tests --test lockstep -- --include-ignored"]
+                #[ignore = "the zero-latency variant: 23 more runs of 10-30 s each in the test build; cargo test -p freespace-tests --test lockstep -- --include-ignored"]
                 fn passes_without_latency() {
                     super::passes($name, 0);
                 }
@@ -79,4 +138,15 @@ scenario_tests! {
     too_narrow => "too-narrow",
     low_bar => "low-bar",
     step_down => "step-down",
+    plain_dead_end => "plain-dead-end",
+    plain_dead_end_angled => "plain-dead-end-angled",
+    plain_door => "plain-door",
+    plain_door_dark => "plain-door-dark",
+    plain_box_middle => "plain-box-middle",
+    glossy_window => "glossy-window",
+    dim_room => "dim-room",
+    realistic_corridor => "realistic-corridor",
+    realistic_exp4_3 => "realistic-exp4-3",
+    realistic_exp5_1 => "realistic-exp5-1",
+    realistic_exp5_3 => "realistic-exp5-3",
 }

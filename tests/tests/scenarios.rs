@@ -1,29 +1,22 @@
-//! Every closed-loop scenario of `config/scenarios/` (issue 6): the thesis experiments
-//! (exp4-1 .. exp4-4, exp5-1 .. exp5-3) and the doorway, too-narrow, low-bar, step-down and
-//! head-only runs, each through the launcher exactly as `freespace run --config
-//! config/freespace.toml --scenario NAME` runs it (the default config, full-size frames,
-//! every service its own process). Each run must meet its scenario's `[criteria]`.
+//! The closed-loop scenarios of `config/scenarios/` through the launcher, each exactly as
+//! `freespace run --config config/freespace.toml --scenario NAME` runs it (the default
+//! config, full-size frames, every service its own process): the thesis experiments
+//! (exp4-1 .. exp4-4, exp5-1 .. exp5-3), doorway, too-narrow, low-bar, step-down and
+//! head-only (issue 6), and the scenarios of issue 18 that show what a real camera sees:
+//! the plain dead end (and at an angle), the plain door and its dark twin, the plain box
+//! in the middle of a corridor, the glossy floor under a window, the dim room and the
+//! realistic corridor. Each run must meet its scenario's `[criteria]`, at its first run:
+//! a failure is a failure (there is no second try); the three of those rooms where the
+//! chair does not yet get through every time in real time (glossy-window, dim-room,
+//! realistic-corridor) must be safe: no contact, whatever their verdict.
 //!
 //! While a run goes on the test records `chair/state` (pose, applied speed, gate) and
 //! `control/drive` (mode, reason), and prints the trace when a scenario fails, so a failure
-//! says what the chair did.
-//!
-//! All 13 run in the default suite (`scripts/test-all.sh`, CI), and with
-//! `./scripts/test-realtime.sh` (the release build). Until 2026-12-13 only seven did (the
-//! corridor, exp4-3, exp5-1, head-only and the three stops): the six tight passages
-//! (doorway, exp4-1, exp4-2, exp4-4, exp5-2, exp5-3) ended 0.05-0.12 m from an edge
-//! against a 0.05 m limit (0.03 m for the doorway), because the committed passage's line
-//! turned near the mouth when its track took a far gap for it. With that measurement
-//! ignored they end 0.07-0.14 m from the edges in the test build, exp4-2 the lowest
-//! (BENCHMARKS.md). Every
-//! scenario's decisions are also in CI through `tests/tests/lockstep.rs` (simulated time,
-//! the same libraries, the same referee). A real closed loop in real time can fail on a
-//! starved machine for reasons that are not the chair's decisions: the watchdog restarts
-//! a stage that missed its heartbeat, or the actuator stops on stale inputs; on this
-//! 2-core machine the pipeline alone (renderer, matcher, mapper and the rest at 15 Hz)
-//! nearly fills it. So a failed run without contact is run once more (the test prints the
-//! first run's verdict, its trace and whether the machine was starved); a collision fails
-//! at once, and so does a second failure.
+//! says what the chair did; it also says whether the machine was starved (a watchdog
+//! restart or a stop on stale inputs: on this 2-core machine the pipeline alone, renderer,
+//! matcher, mapper and the rest at 15 Hz, nearly fills it). Every scenario's decisions are
+//! also in CI through `tests/tests/lockstep.rs` (simulated time, the same libraries, the
+//! same referee).
 //!
 //! The runs go one after another (a shared lock): scenario time is real time, and two
 //! closed loops on a 2-core machine would test the scheduler. No test asserts a maximum
@@ -204,57 +197,62 @@ fn starvation(o: &Outcome) -> Option<String> {
         .then(|| format!("{restarts} watchdog restart(s), {stale} stop(s) on stale inputs"))
 }
 
-/// Runs `name` and asserts its verdict: success, no collision, exit code 0. Prints the
-/// verdict's figures (for BENCHMARKS.md) and, on a failure, the chair's trace. A failed run
-/// without contact is run once more, saying whether the machine was starved (see
-/// [`starvation`]).
+/// Runs `name` once and asserts its verdict: success, no collision, exit code 0. Prints
+/// the verdict's figures (for BENCHMARKS.md) and, on a failure, the chair's trace and
+/// whether the machine was starved (see [`starvation`]).
 fn passes(name: &str) -> Outcome {
+    checked(name, true)
+}
+
+/// Runs `name` once and asserts that it was safe: no collision, and the launcher ended
+/// with a verdict (exit code 0, or 2 for a failed criterion); the verdict is printed, not
+/// asserted. For the rooms where the chair does not yet get through every time in real
+/// time (BENCHMARKS.md: glossy-window and realistic-corridor 4 of 5, dim-room stands short
+/// in the test build), which the lockstep runs to success.
+fn is_safe(name: &str) -> Outcome {
+    checked(name, false)
+}
+
+fn checked(name: &str, must_succeed: bool) -> Outcome {
     let _g = serial();
-    let mut attempt = 1;
-    loop {
-        let o = run_scenario(name);
-        let v = &o.verdict;
-        let r = &v["referee"];
-        println!(
-            "{name} (run {attempt}): outcome {} | min clearance {} m | time to goal {} s | \
-             stops {} | restarts {} | end to end p50 {} / p99 {} ms | rate {} Hz | stereo drops {} at {} s | frames before stereo's first map {}",
-            r["verdict"]["outcome"],
-            r["min_clearance"]["distance_m"],
-            r["time_to_goal_s"],
-            r["stops"].as_array().map_or(0, Vec::len),
-            v["restarts"],
-            v["latency"]["end_to_end"]["p50_ms"],
-            v["latency"]["end_to_end"]["p99_ms"],
-            v["rates"]["disparity_rate_hz"],
-            v["rates"]["stereo_drops"],
-            v["rates"]["stereo_drop_times_s"],
-            v["rates"]["frames_before_stereo_start"],
+    let o = run_scenario(name);
+    let v = &o.verdict;
+    let r = &v["referee"];
+    println!(
+        "{name}: outcome {} | min clearance {} m | time to goal {} s | \
+         stops {} | restarts {} | end to end p50 {} / p99 {} ms | rate {} Hz | stereo drops {} at {} s | frames before stereo's first map {} | density {} | unknown {}",
+        r["verdict"]["outcome"],
+        r["min_clearance"]["distance_m"],
+        r["time_to_goal_s"],
+        r["stops"].as_array().map_or(0, Vec::len),
+        v["restarts"],
+        v["latency"]["end_to_end"]["p50_ms"],
+        v["latency"]["end_to_end"]["p99_ms"],
+        v["rates"]["disparity_rate_hz"],
+        v["rates"]["stereo_drops"],
+        v["rates"]["stereo_drop_times_s"],
+        v["rates"]["frames_before_stereo_start"],
+        v["seen"]["density_mean"],
+        v["seen"]["unknown_share_mean"],
+    );
+    let contact = v["collisions"] != 0;
+    let ok = if must_succeed {
+        r["verdict"]["outcome"] == "success" && !contact && o.code == Some(0)
+    } else {
+        !contact && matches!(o.code, Some(0) | Some(2))
+    };
+    if !ok {
+        let machine = starvation(&o).map_or_else(
+            || "the machine was not starved: no restart, no stale-input stop".to_string(),
+            |why| format!("on a starved machine: {why}"),
         );
-        let contact = v["collisions"] != 0;
-        let ok = r["verdict"]["outcome"] == "success" && !contact && o.code == Some(0);
-        if ok {
-            return o;
-        }
-        if attempt == 1 && !contact {
-            let why = starvation(&o).map_or_else(
-                || "the machine was not starved: no restart, no stale-input stop".to_string(),
-                |why| format!("on a starved machine: {why}"),
-            );
-            println!(
-                "{name}: run 1 failed without contact ({why}); running it once more. \
-                 Run 1's verdict: {}\ntrace:\n{}",
-                r["verdict"],
-                o.trace()
-            );
-            attempt += 1;
-            continue;
-        }
         panic!(
-            "{name}: exit code {:?}, verdict {v:#}\ntrace:\n{}",
+            "{name}: exit code {:?} ({machine}), verdict {v:#}\ntrace:\n{}",
             o.code,
             o.trace()
         );
     }
+    o
 }
 
 #[test]
@@ -335,6 +333,46 @@ fn head_only_the_user_drives_the_corridor_by_head() {
         moving.len(),
         o.trace()
     );
+}
+
+#[test]
+fn plain_dead_end_a_plain_wall_stops_the_chair() {
+    passes("plain-dead-end");
+}
+
+#[test]
+fn plain_dead_end_angled_a_plain_wall_at_an_angle_stops_the_chair() {
+    passes("plain-dead-end-angled");
+}
+
+#[test]
+fn plain_door_a_plain_door_whose_edges_are_seen_is_passed() {
+    passes("plain-door");
+}
+
+#[test]
+fn plain_door_dark_a_door_into_an_unseen_room_stops_the_chair() {
+    passes("plain-door-dark");
+}
+
+#[test]
+fn plain_box_middle_a_plain_box_leaving_too_little_room_stops_the_chair() {
+    passes("plain-box-middle");
+}
+
+#[test]
+fn glossy_window_a_glossy_floor_under_a_window_is_safe() {
+    is_safe("glossy-window");
+}
+
+#[test]
+fn dim_room_a_noisy_dim_camera_is_safe() {
+    is_safe("dim-room");
+}
+
+#[test]
+fn realistic_corridor_the_corridor_as_a_real_camera_sees_it_is_safe() {
+    is_safe("realistic-corridor");
 }
 
 /// The default run (`freespace run` with no arguments: the corridor): through the gap

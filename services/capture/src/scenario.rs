@@ -229,6 +229,11 @@ pub struct Criteria {
     /// the obstacle, metres (default 1.5; so standing at the start is no stop before it)
     #[serde(default = "default_stop_within_m")]
     pub stop_within_m: f64,
+    /// `stop_before`: a standstill nearer than this to the obstacle is a failure, metres
+    /// (default 0; the safe distance k_s, 0.5 m from the chair's front, asks for "stop at
+    /// k_s or earlier")
+    #[serde(default)]
+    pub stop_no_nearer_m: f64,
     /// `[[criteria.passage]]`: named freespaces, segments the base can cross
     #[serde(default, rename = "passage")]
     pub passages: Vec<Passage>,
@@ -1342,6 +1347,7 @@ impl Scenario {
                 time_limit_s: DEFAULT_TIME_LIMIT_S,
                 settle_s: default_settle_s(),
                 stop_within_m: default_stop_within_m(),
+                stop_no_nearer_m: 0.0,
                 passages: Vec::new(),
             }),
             (None, None) => None,
@@ -1430,6 +1436,16 @@ impl Scenario {
         p.positive("criteria.time_limit_s", "time", c.time_limit_s);
         p.positive("criteria.settle_s", "time", c.settle_s);
         p.positive("criteria.stop_within_m", "distance", c.stop_within_m);
+        p.non_negative("criteria.stop_no_nearer_m", "distance", c.stop_no_nearer_m);
+        if c.stop_no_nearer_m >= c.stop_within_m {
+            p.push(
+                "criteria.stop_no_nearer_m",
+                format_args!(
+                    "{} must be below stop_within_m {}",
+                    c.stop_no_nearer_m, c.stop_within_m
+                ),
+            );
+        }
         match c.outcome {
             Outcome::ReachGoal => {
                 if self.goal.is_none() {

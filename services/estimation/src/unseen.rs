@@ -29,11 +29,11 @@ use crate::path::bin_angle_rad;
 
 /// Boundaries are remembered only this near the base, metres (farther ones are seen again
 /// before they matter).
-const OBSERVE_RANGE_M: f32 = 4.0;
+const OBSERVE_RANGE_M: f32 = 5.0;
 
 /// A remembered boundary seen inside a bin's seen floor by more than this is gone, metres
 /// (the seen floor ends within a grid cell of a boundary that is still there).
-const CLEAR_MARGIN_M: f32 = 0.1;
+const CLEAR_MARGIN_M: f32 = 0.2;
 
 /// Sightings of a boundary closer than this are one remembered point, metres.
 const MERGE_M: f64 = 0.03;

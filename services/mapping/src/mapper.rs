@@ -2037,6 +2037,8 @@ impl Mapper {
     /// start to `corridor_beyond_m` beyond the mouth, or up to an obstacle seen at or
     /// beyond the mouth (the passage's own sides, seen obliquely), and in at least half of
     /// them, the middle third of them included, through to `corridor_beyond_m`. A bin whose
+    /// walk meets an obstacle at the mouth before its floor comes into view (beside an edge
+    /// nearer than the view of the floor begins: a table's leg) is a side too. A bin whose
     /// seen floor ends sooner in the unknown or at the end of the view fails. A gap with nothing seen inside it is
     /// unknown, not a freespace; so is one seen end-on (no bin between its edges), and a
     /// recess (a wall right behind the whole mouth).
@@ -2064,9 +2066,13 @@ impl Mapper {
                 continue;
             }
             middle_blocked |= middle.contains(&b);
-            if self.walks.end[b] == WalkEnd::Obstacle
-                && floor_m >= mouth_m - 2.0 * self.cfg.grid_cell_m
-            {
+            // the passage's side: floor seen up to an obstacle at the mouth or beyond, or
+            // (beside a near edge, before the floor comes into view at all) the walk ends
+            // at an obstacle at the mouth itself
+            let near_mouth_m = mouth_m - 2.0 * self.cfg.grid_cell_m;
+            let side = floor_m >= near_mouth_m
+                || (self.walks.view_m[b].is_infinite() && self.walks.end_m[b] >= near_mouth_m);
+            if self.walks.end[b] == WalkEnd::Obstacle && side {
                 sides += 1;
             }
         }

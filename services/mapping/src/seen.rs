@@ -257,6 +257,9 @@ pub(crate) struct BinWalk {
     pub(crate) floor_m: f32,
     pub(crate) unknown_m: f32,
     pub(crate) end: WalkEnd,
+    /// where an obstacle ended the walk (the walk's range at its cell), metres; infinite
+    /// when the walk ended otherwise
+    pub(crate) end_m: f32,
 }
 
 /// The walks of every bin.
@@ -266,6 +269,7 @@ pub(crate) struct Walks {
     pub(crate) floor_m: [f32; POLAR_BINS],
     pub(crate) unknown_m: [f32; POLAR_BINS],
     pub(crate) end: [WalkEnd; POLAR_BINS],
+    pub(crate) end_m: [f32; POLAR_BINS],
 }
 
 impl Default for Walks {
@@ -275,6 +279,7 @@ impl Default for Walks {
             floor_m: [0.0; POLAR_BINS],
             unknown_m: [f32::INFINITY; POLAR_BINS],
             end: [WalkEnd::ViewEnd; POLAR_BINS],
+            end_m: [f32::INFINITY; POLAR_BINS],
         }
     }
 }
@@ -304,6 +309,7 @@ pub(crate) fn trace_bins(
         out.floor_m[b] = w.floor_m;
         out.unknown_m[b] = w.unknown_m;
         out.end[b] = w.end;
+        out.end_m[b] = w.end_m;
     }
 }
 
@@ -326,6 +332,7 @@ fn walk_bin(
         floor_m: 0.0,
         unknown_m: f32::INFINITY,
         end: WalkEnd::ViewEnd,
+        end_m: f32::INFINITY,
     };
     let mut prev_view = VIEW_NEAR;
     let mut near_start = false;
@@ -349,6 +356,7 @@ fn walk_bin(
         if cells.blocks(idx) {
             // an obstacle ends the seen floor; nothing beyond it is this bin's unknown
             out.end = WalkEnd::Obstacle;
+            out.end_m = r;
             return out;
         }
         let v = view.code(idx);
@@ -379,7 +387,10 @@ fn walk_bin(
             resumed += 1;
         }
         if floor && (!in_gap || resumed >= RESUME_CELLS) {
-            seen = Some((r + 0.5 * p.step_m, d));
+            // up to where the walk entered the cell: its last floor cell may hold the base
+            // of a plain surface (its lowest points are in the floor band), whose face can
+            // be anywhere in the cell
+            seen = Some(((r - 0.5 * p.step_m).max(0.0), d));
             in_gap = false;
             resumed = 0;
         } else {
@@ -582,21 +593,31 @@ mod tests {
         let (codes, floor) = floor_grid(0.0, 3.0, |_, _| false);
         let w = walk(&codes, &floor, 0.0);
         assert!((w.view_m - 1.69).abs() < 0.05, "{w:?}");
-        assert!((w.floor_m - 3.0).abs() < 0.03, "{w:?}");
-        assert!((w.unknown_m - 3.0).abs() < 0.03, "{w:?}");
+        // the last floor cell (2.95 .. 3.00 m) may hold the wall's base: the seen floor
+        // ends where the walk enters it
+        assert!((w.floor_m - 2.95).abs() < 0.02, "{w:?}");
+        assert!((w.unknown_m - 2.95).abs() < 0.02, "{w:?}");
     }
 
     #[test]
     fn an_obstacle_ends_the_floor_and_nothing_is_unknown() {
         let (codes, floor) = floor_grid(0.0, 3.0, |x, _| (3.0..3.1).contains(&x));
         let w = walk(&codes, &floor, 0.0);
-        assert!((w.floor_m - 3.0).abs() < 0.03, "{w:?}");
+        assert!((w.floor_m - 2.95).abs() < 0.02, "{w:?}");
         assert_eq!(w.unknown_m, f32::INFINITY, "{w:?}");
         assert_eq!(w.end, WalkEnd::Obstacle);
-        // an obstacle in the blind zone (seen by its upper part) ends the walk too
+        assert!((w.end_m - 3.0).abs() < 0.05, "{w:?}");
+        // an obstacle in the blind zone (seen by its upper part) ends the walk too, where
+        // it stands, before the view of the floor begins
         let (codes, floor) = floor_grid(0.0, 3.0, |x, _| (1.2..1.3).contains(&x));
         let w = walk(&codes, &floor, 0.0);
         assert_eq!((w.floor_m, w.unknown_m), (0.0, f32::INFINITY), "{w:?}");
+        assert_eq!(
+            (w.end, w.view_m),
+            (WalkEnd::Obstacle, f32::INFINITY),
+            "{w:?}"
+        );
+        assert!((w.end_m - 1.2).abs() < 0.05, "{w:?}");
     }
 
     #[test]
@@ -649,7 +670,7 @@ mod tests {
         // a 60 cm hole at 3 m could hide a 20 cm box
         hole(&mut codes, &mut floor, 3.0, 3.6);
         let w = walk(&codes, &floor, 0.0);
-        assert!((w.unknown_m - 3.0).abs() < 0.03, "{w:?}");
+        assert!((w.unknown_m - 2.95).abs() < 0.02, "{w:?}");
     }
 
     #[test]
