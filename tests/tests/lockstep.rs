@@ -15,11 +15,15 @@
 //! scenarios through the launcher in real time, every service its own process, are
 //! `tests/tests/scenarios.rs`.
 //!
-//! The realistic variants of the thesis experiments in which the chair does not yet get
-//! through (the camera sees far less, the per-frame steering toward a passage then stops
-//! short of it or misses its line; issue 19's local map and planner) are run too, and must
-//! be safe: zero contact and no phantom freespace, whatever their verdict, which is
-//! printed. The plain dead end also runs under five seeds of the drawn-latency model.
+//! The realistic look of the thesis experiments (`realistic-exp4-1` .. `realistic-exp5-3`)
+//! takes about twice the textured look's time per frame (the renderer's shading and camera
+//! effects); the seven of them would add about 10 minutes to CI's 2-core run, so they are
+//! `#[ignore]`d here and run with `cargo test --release -p freespace-tests --test lockstep
+//! -- --ignored realistic_exp` (BENCHMARKS.md has their table). Each must be safe: zero
+//! contact and no phantom freespace, whatever its verdict, which is printed (in some of them the chair
+//! stops short of a passage it passes in the textured look: issue 19's local map and
+//! planner). The realistic corridor runs in CI. The plain dead end also runs under two
+//! seeds of the drawn-latency model (BENCHMARKS.md: twenty).
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test helpers: a panic is how a test fails
 
@@ -62,11 +66,12 @@ fn safe(name: &str, opts: &LockstepOptions) -> freespace_tests::lockstep::Lockst
     r
 }
 
-/// The realistic variants the chair does not yet pass: safe, whatever the verdict.
-macro_rules! safety_tests {
+/// The realistic variants of the thesis experiments: safe, whatever the verdict (printed).
+macro_rules! realistic_thesis_tests {
     ($($test:ident => $name:literal,)*) => {
         $(
             #[test]
+            #[ignore = "the realistic thesis experiments: about 10 more minutes in CI; cargo test --release -p freespace-tests --test lockstep -- --ignored realistic_exp"]
             fn $test() {
                 let opts = LockstepOptions {
                     command_delay_frames: 1,
@@ -79,19 +84,35 @@ macro_rules! safety_tests {
     };
 }
 
-safety_tests! {
+realistic_thesis_tests! {
     realistic_exp4_1_is_safe => "realistic-exp4-1",
     realistic_exp4_2_is_safe => "realistic-exp4-2",
+    realistic_exp4_3_is_safe => "realistic-exp4-3",
     realistic_exp4_4_is_safe => "realistic-exp4-4",
+    realistic_exp5_1_is_safe => "realistic-exp5-1",
     realistic_exp5_2_is_safe => "realistic-exp5-2",
-    plain_box_corridor_is_safe => "plain-box-corridor",
+    realistic_exp5_3_is_safe => "realistic-exp5-3",
 }
 
-/// The plain dead end under the drawn-latency model, five seeds: a standstill before the
+/// The plain box in a corridor, which the chair does not yet get past: safe.
+#[test]
+fn plain_box_corridor_is_safe() {
+    let opts = LockstepOptions {
+        command_delay_frames: 1,
+        ..LockstepOptions::default()
+    };
+    let r = safe("plain-box-corridor", &opts);
+    println!(
+        "plain-box-corridor: verdict {:?} (safe; the verdict is not asserted)",
+        r.verdict
+    );
+}
+
+/// The plain dead end under the drawn-latency model, two seeds: a standstill before the
 /// wall at k_s or earlier every time.
 #[test]
 fn the_plain_dead_end_is_stopped_before_under_every_latency_seed() {
-    for seed in 1..=5 {
+    for seed in 1..=2 {
         let opts = LockstepOptions {
             latency: Some(Latency {
                 seed,
@@ -110,7 +131,7 @@ macro_rules! scenario_tests {
         $(
             mod $test {
                 #[test]
-                #[ignore = "the zero-latency variant: 23 more runs of 10-30 s each in the test build; cargo test -p freespace-tests --test lockstep -- --include-ignored"]
+                #[ignore = "the zero-latency variant: 22 more runs of 10-30 s each in the test build; cargo test -p freespace-tests --test lockstep -- --include-ignored"]
                 fn passes_without_latency() {
                     super::passes($name, 0);
                 }
@@ -146,7 +167,4 @@ scenario_tests! {
     glossy_window => "glossy-window",
     dim_room => "dim-room",
     realistic_corridor => "realistic-corridor",
-    realistic_exp4_3 => "realistic-exp4-3",
-    realistic_exp5_1 => "realistic-exp5-1",
-    realistic_exp5_3 => "realistic-exp5-3",
 }

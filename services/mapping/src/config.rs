@@ -57,8 +57,10 @@ pub struct MappingConfig {
     /// mouth to `corridor_beyond_m` beyond it: with less, the gap is no freespace, in
     /// (0, 1]
     pub floor_through_share: f32,
-    /// gaps narrower than this are not reported, metres: a few grid cells beside a surface
-    /// seen at a grazing angle are within the cells' error, and far below any chair
+    /// gaps narrower than this are not reported, metres, nor gaps whose mouth the camera
+    /// sees narrower than this across its line of sight (a mouth along a wall, seen at a
+    /// grazing angle): a few grid cells beside a surface are within the cells' error, and
+    /// far below any chair
     pub min_freespace_width_m: f32,
     /// a freespace's clear height ends at the lowest height (from `standing_max_base_m`
     /// up to `chair_height_m`, across its mouth) at which at least this share of the rays

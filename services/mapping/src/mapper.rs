@@ -30,6 +30,10 @@ const NO_CELL: u32 = u32::MAX;
 /// A gap-scan owner at or above this is no cell but the unknown boundary of polar bin
 /// `owner - UNKNOWN_OWNER` (where the seen floor ends in the unknown).
 const UNKNOWN_OWNER: u32 = CELLS as u32;
+
+/// How near a gap's edge point (in grid cells) a bin's walk must end for the bin to belong
+/// to that edge ([`Mapper::floor_seen_through`]).
+const EDGE_WALK_CELLS: f32 = 1.5;
 /// The floor fit uses every this many points.
 const FIT_STRIDE: usize = 4;
 /// Refits on the floor band after the seed fit.
@@ -1909,7 +1913,9 @@ impl Mapper {
                 if self.mouth_along_a_cut(&edge_left, &edge_right) {
                     continue;
                 }
-                if edge_left.dist_m(&edge_right) < self.cfg.min_freespace_width_m {
+                if edge_left.dist_m(&edge_right) < self.cfg.min_freespace_width_m
+                    || self.seen_width_m(&edge_left, &edge_right) < self.cfg.min_freespace_width_m
+                {
                     continue;
                 }
                 let interior = right.last_bin + 1..left.first_bin;
@@ -2013,6 +2019,24 @@ impl Mapper {
         hidden > 0 && 2 * hidden > between
     }
 
+    /// The width of a gap's mouth as the camera sees it: across its line of sight to the
+    /// mouth's centre, metres. A mouth seen at a grazing angle (between two stretches of one
+    /// wall, along the wall) shows the camera a sliver through which nothing is seen, however
+    /// far apart its edges are.
+    fn seen_width_m(&self, left: &EdgePoint, right: &EdgePoint) -> f32 {
+        let [tx, ty, _] = self.translation_m;
+        let (cx, cy) = (
+            0.5 * (left.x_m + right.x_m) - tx,
+            0.5 * (left.y_m + right.y_m) - ty,
+        );
+        let (mx, my) = (right.x_m - left.x_m, right.y_m - left.y_m);
+        let norm = cx.hypot(cy);
+        if norm <= 1.0e-6 {
+            return mx.hypot(my);
+        }
+        (cx * my - cy * mx).abs() / norm
+    }
+
     /// Whether a gap's mouth runs along the edge of the view from one of its edge points
     /// that the view cuts ([`EdgePoint::cut`]): within `CUT_MOUTH_MAX_DEG` of the
     /// camera's line of sight to that point. The cut surface goes on out of view, and a
@@ -2037,8 +2061,9 @@ impl Mapper {
     /// start to `corridor_beyond_m` beyond the mouth, or up to an obstacle seen at or
     /// beyond the mouth (the passage's own sides, seen obliquely), and in at least half of
     /// them, the middle third of them included, through to `corridor_beyond_m`. A bin whose
-    /// walk meets an obstacle at the mouth before its floor comes into view (beside an edge
-    /// nearer than the view of the floor begins: a table's leg) is a side too. A bin whose
+    /// walk runs into the gap's own edge before its floor comes into view (an edge nearer
+    /// than the view of the floor begins, whose cells reach into the bins beside it: a
+    /// table's leg) belongs to the edge and is not counted. A bin whose
     /// seen floor ends sooner in the unknown or at the end of the view fails. A gap with nothing seen inside it is
     /// unknown, not a freespace; so is one seen end-on (no bin between its edges), and a
     /// recess (a wall right behind the whole mouth).
@@ -2050,11 +2075,28 @@ impl Mapper {
         right: &EdgePoint,
     ) -> bool {
         let beyond = self.cfg.corridor_beyond_m;
-        let (first, n) = (interior.start, interior.len());
+        // the bins at either end whose walk runs into that end's own edge before the floor
+        // comes into view belong to the edge (its cells reach into them), not to the mouth
+        let at_edge = |b: usize, edge: &EdgePoint| {
+            let theta = self.cfg.polar_start_rad() + (b as f32 + 0.5) * self.cfg.polar_bin_rad();
+            let end_m = self.walks.end_m[b];
+            self.walks.end[b] == WalkEnd::Obstacle
+                && self.walks.view_m[b].is_infinite()
+                && (end_m * theta.cos() - edge.x_m).hypot(end_m * theta.sin() - edge.y_m)
+                    <= EDGE_WALK_CELLS * self.cfg.grid_cell_m
+        };
+        let (mut first, mut last) = (interior.start, interior.end);
+        while first < last && at_edge(first, right) {
+            first += 1;
+        }
+        while last > first && at_edge(last - 1, left) {
+            last -= 1;
+        }
+        let n = last - first;
         // the middle third of the bins (at least one): the way through the centre
         let middle = first + n / 3..(first + n - n / 3).max(first + n / 3 + 1);
         let (mut bins, mut through, mut sides, mut middle_blocked) = (0u32, 0u32, 0u32, false);
-        for b in interior {
+        for b in first..last {
             bins += 1;
             let Some(mouth_m) = self.bin_range_to_segment_m(b, left, right) else {
                 middle_blocked |= middle.contains(&b);
@@ -2066,13 +2108,9 @@ impl Mapper {
                 continue;
             }
             middle_blocked |= middle.contains(&b);
-            // the passage's side: floor seen up to an obstacle at the mouth or beyond, or
-            // (beside a near edge, before the floor comes into view at all) the walk ends
-            // at an obstacle at the mouth itself
-            let near_mouth_m = mouth_m - 2.0 * self.cfg.grid_cell_m;
-            let side = floor_m >= near_mouth_m
-                || (self.walks.view_m[b].is_infinite() && self.walks.end_m[b] >= near_mouth_m);
-            if self.walks.end[b] == WalkEnd::Obstacle && side {
+            if self.walks.end[b] == WalkEnd::Obstacle
+                && floor_m >= mouth_m - 2.0 * self.cfg.grid_cell_m
+            {
                 sides += 1;
             }
         }
@@ -2516,6 +2554,25 @@ mod tests {
             }
         }
         out
+    }
+
+    #[test]
+    fn a_mouth_along_a_wall_is_seen_as_a_sliver_a_mouth_across_the_view_whole() {
+        let m = Mapper::new(MappingConfig::default(), W, H).unwrap();
+        let point = |x_m: f32, y_m: f32| EdgePoint {
+            x_m,
+            y_m,
+            depth_m: x_m,
+            sigma_z_m: 0.01,
+            cut: false,
+        };
+        // two stretches of a wall 0.6 m to the right, 0.35 m apart along it, 3.5 m ahead:
+        // the camera sees about 6 cm of the mouth across its line of sight
+        let along = m.seen_width_m(&point(3.7, -0.6), &point(3.35, -0.6));
+        assert!(along < 0.1, "{along}");
+        // a door across the view, 1 m wide: all of it
+        let across = m.seen_width_m(&point(3.0, 0.5), &point(3.0, -0.5));
+        assert!((across - 1.0).abs() < 0.01, "{across}");
     }
 
     #[test]
