@@ -18,6 +18,12 @@
 //! also in CI through `tests/tests/lockstep.rs` (simulated time, the same libraries, the
 //! same referee).
 //!
+//! They run in the release build only (`#[cfg_attr(debug_assertions, ignore)]`;
+//! `./scripts/test-all.sh` builds the release binaries and runs `cargo test --release -p
+//! freespace-tests --test scenarios`): in the test build on CI's 2 cores the pipeline does
+//! not hold 15 Hz (measured: end to end p50 210 ms, capture 89 ms, stereo 109 ms per frame,
+//! against 47-66 ms end to end in release), and every scenario stopped on stale inputs.
+//!
 //! The runs go one after another (a shared lock): scenario time is real time, and two
 //! closed loops on a 2-core machine would test the scheduler. No test asserts a maximum
 //! runtime; a run lasts at most its scenario's time limit plus start-up and shutdown.
@@ -256,61 +262,109 @@ fn checked(name: &str, must_succeed: bool) -> Outcome {
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn exp4_1_one_freespace_is_passed() {
     passes("exp4-1");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn exp4_2_the_passable_of_two_freespaces_is_chosen() {
     passes("exp4-2");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn exp4_3_a_freespace_under_a_high_bar_is_passed() {
     passes("exp4-3");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn exp4_4_the_lower_of_two_freespaces_is_refused() {
     passes("exp4-4");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn exp5_1_the_chair_waits_for_a_crossing_person_then_passes() {
     passes("exp5-1");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn exp5_2_the_first_of_two_freespaces_is_passed_autonomously() {
     passes("exp5-2");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn exp5_3_a_head_turn_chooses_the_second_freespace() {
     passes("exp5-3");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn doorway_a_085_m_door_is_passed() {
     passes("doorway");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn too_narrow_a_075_m_gap_stops_the_chair() {
     passes("too-narrow");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn low_bar_a_bar_at_125_m_stops_the_chair() {
     passes("low-bar");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn step_down_a_010_m_drop_stops_the_chair() {
     passes("step-down");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn head_only_the_user_drives_the_corridor_by_head() {
     let o = passes("head-only");
     // the chair moved in the user mode: of the commands that drove it once the head had
@@ -336,41 +390,73 @@ fn head_only_the_user_drives_the_corridor_by_head() {
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn plain_dead_end_a_plain_wall_stops_the_chair() {
     passes("plain-dead-end");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn plain_dead_end_angled_a_plain_wall_at_an_angle_stops_the_chair() {
     passes("plain-dead-end-angled");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn plain_door_a_plain_door_whose_edges_are_seen_is_passed() {
     passes("plain-door");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn plain_door_dark_a_door_into_an_unseen_room_stops_the_chair() {
     passes("plain-door-dark");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn plain_box_middle_a_plain_box_leaving_too_little_room_stops_the_chair() {
     passes("plain-box-middle");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn glossy_window_a_glossy_floor_under_a_window_is_safe() {
     is_safe("glossy-window");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn dim_room_a_noisy_dim_camera_is_safe() {
     is_safe("dim-room");
 }
 
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn realistic_corridor_the_corridor_as_a_real_camera_sees_it_is_safe() {
     is_safe("realistic-corridor");
 }
@@ -379,6 +465,10 @@ fn realistic_corridor_the_corridor_as_a_real_camera_sees_it_is_safe() {
 /// between the boxes, past the crossing person, to the goal; the run measured its latency
 /// and frame rate on the way.
 #[test]
+#[cfg_attr(
+    debug_assertions,
+    ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+)]
 fn corridor_the_default_run_reaches_its_goal_through_the_gap() {
     let o = passes("corridor");
     let v = &o.verdict;
