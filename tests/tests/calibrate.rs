@@ -100,35 +100,38 @@ fn a_scripted_head_on_the_live_topic_gives_its_true_calibration() {
     let out = dir.path().join("cal.toml");
     let out_text = out.display().to_string();
     let settle = SETTLE_S.to_string();
-    // the topic appears once the service is up: retry the "no topic" answer briefly
+    // calibrate opens input/head and never creates it: wait until the service has made it
+    // (a subscription of our own, dropped at once), then calibrate once
     let start = Instant::now();
-    let output = loop {
-        let output = wait_output(
-            calibrate(
-                &[
-                    "--out",
-                    &out_text,
-                    "--prefix",
-                    &prefix,
-                    "--settle-s",
-                    &settle,
-                    "--timeout-s",
-                    "10",
-                    "--user",
-                    "e2e",
-                ],
-                None,
-            )
-            .spawn()
-            .unwrap(),
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    while launcher::calibrate::HeadSubscription::open(&prefix, Duration::from_secs(1), stop.clone())
+        .is_err()
+    {
+        assert!(
+            start.elapsed() < GUARD,
+            "user-input never made its input/head topic"
         );
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        if stderr.contains("has no freespace/input/head topic") && start.elapsed() < GUARD {
-            std::thread::sleep(Duration::from_millis(100));
-            continue;
-        }
-        break output;
-    };
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let output = wait_output(
+        calibrate(
+            &[
+                "--out",
+                &out_text,
+                "--prefix",
+                &prefix,
+                "--settle-s",
+                &settle,
+                "--timeout-s",
+                "10",
+                "--user",
+                "e2e",
+            ],
+            None,
+        )
+        .spawn()
+        .unwrap(),
+    );
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(service.id() as i32),
         nix::sys::signal::Signal::SIGTERM,
