@@ -350,7 +350,8 @@ const DRIVE_FLOATS: &[FloatField<DriveCommand>] = &[
 ];
 const DRIVE_CODES: &[CodeField<DriveCommand>] = &[
     code_field!("mode", 0..=2, mode),
-    code_field!("reason", 0..=7, reason),
+    // the valid codes come from the type: a reason added to `DriveReason::ALL` is valid here too
+    code_field!("reason", 0..=(DriveReason::ALL.len() as u32 - 1), reason),
 ];
 
 const HEAD_FLOATS: &[FloatField<HeadCommand>] = &[
