@@ -417,6 +417,17 @@ pub struct StereoMatcher {
 impl StereoMatcher {
     /// Validates `cfg` against the image size and allocates every buffer and the pool.
     pub fn new(cfg: MatcherConfig, width_px: u32, height_px: u32) -> Result<Self, MatchError> {
+        Self::with_isa(cfg, width_px, height_px, kernel::Isa::detect())
+    }
+
+    /// As [`StereoMatcher::new`] with the kernel of `isa` (one of [`kernel::Isa::available`]),
+    /// so the tests check every kernel this CPU runs.
+    fn with_isa(
+        cfg: MatcherConfig,
+        width_px: u32,
+        height_px: u32,
+        isa: kernel::Isa,
+    ) -> Result<Self, MatchError> {
         check_setup(&cfg, width_px, height_px)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(cfg.threads)
@@ -424,7 +435,8 @@ impl StereoMatcher {
             .build()
             .map_err(|e| MatchError::ThreadPool(e.to_string()))?;
         let threads = pool.current_num_threads();
-        let work = kernel::Workspace::new(&cfg, width_px as usize, height_px as usize, threads);
+        let work =
+            kernel::Workspace::with_isa(&cfg, width_px as usize, height_px as usize, threads, isa);
         let n = width_px as usize * height_px as usize;
         Ok(Self {
             speckle: speckle::SpeckleBuffers::new(
@@ -456,7 +468,7 @@ impl StereoMatcher {
 
     /// Which compiled kernel runs ("avx512", "avx2" or "portable").
     pub fn kernel_name(&self) -> &'static str {
-        kernel::Isa::detect().name()
+        self.work.isa().name()
     }
 
     /// Matches one pair. `left_rgb` / `right_rgb`: RGB8 interleaved, `width * height * 3`

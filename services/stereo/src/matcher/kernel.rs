@@ -5,12 +5,17 @@
 //! The band kernel is written once, generic over the cost type (`u16` when the largest
 //! window cost fits, else `u32`) and the channel count, and compiled three times: with
 //! AVX-512 (F/BW/VL), with AVX2, and portable. [`Isa::detect`] picks one at run time. With
-//! AVX-512 and `u16` costs the per-row step (window sums, right-view minimum, argmin,
-//! uniqueness, subpixel neighbours) is hand-written with intrinsics in [`avx512`]; the
-//! preprocessing (planes, gradient, prefilter) is compiled per instruction set as well.
+//! `u16` costs and planes whose differences sum in bytes ([`fused_kind`]) a hand-written
+//! band kernel fuses the column-sum update into the row step (window sums, right-view
+//! minimum, argmin, uniqueness, subpixel neighbours): [`avx512::band_fused`] with mask
+//! registers, [`avx2::band_fused`] with padded column sums instead (stride [`fused_lanes`]
+//! rounded to whole vectors). The preprocessing (planes, gradient, prefilter) is compiled
+//! per instruction set as well.
 
 use rayon::prelude::*;
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 
@@ -126,6 +131,26 @@ pub(crate) enum Isa {
 }
 
 impl Isa {
+    /// Every kernel this CPU can run, best first (ignores `FREESPACE_STEREO_ISA`).
+    #[cfg(test)]
+    pub(crate) fn available() -> Vec<Self> {
+        let mut v = Vec::new();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512bw")
+                && is_x86_feature_detected!("avx512vl")
+            {
+                v.push(Isa::Avx512);
+            }
+            if is_x86_feature_detected!("avx2") {
+                v.push(Isa::Avx2);
+            }
+        }
+        v.push(Isa::Portable);
+        v
+    }
+
     /// The best kernel this CPU runs. `FREESPACE_STEREO_ISA=avx2|portable` caps it (for
     /// measurements and tests).
     pub(crate) fn detect() -> Self {
@@ -196,7 +221,7 @@ impl<T: Cost> Band<T> {
         Self {
             y0,
             y1,
-            colsum: vec![T::default(); g.w * g.nd],
+            colsum: vec![T::default(); g.w * g.cs],
             boxc: vec![T::default(); g.nd],
             boxs: vec![T::default(); g.nd],
             right_cost: vec![T::MAX; g.rs],
@@ -229,7 +254,10 @@ pub(crate) struct Geometry {
     dmin: usize,
     /// number of disparities
     nd: usize,
-    /// stride of one reversed right plane row: `w + dmin + nd` (zero padding past `w`)
+    /// stride of the column sums, lanes: `nd`, or `nd` rounded up to whole vectors for the
+    /// fused AVX2 kernel ([`fused_lanes`])
+    cs: usize,
+    /// stride of one reversed right plane row: `w + dmin + cs` (zero padding past `w`)
     rs: usize,
 }
 
@@ -247,13 +275,13 @@ pub(crate) struct Workspace {
     dvals: Vec<u16>,
     bands: Bands,
     isa: Isa,
-    /// the fused AVX-512 band kernel runs (`Some(wide)`: window sums in u32, saturated)
+    /// the fused band kernel runs (`Some(wide)`: window sums in u32, saturated)
     fused: Option<bool>,
     /// factor the luminance plane (C = 4) is pre-scaled by for the fused kernel
     luma_scale: u8,
 }
 
-/// Whether the fused AVX-512 kernel covers `cfg` (`Some(wide)`): AVX-512, at most 256
+/// Whether a fused band kernel covers `cfg` (`Some(wide)`): AVX-512 or AVX2, at most 256
 /// disparities, every plane difference summable in bytes (colour: the three colour planes
 /// <= 85 each, the weighted luminance <= 255; grey: always), column sums < 2^15.
 pub(crate) fn fused_kind(cfg: &MatcherConfig, isa: Isa) -> Option<bool> {
@@ -263,16 +291,52 @@ pub(crate) fn fused_kind(cfg: &MatcherConfig, isa: Isa) -> Option<bool> {
         c => 3 * cmax <= 255 && (c == 3 || u64::from(cfg.luma_weight) * cmax <= 255),
     };
     let col_ok = u64::from(cfg.block_size) * cfg.max_pixel_cost() < 1 << 15;
-    (isa == Isa::Avx512 && cfg.num_disparities <= 256 && bytes_ok && col_ok)
+    (isa != Isa::Portable && cfg.num_disparities <= 256 && bytes_ok && col_ok)
         .then(|| cfg.max_window_cost() > u64::from(u16::MAX))
 }
 
+/// Vectors of 16 lanes per pixel of the fused AVX2 kernel for `nd` disparities (one of
+/// the instantiated 1, 2, 4, 8, 16): its column sums' stride is 16 times this.
+pub(crate) fn fused_lanes(nd: usize) -> usize {
+    match nd.div_ceil(16) {
+        0 | 1 => 1,
+        2 => 2,
+        3 | 4 => 4,
+        5..=8 => 8,
+        _ => 16,
+    }
+}
+
+/// The left-right limit in integers: for an integer difference `n` (< 2^24),
+/// `n as f32 > max_diff` <=> `n > floor(max_diff)`.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+fn lr_limit_int(max_diff: f32) -> u32 {
+    if max_diff >= 16_777_216.0 {
+        u32::MAX
+    } else {
+        max_diff.floor() as u32
+    }
+}
+
 impl Workspace {
-    /// Allocates everything for `cfg` (validated) at `w x h`, with bands for `threads`.
-    pub(crate) fn new(cfg: &MatcherConfig, w: usize, h: usize, threads: usize) -> Self {
+    /// Allocates everything for `cfg` (validated) at `w x h`, with bands for `threads` and
+    /// the kernel for `isa` (one this CPU runs: [`Isa::detect`], or in tests
+    /// [`Isa::available`]).
+    pub(crate) fn with_isa(
+        cfg: &MatcherConfig,
+        w: usize,
+        h: usize,
+        threads: usize,
+        isa: Isa,
+    ) -> Self {
         let c = cfg.channels();
         let dmin = cfg.min_disparity as usize;
         let nd = cfg.num_disparities as usize;
+        let fused = fused_kind(cfg, isa);
+        let cs = match (isa, fused) {
+            (Isa::Avx2, Some(_)) => 16 * fused_lanes(nd),
+            _ => nd,
+        };
         let g = Geometry {
             w,
             h,
@@ -280,7 +344,8 @@ impl Workspace {
             m: cfg.block_size as usize / 2,
             dmin,
             nd,
-            rs: w + dmin + nd,
+            cs,
+            rs: w + dmin + cs,
         };
         // at least 4 bands, two per thread, each at least one mask high
         let n_bands = (2 * threads)
@@ -291,8 +356,6 @@ impl Workspace {
         let ranges: Vec<(usize, usize)> = (0..h.div_ceil(band_rows))
             .map(|i| (i * band_rows, ((i + 1) * band_rows).min(h)))
             .collect();
-        let isa = Isa::detect();
-        let fused = fused_kind(cfg, isa);
         let bands = if fused.is_some() || cfg.max_window_cost() <= u64::from(u16::MAX) {
             Bands::U16(ranges.iter().map(|&(a, b)| Band::new(a, b, &g)).collect())
         } else {
@@ -423,7 +486,7 @@ impl Workspace {
         match &mut self.bands {
             Bands::U16(b) => band_phase(b, out, w, br, speckle, |band, o| match fused {
                 #[cfg(target_arch = "x86_64")]
-                Some(wide) => run_fused(&ctx, wide, band, o),
+                Some(wide) => run_fused(isa, &ctx, wide, band, o),
                 _ => run_band(isa, &ctx, band, o),
             }),
             Bands::U32(b) => band_phase(b, out, w, br, speckle, |band, o| {
@@ -621,10 +684,14 @@ pub(crate) struct Ctx<'a> {
     plane_max: u32,
 }
 
-/// The fused AVX-512 band kernel for `(NV, C, wide)`; only called when [`fused_kind`]
-/// chose it (so AVX-512 F/BW/VL were detected).
+/// The fused band kernel of `isa` for `(NV, C, wide)`; only called when [`fused_kind`]
+/// chose it (so `isa` was detected: AVX-512 F/BW/VL or AVX2).
 #[cfg(target_arch = "x86_64")]
-fn run_fused(ctx: &Ctx<'_>, wide: bool, band: &mut Band<u16>, out: &mut [f32]) {
+fn run_fused(isa: Isa, ctx: &Ctx<'_>, wide: bool, band: &mut Band<u16>, out: &mut [f32]) {
+    if isa == Isa::Avx2 {
+        run_fused_avx2(ctx, wide, band, out);
+        return;
+    }
     macro_rules! go {
         ($nv:literal) => {
             // SAFETY: fused_kind only returns Some after runtime detection of AVX-512
@@ -645,6 +712,35 @@ fn run_fused(ctx: &Ctx<'_>, wide: bool, band: &mut Band<u16>, out: &mut [f32]) {
         2 => go!(2),
         3 | 4 => go!(4),
         _ => go!(8),
+    }
+}
+
+/// [`run_fused`] for AVX2: `NV = fused_lanes(nd)`, the column sums' stride `16 NV`.
+#[cfg(target_arch = "x86_64")]
+fn run_fused_avx2(ctx: &Ctx<'_>, wide: bool, band: &mut Band<u16>, out: &mut [f32]) {
+    macro_rules! go {
+        ($nv:literal) => {
+            // SAFETY: fused_kind only returns Some for Isa::Avx2 after runtime detection
+            // of AVX2 (Isa::detect / Isa::available), which implies SSE4.1; BMI1/2 are
+            // enabled for the kernel's scalar code only and every AVX2 CPU has them
+            unsafe {
+                match (ctx.g.c, wide) {
+                    (1, false) => avx2::band_fused::<$nv, 1, false>(ctx, band, out),
+                    (1, true) => avx2::band_fused::<$nv, 1, true>(ctx, band, out),
+                    (3, false) => avx2::band_fused::<$nv, 3, false>(ctx, band, out),
+                    (3, true) => avx2::band_fused::<$nv, 3, true>(ctx, band, out),
+                    (_, false) => avx2::band_fused::<$nv, 4, false>(ctx, band, out),
+                    (_, true) => avx2::band_fused::<$nv, 4, true>(ctx, band, out),
+                }
+            }
+        };
+    }
+    match fused_lanes(ctx.g.nd) {
+        1 => go!(1),
+        2 => go!(2),
+        4 => go!(4),
+        8 => go!(8),
+        _ => go!(16),
     }
 }
 

@@ -73,14 +73,30 @@ fn all_on() -> MatcherConfig {
 
 /// Runs both paths and asserts: identical validity, identical integer winners, subpixel
 /// within 1e-4, identical stats.
+/// The fast matcher equals the reference with every kernel this CPU runs (so an AVX-512
+/// machine checks the AVX2 and portable kernels too).
 fn assert_fast_equals_reference(cfg: &MatcherConfig, w: u32, h: u32, left: &[u8], right: &[u8]) {
+    for isa in kernel::Isa::available() {
+        assert_fast_equals_reference_with(isa, cfg, w, h, left, right);
+    }
+}
+
+fn assert_fast_equals_reference_with(
+    isa: kernel::Isa,
+    cfg: &MatcherConfig,
+    w: u32,
+    h: u32,
+    left: &[u8],
+    right: &[u8],
+) {
     let n = (w * h) as usize;
     let mut fast = vec![0f32; n];
     let mut slow = vec![0f32; n];
-    let mut matcher = match StereoMatcher::new(cfg.clone(), w, h) {
+    let mut matcher = match StereoMatcher::with_isa(cfg.clone(), w, h, isa) {
         Ok(m) => m,
         Err(e) => panic!("new: {e}"),
     };
+    assert_eq!(matcher.kernel_name(), isa.name());
     let sf = matcher.compute_into(left, right, &mut fast);
     let sr = reference_match(cfg, w, h, left, right, &mut slow);
     let (sf, sr) = match (sf, sr) {
@@ -92,13 +108,23 @@ fn assert_fast_equals_reference(cfg: &MatcherConfig, w: u32, h: u32, left: &[u8]
         assert_eq!(
             a.is_finite(),
             b.is_finite(),
-            "validity differs at ({x}, {y}): fast {a} reference {b}, cfg {cfg:?}"
+            "{}: validity differs at ({x}, {y}): fast {a} reference {b}, cfg {cfg:?}",
+            isa.name()
         );
         if a.is_finite() {
             if cfg.subpixel {
-                assert!((a - b).abs() <= 1e-4, "({x}, {y}): fast {a} reference {b}");
+                assert!(
+                    (a - b).abs() <= 1e-4,
+                    "{}: ({x}, {y}): fast {a} reference {b}",
+                    isa.name()
+                );
             } else {
-                assert_eq!(a, b, "({x}, {y}): fast {a} reference {b}, cfg {cfg:?}");
+                assert_eq!(
+                    a,
+                    b,
+                    "{}: ({x}, {y}): fast {a} reference {b}, cfg {cfg:?}",
+                    isa.name()
+                );
             }
         }
     }

@@ -520,7 +520,7 @@ pub(super) fn band_fused<const NV: usize, const C: usize, const WIDE: bool>(
     // `tsum < ceil(limit)` <=> `tsum as f32 < limit` for integer tsum < 2^24 (the window
     // sum of the gradient is at most 21^2 * 765) and limit >= 0
     let tlimit = ctx.texture.map_or(0, |limit| limit.ceil() as u32);
-    let lr_int = ctx.lr.map_or(u32::MAX, lr_limit_int);
+    let lr_int = ctx.lr.map_or(u32::MAX, super::lr_limit_int);
     for y in y0..y1 {
         let ra = clamp_row(y as isize + mi);
         let rsub = clamp_row(y as isize - mi - 1);
@@ -835,15 +835,5 @@ fn lr_check_row(dint: &[i32], right_disp: &[u16], orow: &mut [f32], lr_int: u32)
         // SAFETY: bad only has lanes < n
         unsafe { _mm512_mask_storeu_ps(orow.as_mut_ptr().add(x0), bad, inf) };
         x0 += n;
-    }
-}
-
-/// The left-right limit in integers: for an integer difference `n` (< 2^24),
-/// `n as f32 > max_diff` <=> `n > floor(max_diff)`.
-fn lr_limit_int(max_diff: f32) -> u32 {
-    if max_diff >= 16_777_216.0 {
-        u32::MAX
-    } else {
-        max_diff.floor() as u32
     }
 }
