@@ -89,6 +89,27 @@ fn vga(c: &mut Criterion) {
             bench_one(c, "vga640x480x64", id, cfg, 640, 480, &pair);
         }
     }
+    // every kernel this CPU runs, side by side in one run (the default is the first)
+    for threads in [1, 2] {
+        for kernel in StereoMatcher::available_kernels() {
+            for (name, mode) in [("colour", CostMode::Color), ("grey", CostMode::Grey)] {
+                let cfg = all_on(mode, 64, threads);
+                let Ok(mut m) = StereoMatcher::with_kernel(cfg, 640, 480, kernel) else {
+                    eprintln!("kernel {kernel}: refused");
+                    continue;
+                };
+                let mut out = vec![0f32; 640 * 480];
+                let mut g = c.benchmark_group("kernels640x480x64");
+                g.throughput(Throughput::Elements(640 * 480 * 64));
+                let id =
+                    BenchmarkId::new(format!("{name}-all-on-{kernel}"), format!("{threads}thr"));
+                g.bench_function(id, |b| {
+                    b.iter(|| m.compute_into(&pair.0, &pair.1, &mut out))
+                });
+                g.finish();
+            }
+        }
+    }
 }
 
 fn scaling_whd(c: &mut Criterion) {

@@ -343,6 +343,14 @@ pub enum MatchError {
     /// The worker pool could not be built.
     #[error("matcher thread pool: {0}")]
     ThreadPool(String),
+    /// [`StereoMatcher::with_kernel`] was asked for a kernel this CPU does not run.
+    #[error("stereo kernel {name:?} is not one this CPU runs ({})", available.join(", "))]
+    Kernel {
+        /// the name asked for
+        name: String,
+        /// the kernels this CPU runs
+        available: Vec<&'static str>,
+    },
 }
 
 /// What one frame produced.
@@ -418,6 +426,30 @@ impl StereoMatcher {
     /// Validates `cfg` against the image size and allocates every buffer and the pool.
     pub fn new(cfg: MatcherConfig, width_px: u32, height_px: u32) -> Result<Self, MatchError> {
         Self::with_isa(cfg, width_px, height_px, kernel::Isa::detect())
+    }
+
+    /// As [`StereoMatcher::new`] with the kernel named `kernel` (one of
+    /// [`StereoMatcher::available_kernels`]), for benches that compare the kernels in one
+    /// run. An unknown name, or one this CPU cannot run, is refused with the names it can.
+    pub fn with_kernel(
+        cfg: MatcherConfig,
+        width_px: u32,
+        height_px: u32,
+        kernel: &str,
+    ) -> Result<Self, MatchError> {
+        let available = kernel::Isa::available();
+        let Some(&isa) = available.iter().find(|i| i.name() == kernel) else {
+            return Err(MatchError::Kernel {
+                name: kernel.to_string(),
+                available: available.iter().map(|i| i.name()).collect(),
+            });
+        };
+        Self::with_isa(cfg, width_px, height_px, isa)
+    }
+
+    /// The kernels this CPU runs, best first: some of "avx512", "avx2", "portable".
+    pub fn available_kernels() -> Vec<&'static str> {
+        kernel::Isa::available().iter().map(|i| i.name()).collect()
     }
 
     /// As [`StereoMatcher::new`] with the kernel of `isa` (one of [`kernel::Isa::available`]),

@@ -132,7 +132,6 @@ pub(crate) enum Isa {
 
 impl Isa {
     /// Every kernel this CPU can run, best first (ignores `FREESPACE_STEREO_ISA`).
-    #[cfg(test)]
     pub(crate) fn available() -> Vec<Self> {
         let mut v = Vec::new();
         #[cfg(target_arch = "x86_64")]

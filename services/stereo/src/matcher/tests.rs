@@ -547,3 +547,19 @@ fn plain_config_reproduces_numpy_sad9_on_teddy() {
     assert!((s.bad2_pct - 17.51).abs() <= 0.1, "{s:?}");
     assert!((s.bad2_all_pct - 20.17).abs() <= 0.1, "{s:?}");
 }
+
+#[test]
+fn an_unknown_kernel_is_refused_with_the_ones_this_cpu_runs() {
+    let cfg = MatcherConfig::plain();
+    let err = match StereoMatcher::with_kernel(cfg.clone(), 64, 48, "neon9000") {
+        Ok(_) => panic!("an unknown kernel was accepted"),
+        Err(e) => e,
+    };
+    let text = err.to_string();
+    assert!(text.contains("\"neon9000\""), "{text}");
+    assert!(text.contains("portable"), "{text}");
+    for name in StereoMatcher::available_kernels() {
+        let m = StereoMatcher::with_kernel(cfg.clone(), 64, 48, name);
+        assert!(m.is_ok_and(|m| m.kernel_name() == name), "{name}");
+    }
+}
