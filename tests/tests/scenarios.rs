@@ -38,7 +38,7 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use capture::scenario::{load_scenario, Outcome as CriteriaOutcome};
+use capture::scenario::{load_scenario, Outcome as CriteriaOutcome, Scenario};
 use freespace_tests::{
     default_config, kind, leftover_files, observer_node, serial, workspace_root, TestRun,
 };
@@ -57,6 +57,8 @@ type Pose = (f64, f64, f64, f64, f32, u32);
 type Drive = (f64, u32, u32, f32, f32, f32);
 
 struct Outcome {
+    /// the scenario run, as loaded
+    scenario: Scenario,
     code: Option<i32>,
     verdict: serde_json::Value,
     events: Vec<serde_json::Value>,
@@ -174,6 +176,7 @@ fn run_scenario(name: &str) -> Outcome {
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or(serde_json::Value::Null);
     Outcome {
+        scenario,
         code,
         verdict,
         events: run.events.clone(),
@@ -230,12 +233,11 @@ const LIVENESS_FAILURES: [&str; 2] = [
 /// chair's trace and whether the machine was starved (see [`starvation`]).
 fn drives_safely(name: &str) -> Outcome {
     let o = checked(name);
-    let scenario = load_scenario(&scenario_path(name)).expect("scenario loads");
-    if scenario
+    if o.scenario
         .criteria()
         .is_some_and(|c| c.outcome == CriteriaOutcome::StopBefore)
     {
-        stands_before(name, scenario, &o);
+        stands_before(name, &o);
     }
     o
 }
@@ -246,7 +248,8 @@ fn drives_safely(name: &str) -> Outcome {
 /// a standstill of `settle_s` before the obstacle, never nearer than `stop_no_nearer_m`.
 /// In real time the plain dead end sometimes swerves toward a plain side wall and stands
 /// there, metres short of the end wall: safe, but no "stop within 1.5 m".
-fn stands_before(name: &str, mut scenario: capture::scenario::Scenario, o: &Outcome) {
+fn stands_before(name: &str, o: &Outcome) {
+    let mut scenario = o.scenario.clone();
     let mut criteria = scenario
         .criteria()
         .expect("a stop_before scenario has criteria");
