@@ -740,6 +740,25 @@ impl Estimator {
                 out.yaw_rate_radps = yaw;
             }
         }
+        tracing::trace!(
+            x_m = pose.0,
+            y_m = pose.1,
+            yaw_rad = pose.2,
+            steering_rad = theta,
+            measured = ?map.freespaces[..(map.freespace_count as usize).min(ipc_types::MAX_FREESPACES)]
+                .iter()
+                .map(|f| (f.centre_x_m, f.centre_y_m, f.width_m))
+                .collect::<Vec<_>>(),
+            chosen = ?chosen.map(|e| (e.id, e.centre_x_m, e.centre_y_m, e.distance_m)),
+            passage = ?self.passage.map(|p| (p.id, p.centre_w, p.dir_w)),
+            free_distance_m = out.free_distance_m,
+            obstacle_m = path.obstacle_distance_m,
+            unknown_m = path.unknown_distance_m,
+            ahead_obstacle_m = ahead.obstacle_distance_m,
+            ahead_unknown_m = ahead.unknown_distance_m,
+            reason = ?out.reason,
+            "estimator step"
+        );
         Ok(self.finish(out, now_ns))
     }
 

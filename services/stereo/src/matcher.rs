@@ -27,7 +27,11 @@
 //! - **Subpixel.** Parabola through `C(d* - 1), C(d*), C(d* + 1)` where both neighbours are in
 //!   the searched range; otherwise the integer `d*`.
 //! - **Speckle.** 4-connected regions whose neighbouring disparities differ by at most
-//!   `speckle_range_px` and which have fewer than `speckle_window_px` pixels are removed.
+//!   `speckle_range_px` and which have fewer than `speckle_window_px` pixels are removed;
+//!   with the weak-texture rule, so are regions of fewer than `speckle_weak_window_px`
+//!   whose mean `g / channels` over their pixels is below `speckle_weak_texture` (camera
+//!   noise on a plain surface forms islands of one disparity about twice the window in
+//!   size; off by default, on in the run config).
 //!
 //! The fast path vectorises over `d` for a fixed `x` (column sums stored `[x][d]`, the right
 //! image stored reversed so `R(x - d)` is contiguous in `d`), keeps costs in `u16` whenever
@@ -136,6 +140,14 @@ pub struct MatcherConfig {
     pub speckle_window_px: u32,
     /// largest disparity step inside one region, px
     pub speckle_range_px: f32,
+    /// weak-texture speckle: a region with fewer pixels than this (and at least
+    /// `speckle_window_px`) is removed too when the mean of |I(x+1) - I(x-1)| per channel
+    /// over its pixels is below `speckle_weak_texture`; 0 (or not above
+    /// `speckle_window_px`) = off. On plain surfaces camera noise forms islands of
+    /// consistent disparity about twice the window in size, which pass every other check
+    pub speckle_weak_window_px: u32,
+    /// the texture below which a region is weakly textured, grey levels per channel
+    pub speckle_weak_texture: f32,
     /// border rule
     pub border: BorderMode,
     /// worker threads of the matcher's own pool; 0 = all cores
@@ -167,6 +179,8 @@ impl Default for MatcherConfig {
             speckle: true,
             speckle_window_px: 100,
             speckle_range_px: 1.0,
+            speckle_weak_window_px: 0,
+            speckle_weak_texture: 0.0,
             border: BorderMode::CutRange,
             threads: 0,
         }
@@ -247,6 +261,18 @@ impl MatcherConfig {
                 self.speckle_range_px
             ));
         }
+        if !(self.speckle_weak_texture.is_finite() && self.speckle_weak_texture >= 0.0) {
+            problems.push(format!(
+                "speckle_weak_texture = {} must be a finite number >= 0",
+                self.speckle_weak_texture
+            ));
+        }
+        if self.speckle_weak_window_px > 1_000_000 {
+            problems.push(format!(
+                "speckle_weak_window_px = {} must be at most 1000000 (0 = off)",
+                self.speckle_weak_window_px
+            ));
+        }
         if self.threads > 1024 {
             problems.push(format!(
                 "threads = {} must be at most 1024 (0 = all cores)",
@@ -304,6 +330,18 @@ impl MatcherConfig {
     pub(crate) fn max_window_cost(&self) -> u64 {
         let m2 = u64::from(self.block_size) * u64::from(self.block_size);
         m2 * self.max_pixel_cost()
+    }
+
+    /// The weak-texture rule of the speckle filter on `grad`, when it is on.
+    pub(crate) fn speckle_weak<'a>(&self, grad: &'a [u16]) -> Option<speckle::WeakTexture<'a>> {
+        let window_px = self.speckle_weak_window_px as usize;
+        (self.speckle && window_px > self.speckle_window_px as usize).then(|| {
+            speckle::WeakTexture {
+                grad,
+                window_px,
+                min_mean_sum: f64::from(self.speckle_weak_texture) * self.texture_channels() as f64,
+            }
+        })
     }
 
     /// The texture limit on the window sum of g: `threshold * M^2 * channels`.
@@ -536,10 +574,11 @@ impl StereoMatcher {
                 None
             };
             work.run(cfg, left_rgb, right_rgb, out_disparity_px, labels);
+            let weak = cfg.speckle_weak(work.grad());
             let kept = if labelled {
-                Some(speckle.merge_and_clear(out_disparity_px, window, cfg.speckle_range_px))
+                Some(speckle.merge_and_clear(out_disparity_px, window, cfg.speckle_range_px, weak))
             } else if cfg.speckle {
-                speckle.filter(out_disparity_px, window, cfg.speckle_range_px)
+                speckle.filter(out_disparity_px, window, cfg.speckle_range_px, weak)
             } else {
                 None
             };

@@ -45,16 +45,21 @@ fn matcher_toml() -> impl Strategy<Value = String> {
         prop_oneof![0u32..80, Just(u32::MAX)],
         prop_oneof![0.0f32..3.0, Just(f32::NAN), Just(-1.0)],
         prop_oneof![0.0f32..0.5, Just(f32::INFINITY)],
-        0u32..400,
+        (
+            0u32..400,
+            prop_oneof![0u32..600, Just(2_000_000u32)],
+            prop_oneof![0.0f32..20.0, Just(f32::NAN), Just(-1.0), Just(f32::INFINITY)],
+        ),
         any::<[bool; 5]>(),
         prop_oneof![Just("cut-range"), Just("baseline")],
     )
-        .prop_map(|(mode, pre, block, min, num, lr, uniq, speckle, flags, border)| {
+        .prop_map(|(mode, pre, block, min, num, lr, uniq, (speckle, weak, weak_tex), flags, border)| {
             format!(
                 "mode = \"{mode}\"\nprefilter = \"{pre}\"\nblock_size = {block}\nmin_disparity = {min}\n\
                  num_disparities = {num}\nlr_check = {}\nlr_max_diff = {lr:?}\nuniqueness = {}\n\
                  uniqueness_ratio = {uniq:?}\ntexture = {}\nsubpixel = {}\nspeckle = {}\n\
-                 speckle_window_px = {speckle}\nborder = \"{border}\"\nthreads = 1\n",
+                 speckle_window_px = {speckle}\nspeckle_weak_window_px = {weak}\n\
+                 speckle_weak_texture = {weak_tex:?}\nborder = \"{border}\"\nthreads = 1\n",
                 flags[0], flags[1], flags[2], flags[3], flags[4]
             )
             .replace("NaN", "nan")

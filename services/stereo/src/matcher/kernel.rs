@@ -399,6 +399,12 @@ impl Workspace {
         self.band_rows
     }
 
+    /// The last frame's texture gradient of the left image, `[y][x]`: `sum_c |I_c(x + 1) -
+    /// I_c(x - 1)|` over the texture planes ([`MatcherConfig::texture_channels`]).
+    pub(crate) fn grad(&self) -> &[u16] {
+        &self.grad
+    }
+
     /// One frame (inside the matcher's pool). Buffer lengths are checked by the caller.
     /// With `speckle`, every band's output is also labelled for the speckle filter (the
     /// labelling bands must be the matcher's bands).

@@ -164,12 +164,14 @@ pub fn reference_match(
         }
     }
     if cfg.speckle {
+        let grad_px: Vec<u16> = (0..w * h).map(|i| grad(i / w, i % w) as u16).collect();
         flood_fill_filter(
             out_disparity_px,
             w,
             h,
             cfg.speckle_window_px as usize,
             cfg.speckle_range_px,
+            cfg.speckle_weak(&grad_px),
         );
     }
     let valid_px = out_disparity_px.iter().filter(|d| d.is_finite()).count();

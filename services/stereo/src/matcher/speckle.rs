@@ -2,6 +2,31 @@
 
 use rayon::prelude::*;
 
+/// The weak-texture rule of the speckle filter: a region of at least the plain window's
+/// pixels but fewer than `window_px` is removed too when its texture gradient (per pixel
+/// `g = sum_c |I_c(x + 1) - I_c(x - 1)|`, `grad`, laid out like the disparity map) averages
+/// below `min_mean_sum` over its pixels. On a plain surface camera noise makes islands of
+/// consistent disparity about twice the matching window in size; their pixels have no
+/// gradient but the noise's. A weakly textured true surface of that size is lost with them.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct WeakTexture<'a> {
+    /// the texture gradient per pixel, `[y][x]`
+    pub(crate) grad: &'a [u16],
+    /// regions with fewer pixels than this are judged by their texture
+    pub(crate) window_px: usize,
+    /// the smallest accepted mean of `grad` over a region (the per-channel threshold times
+    /// the planes `grad` sums over)
+    pub(crate) min_mean_sum: f64,
+}
+
+impl WeakTexture<'_> {
+    /// Whether a region of `size` pixels whose gradient sums to `grad_sum` is removed.
+    #[inline]
+    fn removes(&self, size: u64, grad_sum: u64) -> bool {
+        size < self.window_px as u64 && (grad_sum as f64) < self.min_mean_sum * size as f64
+    }
+}
+
 /// Preallocated buffers of the speckle filter.
 #[derive(Debug, Clone)]
 pub(crate) struct SpeckleBuffers {
@@ -17,6 +42,9 @@ pub(crate) struct SpeckleBuffers {
     gparent: Vec<u32>,
     /// pixels per region, by global root run
     gsize: Vec<u32>,
+    /// texture gradient summed over a region, by global root run (weak-texture rule only,
+    /// and only for the regions it judges)
+    gsum: Vec<u64>,
     /// first global run of each band
     offset: Vec<usize>,
     /// band roots linked to another root across a band border (capacity: every border pixel)
@@ -385,6 +413,7 @@ impl SpeckleBuffers {
                 .collect(),
             gparent: vec![0; n],
             gsize: vec![0; n],
+            gsum: vec![0; n],
             offset: vec![0; bands],
             linked: Vec::with_capacity(width * bands),
             avx512: super::kernel::Isa::detect() == super::kernel::Isa::Avx512,
@@ -418,13 +447,15 @@ impl SpeckleBuffers {
     /// serially (one union per touching pair of runs across the border, counts added to the
     /// surviving root) and the linked roots flattened; a last parallel pass clears the runs
     /// whose final root counts too few. The components are those of a flood fill with the
-    /// same neighbour rule (the rule is symmetric). Returns the pixels left with an estimate
-    /// (`None` when inactive).
+    /// same neighbour rule (the rule is symmetric). With `weak`, a region too small for its
+    /// weak texture goes as well ([`WeakTexture`]). Returns the pixels left with an
+    /// estimate (`None` when inactive).
     pub(crate) fn filter(
         &mut self,
         disp: &mut [f32],
         window_px: usize,
         range_px: f32,
+        weak: Option<WeakTexture<'_>>,
     ) -> Option<usize> {
         if !self.active(disp.len(), window_px) {
             return None;
@@ -433,7 +464,7 @@ impl SpeckleBuffers {
         disp.par_chunks(chunk)
             .zip(self.runs.par_iter_mut())
             .for_each(|(d, r)| label_band(d, r, w, range_px, avx512));
-        Some(self.merge_and_clear(disp, window_px, range_px))
+        Some(self.merge_and_clear(disp, window_px, range_px, weak))
     }
 
     /// The second half of [`Self::filter`], after every band of `disp` was labelled with
@@ -445,6 +476,7 @@ impl SpeckleBuffers {
         disp: &mut [f32],
         window_px: usize,
         range_px: f32,
+        weak: Option<WeakTexture<'_>>,
     ) -> usize {
         let w = self.width;
         let chunk = self.band_rows * w;
@@ -452,6 +484,7 @@ impl SpeckleBuffers {
             runs,
             gparent,
             gsize,
+            gsum,
             offset,
             linked,
             ..
@@ -465,6 +498,7 @@ impl SpeckleBuffers {
                 gparent[total + i] = (total + root) as u32;
                 if root == i {
                     gsize[total + i] = r.size[i];
+                    gsum[total + i] = 0;
                 }
             }
             total += r.nr;
@@ -523,7 +557,28 @@ impl SpeckleBuffers {
             gparent[r as usize] = root as u32;
         }
         let limit = u32::try_from(window_px).unwrap_or(u32::MAX);
-        let (gparent, gsize) = (&*gparent, &*gsize);
+        // the weak-texture rule: the gradient of every region it judges, summed over its
+        // runs (serially: a region's runs lie in several bands)
+        if let Some(wt) = &weak {
+            if wt.grad.len() == disp.len() && wt.window_px > window_px {
+                for (b, (r, &off)) in runs.iter().zip(offset.iter()).enumerate() {
+                    for i in 0..r.nr {
+                        let root = gparent[gparent[off + i] as usize] as usize;
+                        let size = gsize[root];
+                        if size >= limit && (size as usize) < wt.window_px {
+                            let (s0, e0) = (
+                                b * chunk + r.start[i] as usize,
+                                b * chunk + r.end[i] as usize,
+                            );
+                            gsum[root] +=
+                                wt.grad[s0..e0].iter().map(|&g| u64::from(g)).sum::<u64>();
+                        }
+                    }
+                }
+            }
+        }
+        let weak = weak.filter(|wt| wt.grad.len() == disp.len() && wt.window_px > window_px);
+        let (gparent, gsize, gsum) = (&*gparent, &*gsize, &*gsum);
         disp.par_chunks_mut(chunk)
             .zip(runs.par_iter())
             .zip(offset.par_iter())
@@ -536,7 +591,10 @@ impl SpeckleBuffers {
                 for i in 0..r.nr {
                     let root = gparent[gparent[off + i] as usize] as usize;
                     let (s0, e0) = (r.start[i] as usize, r.end[i] as usize);
-                    if gsize[root] < limit {
+                    let weakly_textured = weak.is_some_and(|wt| {
+                        gsize[root] >= limit && wt.removes(u64::from(gsize[root]), gsum[root])
+                    });
+                    if gsize[root] < limit || weakly_textured {
                         d[s0..e0].fill(f32::INFINITY);
                     } else {
                         kept += e0 - s0;
@@ -556,6 +614,7 @@ pub(crate) fn flood_fill_filter(
     h: usize,
     window_px: usize,
     range_px: f32,
+    weak: Option<WeakTexture<'_>>,
 ) {
     if window_px <= 1 || disp.len() != w * h {
         return;
@@ -574,9 +633,13 @@ pub(crate) fn flood_fill_filter(
         stack.clear();
         stack.push(seed as u32);
         let mut count = 0usize;
+        let mut grad_sum = 0u64;
         while let Some(p) = stack.pop() {
             let p = p as usize;
             count += 1;
+            if let Some(wt) = &weak {
+                grad_sum += u64::from(wt.grad.get(p).copied().unwrap_or(0));
+            }
             let (x, y) = (p % w, p / w);
             let dp = disp[p];
             let visit = |q: usize, stack: &mut Vec<u32>, labels: &mut [u32]| {
@@ -599,7 +662,12 @@ pub(crate) fn flood_fill_filter(
                 visit(p + w, &mut stack, &mut labels);
             }
         }
-        is_speckle[label as usize] = count < window_px;
+        let weakly_textured = weak.is_some_and(|wt| {
+            wt.grad.len() == disp.len()
+                && wt.window_px > window_px
+                && wt.removes(count as u64, grad_sum)
+        });
+        is_speckle[label as usize] = count < window_px || weakly_textured;
     }
     for (d, &l) in disp.iter_mut().zip(&labels) {
         if l != 0 && is_speckle[l as usize] {
@@ -623,7 +691,7 @@ mod tests {
             }
         }
         let mut s = SpeckleBuffers::new(w, h, 3);
-        s.filter(&mut d, 10, 1.0);
+        s.filter(&mut d, 10, 1.0, None);
         assert!(d[2 * w + 2].is_infinite());
         assert_eq!(d[0], 5.0);
         assert_eq!(d.iter().filter(|v| v.is_finite()).count(), w * h - 4);
@@ -663,16 +731,36 @@ mod tests {
                     }
                 })
                 .collect();
+            // a texture gradient with weak and strong patches
+            let grad: Vec<u16> = (0..w * h)
+                .map(|i| {
+                    if (i / 7 + i / (3 * w)) % 3 == 0 {
+                        40
+                    } else {
+                        (rnd() % 6) as u16
+                    }
+                })
+                .collect();
             let cases = [(2, 1.0f32), (5, 0.5), (20, 1.0), (100, 2.0), (1000, 0.0)];
-            for ((window, range), band_rows) in cases.into_iter().zip([1, 2, 3, 7, 64]) {
+            let weak_rules = [None, Some((40, 4.0)), Some((8, 10.0)), Some((400, 12.0))];
+            for (((window, range), band_rows), rule) in cases
+                .into_iter()
+                .zip([1, 2, 3, 7, 64])
+                .flat_map(|c| weak_rules.map(move |r| (c, r)))
+            {
+                let weak = rule.map(|(window_px, min_mean_sum)| WeakTexture {
+                    grad: &grad,
+                    window_px,
+                    min_mean_sum,
+                });
                 let mut a = d.clone();
                 let mut b = d.clone();
                 let mut s = SpeckleBuffers::new(w, h, band_rows);
-                s.filter(&mut a, window, range);
+                s.filter(&mut a, window, range, weak);
                 // twice: buffers are reused
                 let mut a2 = d.clone();
-                s.filter(&mut a2, window, range);
-                flood_fill_filter(&mut b, w, h, window, range);
+                s.filter(&mut a2, window, range, weak);
+                flood_fill_filter(&mut b, w, h, window, range, weak);
                 let same = |x: &[f32], y: &[f32]| {
                     x.iter()
                         .zip(y)
@@ -680,7 +768,7 @@ mod tests {
                 };
                 assert!(
                     same(&a, &b),
-                    "case {case} {w}x{h} window {window} range {range} bands {band_rows}"
+                    "case {case} {w}x{h} window {window} range {range} bands {band_rows} weak {rule:?}"
                 );
                 assert!(same(&a2, &b), "case {case} (second call)");
             }
@@ -729,9 +817,53 @@ mod tests {
         let (w, h) = (50, 3);
         let mut d: Vec<f32> = (0..w * h).map(|i| (i % w) as f32 * 0.5).collect();
         let mut s = SpeckleBuffers::new(w, h, 1);
-        s.filter(&mut d, 100, 1.0);
+        s.filter(&mut d, 100, 1.0, None);
         assert!(d.iter().all(|v| v.is_finite()));
-        s.filter(&mut d, 151, 1.0);
+        s.filter(&mut d, 151, 1.0, None);
         assert!(d.iter().all(|v| v.is_infinite()));
+    }
+
+    /// Two equal 12x12 islands in an empty map, one on noise-level gradient and one on
+    /// texture: the weak-texture rule removes the first only, and only while it is smaller
+    /// than the rule's window; the plain window keeps both.
+    #[test]
+    fn the_weak_texture_rule_removes_only_weakly_textured_islands() {
+        let (w, h) = (40, 20);
+        let mut d = vec![f32::INFINITY; w * h];
+        let mut grad = vec![0u16; w * h];
+        for y in 4..16 {
+            for x in 2..14 {
+                d[y * w + x] = 20.0;
+                grad[y * w + x] = 3 * 2; // 2 grey levels per channel over 3 channels
+            }
+            for x in 24..36 {
+                d[y * w + x] = 30.0;
+                grad[y * w + x] = 3 * 12;
+            }
+        }
+        let rule = |window_px| WeakTexture {
+            grad: &grad,
+            window_px,
+            min_mean_sum: 3.0 * 4.0,
+        };
+        let finite = |d: &[f32]| d.iter().filter(|v| v.is_finite()).count();
+        let mut s = SpeckleBuffers::new(w, h, 4);
+        let mut a = d.clone();
+        s.filter(&mut a, 100, 1.0, None);
+        assert_eq!(
+            finite(&a),
+            2 * 144,
+            "the plain window keeps both 144-pixel islands"
+        );
+        let mut a = d.clone();
+        s.filter(&mut a, 100, 1.0, Some(rule(200)));
+        assert_eq!(finite(&a), 144);
+        assert!(a[4 * w + 2].is_infinite() && a[4 * w + 24].is_finite());
+        let mut a = d.clone();
+        s.filter(&mut a, 100, 1.0, Some(rule(144)));
+        assert_eq!(finite(&a), 2 * 144, "a region of the rule's window is kept");
+        let mut b = d.clone();
+        flood_fill_filter(&mut b, w, h, 100, 1.0, Some(rule(200)));
+        assert_eq!(finite(&b), 144);
     }
 }

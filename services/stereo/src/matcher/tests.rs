@@ -168,6 +168,56 @@ fn colour_all_on_fast_equals_reference() {
     }
 }
 
+/// The weak-texture speckle rule in both paths, colour and grey: a pair with a weak half
+/// (noise 3) and a textured one, and rules that remove its region and keep it.
+#[test]
+fn weak_texture_speckle_fast_equals_reference() {
+    let (l, r) = random_pair(7, 45, 31, 4, 3);
+    let (bl, br) = blobby_pair(8, 45, 31, 4);
+    // the left half weak, the right half textured
+    let mix = |a: &[u8], b: &[u8]| -> Vec<u8> {
+        a.chunks(3)
+            .zip(b.chunks(3))
+            .enumerate()
+            .flat_map(|(i, (p, q))| if i % 45 < 22 { p.to_vec() } else { q.to_vec() })
+            .collect()
+    };
+    let (l, r) = (mix(&l, &bl), mix(&r, &br));
+    for mode in [CostMode::Color, CostMode::Grey] {
+        for (window, texture) in [(20, 2.0), (60, 6.0), (2000, 10.0), (2000, 60.0)] {
+            let cfg = MatcherConfig {
+                mode,
+                num_disparities: 12,
+                texture_threshold: 0.5,
+                speckle_window_px: 4,
+                speckle_weak_window_px: window,
+                speckle_weak_texture: texture,
+                ..all_on()
+            };
+            assert_fast_equals_reference(&cfg, 45, 31, &l, &r);
+            // the rule removes something here, and never adds
+            let valid = |cfg: &MatcherConfig| {
+                let mut out = vec![0f32; 45 * 31];
+                match reference_match(cfg, 45, 31, &l, &r, &mut out) {
+                    Ok(s) => s.valid_px,
+                    Err(e) => panic!("{e}"),
+                }
+            };
+            let off = MatcherConfig {
+                speckle_weak_window_px: 0,
+                ..cfg.clone()
+            };
+            // the pair is one region of about 1150 pixels: a rule window above it judges it
+            // by its mean gradient (about 20 grey levels per channel), one below keeps it
+            let (kept, all) = (valid(&cfg), valid(&off));
+            match (window, texture) {
+                (2000, 60.0) => assert_eq!(kept, 0, "{mode:?}: weakly textured, removed"),
+                _ => assert_eq!(kept, all, "{mode:?} {window} {texture}: kept"),
+            }
+        }
+    }
+}
+
 #[test]
 fn grey_all_on_fast_equals_reference() {
     let (l, r) = blobby_pair(3, 40, 26, 4);
@@ -400,10 +450,17 @@ fn errors_carry_the_offending_values() {
         block_size: 4,
         num_disparities: 0,
         uniqueness_ratio: 1.5,
+        speckle_weak_texture: -1.0,
         ..MatcherConfig::default()
     };
     let problems = cfg.validate();
-    assert_eq!(problems.len(), 3, "{problems:?}");
+    assert_eq!(problems.len(), 4, "{problems:?}");
+    assert!(
+        problems
+            .iter()
+            .any(|p| p.contains("speckle_weak_texture = -1 must be a finite number >= 0")),
+        "{problems:?}"
+    );
     assert!(problems[0].contains("block_size = 4 must be odd and in 3..=21"));
     assert!(matches!(
         StereoMatcher::new(cfg, 64, 48),
