@@ -17,12 +17,13 @@
 //!
 //! The realistic look of the thesis experiments (`realistic-exp4-1` .. `realistic-exp5-3`)
 //! takes about twice the textured look's time per frame (the renderer's shading and camera
-//! effects); the seven of them would add about 10 minutes to CI's 2-core run, so they are
-//! `#[ignore]`d here and run with `cargo test --release -p freespace-tests --test lockstep
-//! -- --ignored realistic_exp` (BENCHMARKS.md has their table). Each must be safe: zero
-//! contact and no phantom freespace, whatever its verdict, which is printed (in some of them the chair
-//! stops short of a passage it passes in the textured look: issue 19's local map and
-//! planner). The realistic corridor runs in CI. The plain dead end also runs under two
+//! effects); the seven of them took 154 s in the test build on a 2-core machine (about twice
+//! that on CI's), so they are `#[ignore]`d here, to keep CI under 45 minutes, and run with
+//! `cargo test -p freespace-tests --test lockstep -- --ignored realistic_exp`; in CI they
+//! run through the launcher in real time (`tests/tests/scenarios.rs`). Each must be safe:
+//! zero contact and no phantom freespace, whatever its verdict, which is printed (four of
+//! the seven stand before a 0.86-0.9 m gap between weakly textured boxes until the time
+//! limit: issue 19's local map and planner). The realistic corridor runs in CI. The plain dead end also runs under two
 //! seeds of the drawn-latency model (BENCHMARKS.md: twenty).
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test helpers: a panic is how a test fails
@@ -71,7 +72,7 @@ macro_rules! realistic_thesis_tests {
     ($($test:ident => $name:literal,)*) => {
         $(
             #[test]
-            #[ignore = "the realistic thesis experiments: about 10 more minutes in CI; cargo test --release -p freespace-tests --test lockstep -- --ignored realistic_exp"]
+            #[ignore = "the realistic thesis experiments: CI runs them in real time (scenarios.rs); cargo test -p freespace-tests --test lockstep -- --ignored realistic_exp"]
             fn $test() {
                 let opts = LockstepOptions {
                     command_delay_frames: 1,

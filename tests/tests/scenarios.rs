@@ -4,15 +4,16 @@
 //! (exp4-1 .. exp4-4, exp5-1 .. exp5-3), doorway, too-narrow, low-bar, step-down and
 //! head-only (issue 6), and the scenarios of issue 18 that show what a real camera sees:
 //! the plain dead end (and at an angle), the plain door and its dark twin, the plain box
-//! in the middle of a corridor, the glossy floor under a window, the dim room and the
-//! realistic corridor. Each runs once (there is no second try) and must be safe whatever
+//! in the middle of a corridor, the glossy floor under a window, the dim room, the
+//! realistic corridor (the default run) and the realistic look of every thesis experiment.
+//! Each runs once (there is no second try) and must be safe whatever
 //! the machine's timing ([`drives_safely`]): no contact, no clearance below the scenario's
 //! minimum, no standstill nearer than k_s, and in a `stop_before` scenario a standstill
 //! before the obstacle; the launcher's verdict must be a success or fail only for time.
 //! Whether the chair got there is printed, not asserted: in real time the per-frame
 //! steering sometimes stands short of a passage it takes every time in simulated time
-//! (measured: the doorway failed 1 of 2 suites, the plain dead end stood metres short in
-//! 6 of 20 runs; BENCHMARKS.md), which issue 19 replaces. The scenarios' whole criteria
+//! (measured: the doorway failed 1 of 2 suites, the realistic thesis experiments met their
+//! criteria in 11 of 24 runs; BENCHMARKS.md), which issue 19 replaces. The scenarios' whole criteria
 //! are asserted in `tests/tests/lockstep.rs` (simulated time, the same libraries, the
 //! same referee, deterministic).
 //!
@@ -531,19 +532,49 @@ fn dim_room_a_noisy_dim_camera_is_safe() {
     debug_assertions,
     ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
 )]
-fn realistic_corridor_the_corridor_as_a_real_camera_sees_it_is_safe() {
+fn realistic_corridor_the_default_run_is_safe() {
+    // the default run (`freespace run` with no arguments): the corridor as a real camera
+    // sees it
     drives_safely("realistic-corridor");
 }
 
-/// The default run (`freespace run` with no arguments: the corridor): through the gap
-/// between the boxes, past the crossing person, to the goal (when it gets there, through
-/// the gap); the run measured its latency and frame rate on the way.
+/// The realistic look of the thesis experiments: safe, whatever the verdict (printed;
+/// they often stand before their 0.86-0.9 m gaps between weakly textured boxes until the
+/// time limit, which is issue 19's).
+macro_rules! realistic_thesis_safe {
+    ($($test:ident => $name:literal,)*) => {
+        $(
+            #[test]
+            #[cfg_attr(
+                debug_assertions,
+                ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
+            )]
+            fn $test() {
+                drives_safely($name);
+            }
+        )*
+    };
+}
+
+realistic_thesis_safe! {
+    realistic_exp4_1_is_safe => "realistic-exp4-1",
+    realistic_exp4_2_is_safe => "realistic-exp4-2",
+    realistic_exp4_3_is_safe => "realistic-exp4-3",
+    realistic_exp4_4_is_safe => "realistic-exp4-4",
+    realistic_exp5_1_is_safe => "realistic-exp5-1",
+    realistic_exp5_2_is_safe => "realistic-exp5-2",
+    realistic_exp5_3_is_safe => "realistic-exp5-3",
+}
+
+/// The textured corridor (the default run's world with strongly textured surfaces):
+/// through the gap between the boxes, past the crossing person, to the goal (when it gets
+/// there, through the gap); the run measured its latency and frame rate on the way.
 #[test]
 #[cfg_attr(
     debug_assertions,
     ignore = "real time needs the release build: ./scripts/test-all.sh runs these with cargo test --release"
 )]
-fn corridor_the_default_run_reaches_its_goal_through_the_gap() {
+fn corridor_the_textured_corridor_reaches_its_goal_through_the_gap() {
     let o = drives_safely("corridor");
     let v = &o.verdict;
     if v["referee"]["verdict"]["outcome"] == "success" {
