@@ -5,7 +5,7 @@
 # the test build, and every scenario in simulated time (tests/tests/lockstep.rs).
 # The release build, which is what `freespace run` runs: the test build keeps overflow and
 # debug checks in the per-frame crates and is slower than the product.
-# Usage: ./scripts/test-realtime.sh        (from anywhere in the repo; ~7 minutes)
+# Usage: ./scripts/test-realtime.sh        (from anywhere in the repo; ~9 minutes)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --workspace --bins --all-features --locked
