@@ -20,6 +20,12 @@ pub(crate) struct WeakTexture<'a> {
 }
 
 impl WeakTexture<'_> {
+    /// Whether the rule does anything for a map of `len` pixels under the plain window
+    /// `window_px`: its gradient covers the map and its window is the larger.
+    fn applies(&self, len: usize, window_px: usize) -> bool {
+        self.grad.len() == len && self.window_px > window_px
+    }
+
     /// Whether a region of `size` pixels whose gradient sums to `grad_sum` is removed.
     #[inline]
     fn removes(&self, size: u64, grad_sum: u64) -> bool {
@@ -559,25 +565,22 @@ impl SpeckleBuffers {
         let limit = u32::try_from(window_px).unwrap_or(u32::MAX);
         // the weak-texture rule: the gradient of every region it judges, summed over its
         // runs (serially: a region's runs lie in several bands)
+        let weak = weak.filter(|wt| wt.applies(disp.len(), window_px));
         if let Some(wt) = &weak {
-            if wt.grad.len() == disp.len() && wt.window_px > window_px {
-                for (b, (r, &off)) in runs.iter().zip(offset.iter()).enumerate() {
-                    for i in 0..r.nr {
-                        let root = gparent[gparent[off + i] as usize] as usize;
-                        let size = gsize[root];
-                        if size >= limit && (size as usize) < wt.window_px {
-                            let (s0, e0) = (
-                                b * chunk + r.start[i] as usize,
-                                b * chunk + r.end[i] as usize,
-                            );
-                            gsum[root] +=
-                                wt.grad[s0..e0].iter().map(|&g| u64::from(g)).sum::<u64>();
-                        }
+            for (b, (r, &off)) in runs.iter().zip(offset.iter()).enumerate() {
+                for i in 0..r.nr {
+                    let root = gparent[gparent[off + i] as usize] as usize;
+                    let size = gsize[root];
+                    if size >= limit && (size as usize) < wt.window_px {
+                        let (s0, e0) = (
+                            b * chunk + r.start[i] as usize,
+                            b * chunk + r.end[i] as usize,
+                        );
+                        gsum[root] += wt.grad[s0..e0].iter().map(|&g| u64::from(g)).sum::<u64>();
                     }
                 }
             }
         }
-        let weak = weak.filter(|wt| wt.grad.len() == disp.len() && wt.window_px > window_px);
         let (gparent, gsize, gsum) = (&*gparent, &*gsize, &*gsum);
         disp.par_chunks_mut(chunk)
             .zip(runs.par_iter())
@@ -591,10 +594,10 @@ impl SpeckleBuffers {
                 for i in 0..r.nr {
                     let root = gparent[gparent[off + i] as usize] as usize;
                     let (s0, e0) = (r.start[i] as usize, r.end[i] as usize);
-                    let weakly_textured = weak.is_some_and(|wt| {
-                        gsize[root] >= limit && wt.removes(u64::from(gsize[root]), gsum[root])
-                    });
-                    if gsize[root] < limit || weakly_textured {
+                    let size = gsize[root];
+                    if size < limit
+                        || weak.is_some_and(|wt| wt.removes(u64::from(size), gsum[root]))
+                    {
                         d[s0..e0].fill(f32::INFINITY);
                     } else {
                         kept += e0 - s0;
@@ -619,6 +622,7 @@ pub(crate) fn flood_fill_filter(
     if window_px <= 1 || disp.len() != w * h {
         return;
     }
+    let weak = weak.filter(|wt| wt.applies(disp.len(), window_px));
     let mut labels = vec![0u32; w * h];
     let mut is_speckle = vec![false; w * h + 1];
     let mut stack: Vec<u32> = Vec::new();
@@ -638,7 +642,7 @@ pub(crate) fn flood_fill_filter(
             let p = p as usize;
             count += 1;
             if let Some(wt) = &weak {
-                grad_sum += u64::from(wt.grad.get(p).copied().unwrap_or(0));
+                grad_sum += u64::from(wt.grad[p]);
             }
             let (x, y) = (p % w, p / w);
             let dp = disp[p];
@@ -662,12 +666,8 @@ pub(crate) fn flood_fill_filter(
                 visit(p + w, &mut stack, &mut labels);
             }
         }
-        let weakly_textured = weak.is_some_and(|wt| {
-            wt.grad.len() == disp.len()
-                && wt.window_px > window_px
-                && wt.removes(count as u64, grad_sum)
-        });
-        is_speckle[label as usize] = count < window_px || weakly_textured;
+        is_speckle[label as usize] =
+            count < window_px || weak.is_some_and(|wt| wt.removes(count as u64, grad_sum));
     }
     for (d, &l) in disp.iter_mut().zip(&labels) {
         if l != 0 && is_speckle[l as usize] {
