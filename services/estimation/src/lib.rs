@@ -19,6 +19,8 @@
 //! | [`dynamic`] | the dynamic freespace filter |
 //! | [`intention`] | the user intention filter |
 //! | [`control`] | the autonomous steering and speed law |
+//! | [`local_map`] | the fused local map: a rolling log-odds occupancy grid in the odometry frame |
+//! | [`planner`] | the local planner: footprint trajectories over the local map, scored on cost to go and clearance |
 //! | [`estimator`] | the per-frame decision and the safety rules |
 //! | [`eval`] | the evaluation harness's simulations (used by `estimation-eval` and a test) |
 //! | [`rendered`] | rendered frames through the real matcher and mapper (the harness's rendered approaches, the approach tests) |
@@ -35,7 +37,9 @@ pub mod estimator;
 pub mod eval;
 pub mod histogram;
 pub mod intention;
+pub mod local_map;
 pub mod path;
+pub mod planner;
 pub mod rendered;
 pub mod rng;
 pub mod service;
