@@ -773,11 +773,16 @@ pub enum DriveReason {
     /// the way ahead is not seen: the seen floor ends (a surface without texture, a dark
     /// or glaring region, the end of the matcher's range) nearer than the safe distance
     UnknownAhead = 8,
+    /// no way forward the planner can take: turning in place to look, or backing up over
+    /// floor seen free (bounded; the chair moves slowly)
+    Recovering = 9,
+    /// no way found after looking and backing up: stopped, the user is to take over
+    NoWayFound = 10,
 }
 
 impl DriveReason {
     /// Every reason, in code order.
-    pub const ALL: [DriveReason; 9] = [
+    pub const ALL: [DriveReason; 11] = [
         DriveReason::Freespace,
         DriveReason::UserCommand,
         DriveReason::NoPassableFreespace,
@@ -787,6 +792,8 @@ impl DriveReason {
         DriveReason::Scripted,
         DriveReason::GoalReached,
         DriveReason::UnknownAhead,
+        DriveReason::Recovering,
+        DriveReason::NoWayFound,
     ];
 
     /// Decodes a wire code.
@@ -806,6 +813,8 @@ impl DriveReason {
             Self::Scripted => "scripted",
             Self::GoalReached => "goal_reached",
             Self::UnknownAhead => "unknown_ahead",
+            Self::Recovering => "recovering",
+            Self::NoWayFound => "no_way_found",
         }
     }
 }

@@ -30,7 +30,7 @@ use capture::render::{ChairPose, FrameInput, RenderScratch, Renderer};
 use capture::scenario::{load_scenario, Scenario};
 use capture::service::CameraConfig;
 use estimation::rng::SplitMix64;
-use estimation::{EstimationConfig, Estimator, EstimatorOutput, Goal};
+use estimation::{EstimationConfig, Estimator, EstimatorOutput, Goal, Steering};
 use ipc_types::{
     ChairState, DistanceMap, DriveReason, GateState, Header, StopReason, SystemHealth,
 };
@@ -60,6 +60,8 @@ pub struct LockstepOptions {
     /// the estimator decides on frame k's map with the chair state of its decision time,
     /// and the command acts from then on, as in the real loop
     pub latency: Option<Latency>,
+    /// what steers the autonomous mode, instead of the run config's `steering`
+    pub steering: Option<Steering>,
 }
 
 /// A model of the real loop's timing: each frame's decision comes `min_ms..max_ms`
@@ -85,6 +87,7 @@ impl Default for LockstepOptions {
             command_delay_frames: 0,
             run_past_verdict: false,
             latency: None,
+            steering: None,
         }
     }
 }
@@ -147,6 +150,8 @@ pub struct FrameRecord<'a> {
     pub map: &'a DistanceMap,
     /// the estimator's decision on it
     pub output: &'a EstimatorOutput,
+    /// the estimator after it (its local map, its recovery)
+    pub estimator: &'a Estimator,
 }
 
 /// The end of a lockstep run.
@@ -403,10 +408,13 @@ pub fn run_lockstep(
         .mapping
         .as_ref()
         .map_or_else(MappingConfig::default, |m| m.map.clone());
-    let est_cfg = cfg
+    let mut est_cfg = cfg
         .estimation
         .as_ref()
         .map_or_else(EstimationConfig::default, |e| e.estimator.clone());
+    if let Some(steering) = opts.steering {
+        est_cfg.steering = steering;
+    }
     let gate_cfg = cfg
         .actuation
         .as_ref()
@@ -616,6 +624,7 @@ pub fn run_lockstep(
             speed_mps: act.speed_mps,
             map: &map,
             output: &out,
+            estimator: &est,
         });
         reason = Some(out.reason);
 

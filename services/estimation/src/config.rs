@@ -35,6 +35,16 @@ pub enum DecisionMode {
     SingleFrame,
 }
 
+/// What steers the autonomous mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Steering {
+    /// the local planner over the fused local map, with recovery ([`crate::planner`])
+    Planner,
+    /// the per-frame steering law toward the chosen freespace ([`crate::control`])
+    Law,
+}
+
 /// Configuration of the estimation stage. Unknown keys are errors; missing keys take the
 /// defaults; [`EstimationConfig::validate`] lists every problem at once.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -209,6 +219,39 @@ pub struct EstimationConfig {
     /// degrees
     pub max_goal_steer_deg: f32,
 
+    // --- local map and planner (how the chair gets through the freespace it chose) ---
+    /// what steers the autonomous mode: the per-frame steering law of section 8 with the
+    /// committed passage (the default), or the local planner over the fused map (not yet
+    /// the default: it does not pass every scenario yet)
+    pub steering: Steering,
+    /// the chair's rear behind the base origin, metres (the footprint is `chair_front_m`
+    /// ahead, this behind and `chair_width_m` wide)
+    pub chair_rear_m: f32,
+    /// the planner keeps the footprint's outline at least this far from every occupied or
+    /// unknown cell of the local map, metres
+    pub planner_margin_m: f32,
+    /// the planner prefers trajectories at least this far from everything, metres
+    pub planner_clearance_m: f32,
+    /// forward acceleration the planner assumes (the actuator's `accel_mps2`), m/s^2
+    pub accel_mps2: f32,
+    /// yaw acceleration the planner assumes (the actuator's `yaw_accel_radps2`), rad/s^2
+    pub yaw_accel_radps2: f32,
+    /// the planner aims this far beyond the chosen freespace's centre, metres
+    pub target_beyond_m: f32,
+    /// at start-up the local map takes the cells within this of the chair's footprint as
+    /// free (the camera never sees beside or behind the chair; without room to turn the
+    /// chair would first have to drive its own length straight), metres; 0 assumes nothing
+    /// (a chair parked against a wall)
+    pub start_clearance_m: f32,
+    /// recovery: a mover in the way is waited for this long before looking around, s
+    pub recovery_wait_s: f32,
+    /// recovery: turning in place to look goes at most this far each way, degrees
+    pub recovery_turn_deg: f32,
+    /// recovery: backing up goes at most this far, metres (only over cells seen free)
+    pub recovery_reverse_m: f32,
+    /// recovery: backing up at this speed, m/s
+    pub recovery_reverse_speed_mps: f32,
+
     // --- user intention (section 9) ---
     /// prior P(u_user)
     pub p_user_prior: f32,
@@ -299,6 +342,18 @@ impl Default for EstimationConfig {
             max_reverse_speed_mps: 0.3,
             goal_tolerance_m: 0.3,
             max_goal_steer_deg: 30.0,
+            steering: Steering::Law,
+            chair_rear_m: 0.25,
+            planner_margin_m: 0.05,
+            planner_clearance_m: 0.3,
+            accel_mps2: 0.8,
+            yaw_accel_radps2: 2.0,
+            target_beyond_m: 1.5,
+            start_clearance_m: 0.3,
+            recovery_wait_s: 5.0,
+            recovery_turn_deg: 90.0,
+            recovery_reverse_m: 0.3,
+            recovery_reverse_speed_mps: 0.15,
             p_user_prior: 0.5,
             intention_stay_prob: 0.95,
             p_command_given_user: 0.94,
@@ -389,6 +444,15 @@ impl EstimationConfig {
             ("passage_aim_m", self.passage_aim_m, 100.0),
             ("passage_clear_m", self.passage_clear_m, 100.0),
             ("drop_memory_range_m", self.drop_memory_range_m, 100.0),
+            ("chair_rear_m", self.chair_rear_m, 5.0),
+            ("planner_margin_m", self.planner_margin_m, 1.0),
+            ("planner_clearance_m", self.planner_clearance_m, 5.0),
+            ("accel_mps2", self.accel_mps2, 20.0),
+            ("yaw_accel_radps2", self.yaw_accel_radps2, 50.0),
+            ("target_beyond_m", self.target_beyond_m, 4.0),
+            ("recovery_wait_s", self.recovery_wait_s, 600.0),
+            ("recovery_turn_deg", self.recovery_turn_deg, 180.0),
+            ("recovery_reverse_m", self.recovery_reverse_m, 2.0),
             ("steer_gain_per_s", self.steer_gain_per_s, 100.0),
             (
                 "max_yaw_rate_radps",
@@ -465,6 +529,13 @@ impl EstimationConfig {
                 ipc_types::MAX_SPEED_MPS,
             ),
             ("max_goal_steer_deg", self.max_goal_steer_deg, 0.0, 180.0),
+            ("start_clearance_m", self.start_clearance_m, 0.0, 2.0),
+            (
+                "recovery_reverse_speed_mps",
+                self.recovery_reverse_speed_mps,
+                0.0,
+                self.max_reverse_speed_mps,
+            ),
             (
                 "direction_weight_floor",
                 self.direction_weight_floor,

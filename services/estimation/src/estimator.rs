@@ -38,13 +38,16 @@ use ipc_types::{
     HeadWindow, Header, MessageError,
 };
 
-use crate::config::{ConfigError, EstimationConfig};
+use crate::config::{ConfigError, EstimationConfig, Steering};
 use crate::control::{speed_limit_mps, steer_toward_angle};
 use crate::drops::DropMemory;
 use crate::dynamic::{DynamicEstimate, DynamicFreespace};
 use crate::histogram::FilterError;
 use crate::intention::{HeadObservation, IntentionFilter};
+use crate::local_map::{Footprint, LocalMap};
 use crate::path::{scan_path, scan_path_via, PathScan};
+use crate::planner::{Motions, PlanOutcome, Planner, PlannerConfig};
+use crate::recovery::{Action, Plans, Recovery};
 use crate::tracks::{wrap_angle_rad, EgoMotion, TrackEstimate, TrackTable};
 use crate::unseen::UnseenMemory;
 
@@ -197,6 +200,47 @@ pub struct Estimator {
     drops: DropMemory,
     /// where the unknown began, for when that is in the blind zone
     unseen: UnseenMemory,
+    /// the fused local map
+    local_map: LocalMap,
+    /// the local planner over it
+    planner: Planner,
+    /// what the planner does when no way makes progress
+    recovery: Recovery,
+    /// the last commanded yaw rate, rad/s
+    last_yaw_cmd_radps: f32,
+    /// since when the autonomous mode has stood still by the forward plan, ns
+    stall_since_ns: Option<u64>,
+}
+
+/// A forward plan whose command comes to a standstill (the speed ramp before k_s, say) for
+/// this long is no progress, seconds: the recovery takes over.
+const STALL_S: f64 = 1.0;
+
+/// The path direction scanned for a forward plan: the chord of its arc over this time,
+/// seconds (half the yaw turned in it).
+const PLAN_CHORD_S: f32 = 1.5;
+
+/// The footprint of a configuration.
+pub fn footprint_of(cfg: &EstimationConfig) -> Footprint {
+    Footprint {
+        front_m: cfg.chair_front_m,
+        rear_m: cfg.chair_rear_m,
+        half_width_m: 0.5 * cfg.chair_width_m,
+    }
+}
+
+/// The planner configuration of an estimation configuration.
+pub fn planner_config_of(cfg: &EstimationConfig) -> PlannerConfig {
+    PlannerConfig {
+        footprint: footprint_of(cfg),
+        max_speed_mps: cfg.max_auto_speed_mps,
+        reverse_speed_mps: cfg.recovery_reverse_speed_mps,
+        max_yaw_rate_radps: cfg.max_yaw_rate_radps,
+        accel_mps2: cfg.accel_mps2,
+        yaw_accel_radps2: cfg.yaw_accel_radps2,
+        margin_m: cfg.planner_margin_m,
+        preferred_clearance_m: cfg.planner_clearance_m,
+    }
 }
 
 /// A committed passage may be given up (blocked, its freespace gone) only while the chair's
@@ -246,6 +290,9 @@ impl Estimator {
     /// An estimator with a validated configuration.
     pub fn new(cfg: EstimationConfig) -> Result<Self, EstimationError> {
         let cfg = cfg.validated()?;
+        let planner = Planner::new(planner_config_of(&cfg));
+        let mut local_map = LocalMap::new();
+        local_map.set_camera(cfg.camera_forward_m, cfg.camera_height_m);
         Ok(Self {
             tracks: TrackTable::new(&cfg)?,
             dynamic: DynamicFreespace::new(&cfg)?,
@@ -259,6 +306,11 @@ impl Estimator {
             passage: None,
             drops: DropMemory::new(cfg_drop_capacity()),
             unseen: UnseenMemory::new(cfg_drop_capacity()),
+            local_map,
+            planner,
+            recovery: Recovery::new(),
+            last_yaw_cmd_radps: 0.0,
+            stall_since_ns: None,
         })
     }
 
@@ -274,6 +326,94 @@ impl Estimator {
         self.passage = None;
         self.drops.clear();
         self.unseen.clear();
+        self.local_map.clear();
+        self.recovery.reset();
+        self.last_yaw_cmd_radps = 0.0;
+        self.stall_since_ns = None;
+    }
+
+    /// The fused local map.
+    pub fn local_map(&self) -> &LocalMap {
+        &self.local_map
+    }
+
+    /// The recovery's state.
+    pub fn recovery(&self) -> &Recovery {
+        &self.recovery
+    }
+
+    /// The world point the planner heads for: beyond the committed passage's centre along
+    /// its direction, else beyond the chosen freespace's centre (seen from the chair), in
+    /// both cases no farther than the chair's inscribed circle clears what is occupied
+    /// there; else the goal point, else 4 m along the goal direction. After the planner's
+    /// distances.
+    fn planner_target(
+        &self,
+        pose: (f64, f64, f64),
+        chosen: Option<&TrackEstimate>,
+        passage: Option<Passage>,
+        goal_dir_rad: f32,
+    ) -> (f64, f64) {
+        let beyond = f64::from(self.cfg.target_beyond_m);
+        if let Some(p) = passage {
+            return self.planner.reachable_along(p.centre_w, p.dir_w, beyond);
+        }
+        if let Some(e) = chosen {
+            let (cx, cy) = to_world(pose, e.centre_x_m, e.centre_y_m);
+            let dir = (cy - pose.1).atan2(cx - pose.0);
+            return self.planner.reachable_along((cx, cy), dir, beyond);
+        }
+        if let Goal::PointInWorld { x_m, y_m } = self.goal {
+            if x_m.is_finite() && y_m.is_finite() {
+                return (x_m, y_m);
+            }
+        }
+        let (s, c) = (pose.2 + f64::from(goal_dir_rad)).sin_cos();
+        (pose.0 + 4.0 * c, pose.1 + 4.0 * s)
+    }
+
+    /// The planner's and the recovery's decision for this frame.
+    fn plan(
+        &mut self,
+        now_ns: u64,
+        pose: (f64, f64, f64),
+        chair: &ChairState,
+        target: (f64, f64),
+        mover_blocks: bool,
+    ) -> Action {
+        let (v0, w0) = (chair.applied_speed_mps, chair.applied_yaw_rate_radps);
+        let (v0, w0) = (
+            if v0.is_finite() { v0 } else { 0.0 },
+            if w0.is_finite() { w0 } else { 0.0 },
+        );
+        self.planner.prepare_wavefront(pose, target);
+        let w_prev = self.last_yaw_cmd_radps;
+        let mut forward = self.planner.best(pose, v0, w0, w_prev, Motions::Forward);
+        let stalled = self
+            .stall_since_ns
+            .is_some_and(|s| now_ns.saturating_sub(s) as f64 * 1.0e-9 >= STALL_S);
+        if let (true, PlanOutcome::Drive(t)) = (stalled, forward) {
+            forward = PlanOutcome::NoProgress(t);
+        }
+        let plans = Plans {
+            forward,
+            left: self.planner.best(pose, v0, w0, w_prev, Motions::TurnLeft),
+            right: self.planner.best(pose, v0, w0, w_prev, Motions::TurnRight),
+            reverse: self.planner.best(pose, v0, w0, w_prev, Motions::Reverse),
+        };
+        tracing::trace!(
+            target_x_m = target.0,
+            target_y_m = target.1,
+            cost_to_go_m = self.planner.cost_to_go_m(pose.0, pose.1),
+            clearance_m = self.planner.footprint_clearance_m(pose),
+            forward = ?plans.forward,
+            left = ?plans.left,
+            right = ?plans.right,
+            reverse = ?plans.reverse,
+            "planner step"
+        );
+        self.recovery
+            .step(now_ns, pose, &plans, mover_blocks, &self.cfg)
     }
 
     /// The configuration.
@@ -425,8 +565,15 @@ impl Estimator {
             .unwrap_or_default();
         let count = (map.freespace_count as usize).min(ipc_types::MAX_FREESPACES);
         self.tracks.step(&motion, &map.freespaces[..count], cfg)?;
+        let first = self.last_source_ns.is_none();
         self.last_source_ns = Some(src);
         self.last_pose = Some(pose);
+        let footprint = footprint_of(&self.cfg);
+        self.local_map.update(map, pose, &footprint);
+        if first {
+            self.local_map
+                .assume_free_around(pose, &footprint, self.cfg.start_clearance_m);
+        }
         // the scan every decision below reads: this frame's, with the drop-offs and the
         // unknown's boundaries remembered in the blind zone near the chair
         self.drops.observe(map, pose);
@@ -587,9 +734,26 @@ impl Estimator {
             (Some(e), Some(p)) if p.id == e.id => Some(p),
             _ => None,
         };
+        let planned = if !user_mode && !goal_reached && cfg.steering == Steering::Planner {
+            self.planner.prepare_distances(&self.local_map);
+            let target = self.planner_target(pose, chosen.as_ref(), through_passage, goal_dir);
+            let mover_blocks = !self.dynamic.estimate(&self.cfg).passing;
+            Some(self.plan(now_ns, pose, chair, target, mover_blocks))
+        } else {
+            self.recovery.reset();
+            None
+        };
+        let cfg = &self.cfg;
         let max_steer = cfg.max_goal_steer_deg.to_radians();
         let theta = if user_mode {
             0.0
+        } else if let Some(action) = planned {
+            match action {
+                Action::Drive(t) => {
+                    (0.5 * t.yaw_rate_radps * PLAN_CHORD_S).clamp(-max_steer, max_steer)
+                }
+                _ => 0.0,
+            }
         } else {
             match (&chosen, through_passage) {
                 // passed (the base `passage_clear_m` beyond the mouth's centre, so the
@@ -638,14 +802,46 @@ impl Estimator {
             live_tracks: self.tracks.live_count() as u32,
         };
 
-        let nearest_in_path = path.free_distance_m.min(ahead.free_distance_m);
+        // the planner's arc on the fused map: its swept corridor (the footprint grown by the
+        // corridor margin) replaces the straight-ahead corridor of the steering law. It is
+        // checked as far as the plan goes in its horizon plus k_s (the plan turns later,
+        // beyond: the arc's own continuation is not the chair's path), so the speed ramp
+        // keeps k_s free beyond the planned path
+        let arc = match planned {
+            Some(Action::Drive(t)) => Some(
+                self.planner.free_distance_along(
+                    pose,
+                    t.speed_mps,
+                    t.yaw_rate_radps,
+                    cfg.corridor_margin_m,
+                    (t.speed_mps.max(0.0) * crate::planner::HORIZON_S + cfg.safe_distance_m)
+                        .min(cfg.free_distance_cap_m),
+                ),
+            ),
+            _ => None,
+        };
+        // (an obstacle seen once on floor seen free reads unknown on the fused map: blocked
+        // all the same, from its first frame)
+        let (nearest_in_path, nearest_obstacle) = match arc {
+            Some(a) => (
+                a.distance_m,
+                if a.obstacle {
+                    a.distance_m
+                } else {
+                    f32::INFINITY
+                },
+            ),
+            None => (
+                path.free_distance_m.min(ahead.free_distance_m),
+                path.obstacle_distance_m.min(ahead.obstacle_distance_m),
+            ),
+        };
         // what is nearer than k_s: an obstacle, or else the unknown (the seen floor ends)
-        let too_close =
-            if path.obstacle_distance_m.min(ahead.obstacle_distance_m) < cfg.safe_distance_m {
-                DriveReason::ObstacleTooClose
-            } else {
-                DriveReason::UnknownAhead
-            };
+        let too_close = if nearest_obstacle < cfg.safe_distance_m {
+            DriveReason::ObstacleTooClose
+        } else {
+            DriveReason::UnknownAhead
+        };
         if user_mode {
             out.reason = DriveReason::UserCommand;
             match head_in {
@@ -668,6 +864,21 @@ impl Estimator {
             }
         } else if goal_reached {
             out.reason = DriveReason::GoalReached;
+        } else if let Some(a @ (Action::Turn(_) | Action::Reverse(_))) = planned {
+            // the planner checked the whole footprint's sweep against the local map: a turn
+            // in place and backing up do not approach what is ahead
+            out.mode = DriveMode::Auto;
+            out.reason = DriveReason::Recovering;
+            (out.speed_mps, out.yaw_rate_radps) = match a {
+                Action::Turn(w) => (0.0, w),
+                Action::Reverse(v) => (v, 0.0),
+                _ => (0.0, 0.0),
+            };
+        } else if planned == Some(Action::Handover) {
+            out.reason = DriveReason::NoWayFound;
+        } else if planned == Some(Action::Wait) {
+            // a mover blocks the way: wait for it
+            out.reason = DriveReason::NoPassableFreespace;
         } else if nearest_in_path < cfg.safe_distance_m {
             out.reason = too_close;
         } else {
@@ -682,17 +893,35 @@ impl Estimator {
             };
             // the unknown is never the freespace's own edge but at its mouth
             // (`scan_path_via`), and never extended through it
-            let mut d_f = through(path.obstacle_distance_m).min(path.unknown_distance_m);
+            let mut d_f = match arc {
+                Some(a) => a.distance_m,
+                None => through(path.obstacle_distance_m).min(path.unknown_distance_m),
+            };
             let mut v_max = cfg.max_auto_speed_mps;
             if !dynamic.passing {
-                d_f = d_f
-                    .min(through(path.safe_obstacle_distance_m))
-                    .min(path.safe_unknown_distance_m);
+                // the law: slow down and stop at k_s where the path narrows below d_s; the
+                // planner checks the whole footprint on the fused map, and only slows
+                if arc.is_none() {
+                    d_f = d_f
+                        .min(through(path.safe_obstacle_distance_m))
+                        .min(path.safe_unknown_distance_m);
+                }
                 v_max *= cfg.slow_down_factor;
             }
-            let unknown_limits = d_f >= path.unknown_distance_m
-                || (!dynamic.passing && d_f >= path.safe_unknown_distance_m);
-            let (speed, yaw) = steer_toward_angle(theta, d_f, v_max, cfg);
+            let unknown_limits = match arc {
+                Some(a) => !a.obstacle,
+                None => {
+                    d_f >= path.unknown_distance_m
+                        || (!dynamic.passing && d_f >= path.safe_unknown_distance_m)
+                }
+            };
+            let (speed, yaw) = match planned {
+                Some(Action::Drive(t)) => (
+                    t.speed_mps.min(speed_limit_mps(d_f, v_max, cfg)),
+                    t.yaw_rate_radps,
+                ),
+                _ => steer_toward_angle(theta, d_f, v_max, cfg),
+            };
             out.free_distance_m = d_f;
             out.reason = if chosen.is_some() || through_passage.is_some() || dynamic.passing {
                 DriveReason::Freespace
@@ -757,9 +986,24 @@ impl Estimator {
             ahead_obstacle_m = ahead.obstacle_distance_m,
             ahead_unknown_m = ahead.unknown_distance_m,
             reason = ?out.reason,
+            plan = ?planned,
+            arc = ?arc,
+            recovery = ?self.recovery.phase(),
             "estimator step"
         );
-        Ok(self.finish(out, now_ns))
+        let out = self.finish(out, now_ns);
+        // a forward plan that stands still is a stall (the recovery takes over after
+        // STALL_S); any motion, a named recovery or the user ends it
+        let standing =
+            out.speed_mps.abs() < self.cfg.min_speed_mps && out.yaw_rate_radps.abs() < 0.05;
+        let by_plan = matches!(planned, Some(Action::Drive(_)));
+        if by_plan && standing {
+            self.stall_since_ns.get_or_insert(now_ns);
+        } else {
+            self.stall_since_ns = None;
+        }
+        self.last_yaw_cmd_radps = out.yaw_rate_radps;
+        Ok(out)
     }
 
     /// Clamps the output to the limits, zeroes a stop, and checks it against the wire rules.
@@ -816,6 +1060,15 @@ mod tests {
         }
     }
 
+    /// The defaults with the per-frame steering law: these tests' maps carry a polar scan
+    /// and no grid (the local map reads them as unknown), and they test the law's rules.
+    fn law_cfg() -> EstimationConfig {
+        EstimationConfig {
+            steering: Steering::Law,
+            ..EstimationConfig::default()
+        }
+    }
+
     /// A wall at `x` with one gap of `width` centred at `y`, its freespace in the message.
     fn gap_map(x: f32, y: f32, width: f32, height: f32) -> DistanceMap {
         let mut m = open_map();
@@ -866,7 +1119,7 @@ mod tests {
     }
 
     fn estimator() -> Estimator {
-        Estimator::new(EstimationConfig::default()).unwrap()
+        Estimator::new(law_cfg()).unwrap()
     }
 
     fn neutral(now: u64) -> Option<HeadCommand> {
@@ -954,7 +1207,7 @@ mod tests {
         // (1.15 - 0.5) / 1.5 of the slowed speed
         assert!((out.free_distance_m - 1.12).abs() < 0.03, "{out:?}");
         assert!(!out.dynamic.passing);
-        let slowed = 0.6 * EstimationConfig::default().slow_down_factor;
+        let slowed = 0.6 * law_cfg().slow_down_factor;
         assert!(
             out.speed_mps > 0.0 && out.speed_mps <= slowed * 0.65 / 1.5 + 1e-3,
             "{out:?}"
@@ -1099,7 +1352,7 @@ mod tests {
         ));
         let bad_cfg = EstimationConfig {
             pass_threshold: 2.0,
-            ..EstimationConfig::default()
+            ..law_cfg()
         };
         assert!(matches!(
             Estimator::new(bad_cfg),
@@ -1313,7 +1566,7 @@ mod tests {
         // crosses the wall line outside the gap
         let mut loose = Estimator::new(EstimationConfig {
             commit_distance_m: 0.1,
-            ..EstimationConfig::default()
+            ..law_cfg()
         })
         .unwrap();
         let loose = crossing(&mut loose);
@@ -1351,7 +1604,7 @@ mod tests {
         // chair toward the edge
         let mut following = Estimator::new(EstimationConfig {
             passage_freeze_m: 0.0,
-            ..EstimationConfig::default()
+            ..law_cfg()
         })
         .unwrap();
         let (followed, followed_error) = crossing(&mut following);
@@ -1416,7 +1669,7 @@ mod tests {
         // direction of passage toward the other gap
         let mut credulous = Estimator::new(EstimationConfig {
             gate_m: 5.0,
-            ..EstimationConfig::default()
+            ..law_cfg()
         })
         .unwrap();
         let (before, end) = run(&mut credulous);

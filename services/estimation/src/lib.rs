@@ -21,6 +21,7 @@
 //! | [`control`] | the autonomous steering and speed law |
 //! | [`local_map`] | the fused local map: a rolling log-odds occupancy grid in the odometry frame |
 //! | [`planner`] | the local planner: footprint trajectories over the local map, scored on cost to go and clearance |
+//! | [`recovery`] | when no way makes progress: wait, look, back up, hand over (`no_way_found`) |
 //! | [`estimator`] | the per-frame decision and the safety rules |
 //! | [`eval`] | the evaluation harness's simulations (used by `estimation-eval` and a test) |
 //! | [`rendered`] | rendered frames through the real matcher and mapper (the harness's rendered approaches, the approach tests) |
@@ -40,13 +41,16 @@ pub mod intention;
 pub mod local_map;
 pub mod path;
 pub mod planner;
+#[cfg(test)]
+mod planner_loop_tests;
+pub mod recovery;
 pub mod rendered;
 pub mod rng;
 pub mod service;
 pub mod tracks;
 pub mod unseen;
 
-pub use config::{ConfigError, DecisionMode, EstimationConfig};
+pub use config::{ConfigError, DecisionMode, EstimationConfig, Steering};
 pub use estimator::{EstimationError, Estimator, EstimatorOutput, Goal};
 pub use histogram::{FilterError, HistogramFilter};
 pub use tracks::{EgoMotion, TrackEstimate, TrackTable};

@@ -27,7 +27,21 @@
 //!    made about the blind zone (an object there tall enough to matter hides the floor
 //!    seen beyond it), made once and never over evidence. A cell that was ever in view and
 //!    unseen is never assumed free;
-//! 5. the chair's own footprint is free (the chair stands there): [`L_MIN`].
+//! 5. the chair's own footprint is free (the chair stands there): [`L_MIN`]; at the first
+//!    frame the cells within the estimator's `start_clearance_m` around it are assumed free
+//!    too ([`LocalMap::assume_free_around`]: the camera never sees beside the chair, and a
+//!    chair that could not turn before it had driven its own length would be useless);
+//! 6. movers: an obstacle seen on a cell whose floor had been seen free marks the cell
+//!    *transient* (a person walked there; a static object is seen as an obstacle from the
+//!    first sight). Where such a cell has no floor in view (the person's feet hide it, or
+//!    it has entered the blind zone), it is still seen through: when the frame's polar bin
+//!    through it has no obstacle nearer than the cell plus [`TRANSIENT_MARGIN_M`], and the
+//!    camera sees everything taller than [`TRANSIENT_HEIGHT_M`] at the cell's range (the
+//!    lower edge of the view, from where the floor view begins up to the camera), the cell
+//!    takes [`L_MISS`]: a person who walked on is cleared even where the floor under them
+//!    cannot be seen. A static object lower than that height which was first seen as
+//!    floor (matcher noise far away) and is in that band would be cleared wrongly; the
+//!    band is narrow (about 1.3 to 1.7 m from the base with the default camera).
 //!
 //! `L` is clamped to `[L_MIN, L_MAX]` so that a stale belief changes in a few frames: an
 //! obstacle on floor seen free for long needs two hits, a person gone from cells seen
@@ -67,6 +81,13 @@ const SUBPOINTS: [(f64, f64); 4] = [(0.25, 0.25), (0.75, 0.25), (0.25, 0.75), (0
 const VIEWED: u8 = 1;
 const ASSUMED: u8 = 2;
 const DROP: u8 = 4;
+const TRANSIENT: u8 = 8;
+
+/// A transient obstacle (step 6 of the module documentation) is cleared only where the
+/// camera sees everything taller than this, metres.
+pub const TRANSIENT_HEIGHT_M: f32 = 0.3;
+/// ... and only nearer than the bin's nearest obstacle by this, metres.
+pub const TRANSIENT_MARGIN_M: f32 = 0.2;
 
 /// What the map says about one cell.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -114,6 +135,9 @@ pub struct LocalMap {
     min_ix: i64,
     min_iy: i64,
     centred: bool,
+    /// the camera ahead of the base and above the floor, metres
+    camera_forward_m: f32,
+    camera_height_m: f32,
 }
 
 impl Default for LocalMap {
@@ -140,6 +164,18 @@ impl LocalMap {
             min_ix: 0,
             min_iy: 0,
             centred: false,
+            camera_forward_m: 0.30,
+            camera_height_m: 1.0,
+        }
+    }
+
+    /// Sets where the camera is (ahead of the base origin and above the floor, metres;
+    /// defaults 0.30 and 1.0): step 6 of the module documentation needs it. Values that
+    /// are not positive numbers are ignored.
+    pub fn set_camera(&mut self, forward_m: f32, height_m: f32) {
+        if forward_m.is_finite() && height_m.is_finite() && height_m > 0.0 {
+            self.camera_forward_m = forward_m;
+            self.camera_height_m = height_m;
         }
     }
 
@@ -208,6 +244,28 @@ impl LocalMap {
     pub fn is_assumed_at_index(&self, ix: i64, iy: i64) -> bool {
         self.slot(ix, iy)
             .is_some_and(|s| self.flags[s] & (ASSUMED | VIEWED) == ASSUMED)
+    }
+
+    /// The log-odds of the window, row-major from its lower-left corner (rows along +y,
+    /// columns along +x), into `out` (`SIDE_CELLS^2` entries; nothing when shorter): each
+    /// row is its ring row rotated, two copies.
+    pub fn window_log_odds_into(&self, out: &mut [f32]) {
+        let n = SIDE_CELLS;
+        if out.len() < n * n {
+            return;
+        }
+        if !self.centred {
+            out[..n * n].fill(0.0);
+            return;
+        }
+        let shift = self.min_ix.rem_euclid(n as i64) as usize;
+        for r in 0..n {
+            let ring = (self.min_iy + r as i64).rem_euclid(n as i64) as usize;
+            let src = &self.log_odds[ring * n..(ring + 1) * n];
+            let dst = &mut out[r * n..(r + 1) * n];
+            dst[..n - shift].copy_from_slice(&src[shift..]);
+            dst[n - shift..].copy_from_slice(&src[..shift]);
+        }
     }
 
     /// The states of the window, row-major from its lower-left corner (rows along +y,
@@ -364,6 +422,11 @@ impl LocalMap {
             return;
         }
         self.hit_frame[slot] = self.frame;
+        let was = self.flags[slot];
+        if classify(self.log_odds[slot]) == CellState::Free && was & (VIEWED | ASSUMED) == VIEWED {
+            // an obstacle on floor seen free: something moved there
+            self.flags[slot] |= TRANSIENT;
+        }
         self.log_odds[slot] = (self.log_odds[slot] + L_HIT).clamp(L_MIN, L_MAX);
         self.flags[slot] = (self.flags[slot] | VIEWED) & !ASSUMED;
         if drop {
@@ -434,6 +497,18 @@ impl LocalMap {
                         if classify(self.log_odds[slot]) != CellState::Occupied {
                             self.flags[slot] &= !DROP;
                         }
+                        if classify(self.log_odds[slot]) == CellState::Free {
+                            self.flags[slot] &= !TRANSIENT;
+                        }
+                    }
+                    cell::UNKNOWN | cell::OUT_OF_VIEW
+                        if self.flags[slot] & TRANSIENT != 0
+                            && self.seen_through(map, x as f32, y as f32, bin_end) =>
+                    {
+                        self.log_odds[slot] = (self.log_odds[slot] + L_MISS).clamp(L_MIN, L_MAX);
+                        if classify(self.log_odds[slot]) == CellState::Free {
+                            self.flags[slot] &= !(TRANSIENT | DROP);
+                        }
                     }
                     cell::UNKNOWN => {
                         self.flags[slot] |= VIEWED;
@@ -451,11 +526,58 @@ impl LocalMap {
         }
     }
 
-    /// Step 5: the chair's footprint at `pose` is free.
-    fn mark_footprint(&mut self, pose: Pose, fp: &Footprint) {
+    /// Step 6: whether `(x, y)` in `base` is seen through for a transient obstacle.
+    fn seen_through(&self, map: &DistanceMap, x: f32, y: f32, bin_end: f32) -> bool {
+        let Some(b) = bin_in_view(map, x, y, bin_end) else {
+            return false;
+        };
+        let range = x.hypot(y);
+        let view = map.polar_view_m[b];
+        if !(view.is_finite() && range + TRANSIENT_MARGIN_M < map.polar_range_m[b]) {
+            return false;
+        }
+        // the lower edge of the view at `range`: 0 where the floor view begins, the
+        // camera's height at the camera
+        let span = (view - self.camera_forward_m).max(1.0e-3);
+        let low = self.camera_height_m * ((view - range) / span).clamp(0.0, 1.0);
+        low <= TRANSIENT_HEIGHT_M
+    }
+
+    /// The start-up assumption: cells within `grow_m` of the footprint at `pose` (the
+    /// footprint itself excluded, it is free anyway) that hold no evidence are assumed free
+    /// like the blind zone. Called once, at the first frame: the camera never sees beside or
+    /// behind the chair, so without it a chair that has not yet driven its own length could
+    /// not turn at all. A pose that is not a number changes nothing.
+    pub fn assume_free_around(&mut self, pose: Pose, fp: &Footprint, grow_m: f32) {
+        let usable = pose.0.is_finite()
+            && pose.1.is_finite()
+            && pose.2.is_finite()
+            && grow_m.is_finite()
+            && grow_m > 0.0;
+        if !usable {
+            return;
+        }
+        if !self.centred && !self.recentre(pose.0, pose.1) {
+            return;
+        }
+        let grown = Footprint {
+            front_m: fp.front_m + grow_m,
+            rear_m: fp.rear_m + grow_m,
+            half_width_m: fp.half_width_m + grow_m,
+        };
+        self.each_cell_in(pose, &grown, |map, slot| {
+            if map.flags[slot] & (VIEWED | ASSUMED) == 0 && map.log_odds[slot] == 0.0 {
+                map.log_odds[slot] = L_ASSUMED;
+                map.flags[slot] |= ASSUMED;
+            }
+        });
+    }
+
+    /// Calls `f` with every window slot whose cell centre lies in `fp` at `pose`.
+    fn each_cell_in(&mut self, pose: Pose, fp: &Footprint, mut f: impl FnMut(&mut Self, usize)) {
         let (s, co) = pose.2.sin_cos();
         let reach = f64::from(fp.front_m.max(fp.rear_m).hypot(fp.half_width_m)) + CELL_M;
-        let (Some(a), Some(b), Some(e), Some(f)) = (
+        let (Some(a), Some(b), Some(e), Some(g)) = (
             cell_index(pose.0 - reach),
             cell_index(pose.0 + reach),
             cell_index(pose.1 - reach),
@@ -463,7 +585,7 @@ impl LocalMap {
         ) else {
             return;
         };
-        for iy in e..=f {
+        for iy in e..=g {
             let wy = (iy as f64 + 0.5) * CELL_M - pose.1;
             for ix in a..=b {
                 let wx = (ix as f64 + 0.5) * CELL_M - pose.0;
@@ -472,11 +594,70 @@ impl LocalMap {
                     continue;
                 }
                 if let Some(slot) = self.slot(ix, iy) {
-                    self.log_odds[slot] = L_MIN;
-                    self.flags[slot] = (self.flags[slot] | VIEWED) & !(ASSUMED | DROP);
+                    f(self, slot);
                 }
             }
         }
+    }
+
+    /// Step 5: the chair's footprint at `pose` is free.
+    fn mark_footprint(&mut self, pose: Pose, fp: &Footprint) {
+        self.each_cell_in(pose, fp, |map, slot| {
+            map.log_odds[slot] = L_MIN;
+            map.flags[slot] = (map.flags[slot] | VIEWED) & !(ASSUMED | DROP | TRANSIENT);
+        });
+    }
+}
+
+/// Colours of [`LocalMap::picture_rgb`].
+pub mod palette {
+    /// floor seen free
+    pub const FREE: [u8; 3] = [250, 250, 250];
+    /// free by the blind zone's assumption only
+    pub const ASSUMED: [u8; 3] = [205, 225, 245];
+    /// unknown (no evidence, or in view and unseen)
+    pub const UNKNOWN: [u8; 3] = [150, 150, 150];
+    /// an obstacle
+    pub const OCCUPIED: [u8; 3] = [20, 20, 20];
+    /// a step down
+    pub const DROP: [u8; 3] = [200, 40, 40];
+    /// the chair's footprint
+    pub const CHAIR: [u8; 3] = [30, 160, 60];
+}
+
+impl LocalMap {
+    /// The window as an RGB picture (`SIDE_CELLS` pixels a side, +x to the right, +y up),
+    /// the footprint at `pose` outlined: free white, assumed free pale blue, unknown grey,
+    /// obstacles black, steps down red, the chair green.
+    pub fn picture_rgb(&self, pose: Pose, footprint: &Footprint) -> Vec<u8> {
+        let n = SIDE_CELLS;
+        let mut px = vec![0u8; n * n * 3];
+        let (s, c) = pose.2.sin_cos();
+        for row in 0..n {
+            let iy = self.min_iy + (n - 1 - row) as i64;
+            for col in 0..n {
+                let ix = self.min_ix + col as i64;
+                let mut rgb = match self.state_at_index(ix, iy) {
+                    CellState::Free if self.is_assumed_at_index(ix, iy) => palette::ASSUMED,
+                    CellState::Free => palette::FREE,
+                    CellState::Unknown => palette::UNKNOWN,
+                    CellState::Occupied if self.is_drop_at_index(ix, iy) => palette::DROP,
+                    CellState::Occupied => palette::OCCUPIED,
+                };
+                // the footprint's outline: cells inside it with a neighbour outside
+                let (wx, wy) = (
+                    (ix as f64 + 0.5) * CELL_M - pose.0,
+                    (iy as f64 + 0.5) * CELL_M - pose.1,
+                );
+                let (x, y) = ((c * wx + s * wy) as f32, (-s * wx + c * wy) as f32);
+                let cell = CELL_M as f32;
+                if footprint.contains(x, y, 0.0) && !footprint.contains(x, y, -cell) {
+                    rgb = palette::CHAIR;
+                }
+                px[(row * n + col) * 3..(row * n + col) * 3 + 3].copy_from_slice(&rgb);
+            }
+        }
+        px
     }
 }
 
@@ -491,22 +672,26 @@ pub fn classify(l: f32) -> CellState {
     }
 }
 
+/// The polar bin of `(x, y)` in `base`, ahead of the base and inside the scan.
+fn bin_in_view(map: &DistanceMap, x: f32, y: f32, bin_end: f32) -> Option<usize> {
+    if x <= 0.0 {
+        return None;
+    }
+    let a = y.atan2(x);
+    if !(a >= map.polar_start_rad && a < bin_end) {
+        return None;
+    }
+    let b = ((a - map.polar_start_rad) / map.polar_bin_rad).floor();
+    (b >= 0.0 && (b as usize) < POLAR_BINS).then_some(b as usize)
+}
+
 /// Whether `(x, y)` in `base` lies in a polar bin's blind zone in front, nearer than where
 /// the bin's view of the floor begins, in a bin whose floor is seen from there with no
 /// obstacle nearer than the point.
 fn blind_zone_seen(map: &DistanceMap, x: f32, y: f32, bin_end: f32) -> bool {
-    if x <= 0.0 {
+    let Some(b) = bin_in_view(map, x, y, bin_end) else {
         return false;
-    }
-    let a = y.atan2(x);
-    if !(a >= map.polar_start_rad && a < bin_end) {
-        return false;
-    }
-    let b = ((a - map.polar_start_rad) / map.polar_bin_rad).floor();
-    if !(b >= 0.0 && (b as usize) < POLAR_BINS) {
-        return false;
-    }
-    let b = b as usize;
+    };
     let range = x.hypot(y);
     let view = map.polar_view_m[b];
     view.is_finite()
@@ -612,6 +797,57 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn a_person_who_walked_on_in_the_blind_zone_is_seen_through() {
+        let mut lm = LocalMap::new();
+        // floor seen free first, then a person stands 2.5 m ahead
+        let person =
+            |x: f64, y: f64| ((2.45..2.65).contains(&x) && y.abs() < 0.2).then_some(cell::OBSTACLE);
+        for _ in 0..3 {
+            lm.update(&frame_at(pose_x(0.0), |_, _| None), pose_x(0.0), &FP);
+        }
+        for _ in 0..10 {
+            lm.update(&frame_at(pose_x(0.0), person), pose_x(0.0), &FP);
+        }
+        assert_eq!(lm.state_at(2.5, 0.0), CellState::Occupied);
+        // the chair comes to 1.0 m (the cell is 1.5 m ahead, in the blind zone): with the
+        // person gone, the scan sees far past it
+        let gone = |_: f64, _: f64| None;
+        let mut frames = 0;
+        let p = pose_x(1.0);
+        while lm.state_at(2.5, 0.0) != CellState::Free {
+            let mut m = frame_at(p, gone);
+            m.polar_range_m = [4.0; POLAR_BINS];
+            lm.update(&m, p, &FP);
+            frames += 1;
+            assert!(frames <= 8, "still not free after {frames} frames");
+        }
+        // a static box seen as an obstacle from the first sight is kept in the same place
+        let mut lm = LocalMap::new();
+        for _ in 0..10 {
+            lm.update(&frame_at(pose_x(0.0), person), pose_x(0.0), &FP);
+        }
+        for _ in 0..20 {
+            let mut m = frame_at(p, gone);
+            m.polar_range_m = [4.0; POLAR_BINS];
+            lm.update(&m, p, &FP);
+        }
+        assert_eq!(lm.state_at(2.5, 0.0), CellState::Occupied);
+        // and a transient one is kept while the scan still sees something there
+        let mut lm = LocalMap::new();
+        lm.update(&frame_at(pose_x(0.0), |_, _| None), pose_x(0.0), &FP);
+        lm.update(&frame_at(pose_x(0.0), |_, _| None), pose_x(0.0), &FP);
+        for _ in 0..10 {
+            lm.update(&frame_at(pose_x(0.0), person), pose_x(0.0), &FP);
+        }
+        for _ in 0..20 {
+            let mut m = frame_at(p, gone);
+            m.polar_range_m = [1.5; POLAR_BINS];
+            lm.update(&m, p, &FP);
+        }
+        assert_eq!(lm.state_at(2.5, 0.0), CellState::Occupied);
+    }
+
+    #[test]
     fn in_view_unseen_is_unknown_and_never_assumed_free() {
         let mut lm = LocalMap::new();
         // a plain region: in view, nothing seen, from 3 m on
@@ -706,6 +942,27 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn the_window_copy_is_the_cells_in_window_order() {
+        let mut lm = LocalMap::new();
+        let boxed = frame(|x, y| (2.4..2.7).contains(&x) && y.abs() < 0.2);
+        // a pose whose window straddles the ring's seams
+        let p = (1.37, -2.11, 0.3);
+        lm.update(&boxed, p, &FP);
+        lm.update(&boxed, (1.41, -2.05, 0.31), &FP);
+        let mut out = vec![0.0f32; SIDE_CELLS * SIDE_CELLS];
+        lm.window_log_odds_into(&mut out);
+        let (ox, oy) = lm.origin_index();
+        for r in (0..SIDE_CELLS).step_by(7) {
+            for c in 0..SIDE_CELLS {
+                assert_eq!(
+                    out[r * SIDE_CELLS + c],
+                    lm.log_odds_at_index(ox + c as i64, oy + r as i64)
+                );
+            }
+        }
+    }
+
+    #[test]
     fn a_rotated_wall_has_no_holes() {
         let mut lm = LocalMap::new();
         // a wall across the view 3 m ahead, seen from a chair turned by 0.4 rad
@@ -717,6 +974,22 @@ pub(crate) mod tests {
             let (wx, wy) = (c * 3.025 - s * y, s * 3.025 + c * y);
             assert_eq!(lm.state_at(wx, wy), CellState::Occupied, "hole at y = {y}");
         }
+    }
+
+    #[test]
+    fn the_start_up_assumption_frees_a_ring_round_the_chair_once() {
+        let mut lm = LocalMap::new();
+        let boxed = frame(|x, y| (1.9..2.0).contains(&x) && y.abs() < 0.3);
+        lm.update(&boxed, (0.0, 0.0, 0.0), &FP);
+        lm.update(&boxed, (0.0, 0.0, 0.0), &FP);
+        assert_eq!(lm.state_at(0.0, 0.5), CellState::Unknown);
+        lm.assume_free_around((0.0, 0.0, 0.0), &FP, 0.3);
+        assert_eq!(lm.state_at(0.0, 0.5), CellState::Free);
+        assert_eq!(lm.state_at(-0.45, 0.0), CellState::Free);
+        assert_eq!(lm.state_at(0.0, 0.7), CellState::Unknown, "beyond the ring");
+        // evidence is never overruled: the box seen within the ring stays
+        lm.assume_free_around((0.9, 0.0, 0.0), &FP, 0.3);
+        assert_eq!(lm.state_at(1.95, 0.0), CellState::Occupied);
     }
 
     #[test]

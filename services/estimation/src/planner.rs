@@ -10,8 +10,9 @@
 //!    from the chair) over the window. A cell costs its length, more near obstacles (so
 //!    the wavefront follows the middle of a door), [`UNKNOWN_FACTOR`] times more where the
 //!    chair's inscribed circle would touch the unknown, and [`BLOCKED_FACTOR`] times more
-//!    where it would touch an obstacle: the wavefront reaches everywhere, and the cheapest
-//!    way is the one through seen floor;
+//!    where it would touch an obstacle: the wavefront reaches everywhere (it stops
+//!    [`WAVEFRONT_BEYOND_CHAIR_M`] beyond the chair's own cost), and the cheapest way is the
+//!    one through seen floor;
 //! 3. candidate trajectories: constant commanded (speed, yaw rate) pairs over
 //!    [`HORIZON_S`], reached from the chair's applied speed and yaw rate within the
 //!    actuator's acceleration limits, simulated in steps of [`STEP_S`]. A trajectory is
@@ -20,7 +21,9 @@
 //!    the start (the rear of a chair that has just started stands next to what it has
 //!    never seen; driving on, its rear enters its own trail);
 //! 4. score: the lowest cost to go along the trajectory (plus a little for the time it
-//!    takes to get there, so a trajectory does not gain by stopping short), plus a clearance term below
+//!    takes to get there, so a trajectory does not gain by stopping short), plus the
+//!    misalignment of its final heading with the way the cost to go falls there (a chair
+//!    lined up with the way through a door before its mouth need not turn in it), plus a clearance term below
 //!    `preferred_clearance_m`, plus a smoothness term on the change of yaw rate. The
 //!    lowest score wins; a winner that gets no nearer the target than
 //!    [`MIN_PROGRESS_M`] is reported as no progress, for the caller's recovery.
@@ -30,7 +33,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use crate::local_map::{CellState, Footprint, LocalMap, Pose, CELL_M, SIDE_CELLS};
+use crate::local_map::{classify, CellState, Footprint, LocalMap, Pose, CELL_M, SIDE_CELLS};
 
 /// How far ahead the candidates are simulated, seconds.
 pub const HORIZON_S: f32 = 2.5;
@@ -40,11 +43,19 @@ pub const STEP_S: f32 = 0.1;
 pub const UNKNOWN_FACTOR: f32 = 4.0;
 /// Cost factor of a cell where the inscribed circle touches an obstacle.
 pub const BLOCKED_FACTOR: f32 = 60.0;
+/// The wavefront stops this far (in cost) beyond the chair's cell: cells it leaves at an
+/// infinite cost to go are ones no candidate would gain by reaching (a candidate travels at
+/// most 1.5 m in the horizon), metres.
+pub const WAVEFRONT_BEYOND_CHAIR_M: f32 = 3.0;
 /// A plan must bring the chair at least this much nearer the target (cost to go), metres.
 pub const MIN_PROGRESS_M: f32 = 0.05;
 /// Weight of the time a trajectory takes to come nearest the target, metres per second
 /// (of two that come as near, the sooner wins).
 const TIME_WEIGHT_MPS: f32 = 0.05;
+/// Weight of the heading's misalignment with the way the cost to go falls at a
+/// trajectory's end, metres per radian (a chair that arrives lined up with the way through
+/// a door need not turn in it).
+const ALIGN_WEIGHT_M: f32 = 0.3;
 /// Commanded forward speeds tried, as fractions of the speed limit.
 const SPEED_FRACTIONS: [f32; 6] = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
 /// Commanded yaw rates tried, as fractions of the yaw-rate limit.
@@ -110,8 +121,12 @@ pub enum PlanOutcome {
 pub enum Motions {
     /// forward arcs and standing still
     Forward,
-    /// turning in place only
+    /// turning in place only, either way
     TurnInPlace,
+    /// turning in place to the left only
+    TurnLeft,
+    /// turning in place to the right only
+    TurnRight,
     /// straight back at the reverse speed only
     Reverse,
 }
@@ -190,25 +205,53 @@ impl Planner {
     /// Steps 1 and 2 of the module documentation, for `map` and a target at world
     /// `target`, seen from `pose`. Call before [`Planner::best`].
     pub fn prepare(&mut self, map: &LocalMap, pose: Pose, target: (f64, f64)) {
-        self.origin = map.origin_index();
-        self.distances(map);
+        self.prepare_distances(map);
         self.wavefront(pose, target);
     }
 
-    fn distances(&mut self, map: &LocalMap) {
-        let n = SIDE_CELLS;
-        let (ox, oy) = self.origin;
-        for r in 0..n {
-            for c in 0..n {
-                let st = map.state_at_index(ox + c as i64, oy + r as i64);
-                let k = r * n + c;
-                self.blocked_m[k] = if st == CellState::Free { FAR_M } else { 0.0 };
-                self.occupied_m[k] = if st == CellState::Occupied {
-                    0.0
-                } else {
-                    FAR_M
-                };
+    /// Step 1 alone (then [`Planner::reachable_along`] and [`Planner::prepare_wavefront`]).
+    pub fn prepare_distances(&mut self, map: &LocalMap) {
+        self.origin = map.origin_index();
+        self.distances(map);
+    }
+
+    /// Step 2 alone, after [`Planner::prepare_distances`].
+    pub fn prepare_wavefront(&mut self, pose: Pose, target: (f64, f64)) {
+        self.wavefront(pose, target);
+    }
+
+    /// The farthest point from `from` along the direction `dir_rad` (world), at most
+    /// `max_m`, up to which the chair's inscribed circle clears every occupied cell: where to
+    /// aim beyond a freespace without aiming into the wall behind it. `from` itself when
+    /// even it does not clear (after [`Planner::prepare_distances`]).
+    pub fn reachable_along(&self, from: (f64, f64), dir_rad: f64, max_m: f64) -> (f64, f64) {
+        let (s, c) = dir_rad.sin_cos();
+        let inscribed = self.cfg.footprint.half_width_m;
+        let mut best = from;
+        let steps = (max_m.max(0.0) / CELL_M).ceil() as usize;
+        for i in 0..=steps {
+            let d = (i as f64 * CELL_M).min(max_m.max(0.0));
+            let p = (from.0 + d * c, from.1 + d * s);
+            match self.slot_of(p.0, p.1) {
+                Some(k) if self.occupied_m[k] >= inscribed => best = p,
+                _ if i == 0 => continue,
+                _ => break,
             }
+        }
+        best
+    }
+
+    fn distances(&mut self, map: &LocalMap) {
+        // the log-odds in window order, through the cost buffer (the wavefront refills it)
+        map.window_log_odds_into(&mut self.cost_m);
+        for (k, &l) in self.cost_m.iter().enumerate() {
+            let st = classify(l);
+            self.blocked_m[k] = if st == CellState::Free { FAR_M } else { 0.0 };
+            self.occupied_m[k] = if st == CellState::Occupied {
+                0.0
+            } else {
+                FAR_M
+            };
         }
         chamfer(&mut self.blocked_m);
         chamfer(&mut self.occupied_m);
@@ -263,10 +306,19 @@ impl Planner {
             (-1, 1, core::f32::consts::SQRT_2),
             (-1, -1, core::f32::consts::SQRT_2),
         ];
+        // the chair's cell: once it is settled, only what the candidates can reach matters
+        let chair = self.slot_of(pose.0, pose.1).unwrap_or(usize::MAX);
+        let mut bound = f32::INFINITY;
         while let Some(Queued { cost, slot }) = self.heap.pop() {
             let slot = slot as usize;
             if cost > self.cost_m[slot] {
                 continue;
+            }
+            if cost > bound {
+                break;
+            }
+            if slot == chair {
+                bound = cost + WAVEFRONT_BEYOND_CHAIR_M;
             }
             let (r, c) = ((slot / SIDE_CELLS) as i64, (slot % SIDE_CELLS) as i64);
             for (dr, dc, len) in STEPS {
@@ -315,6 +367,17 @@ impl Planner {
             .map_or(f32::INFINITY, |k| self.cost_m[k])
     }
 
+    /// The direction in which the cost to go falls fastest at world point `(x, y)` (central
+    /// differences over two cells), radians; `None` where it is flat or unknown.
+    fn descent_rad(&self, x_m: f64, y_m: f64) -> Option<f64> {
+        let d = 2.0 * CELL_M;
+        let c = |dx: f64, dy: f64| self.cost_to_go_m(x_m + dx, y_m + dy);
+        let gx = c(d, 0.0) - c(-d, 0.0);
+        let gy = c(0.0, d) - c(0.0, -d);
+        let g = (f64::from(gx), f64::from(gy));
+        (g.0.is_finite() && g.1.is_finite() && g.0.hypot(g.1) > 1.0e-6).then(|| (-g.1).atan2(-g.0))
+    }
+
     /// The smallest distance of the footprint's outline at `pose` from a blocked cell,
     /// metres.
     pub fn footprint_clearance_m(&self, pose: Pose) -> f32 {
@@ -326,6 +389,64 @@ impl Planner {
                 self.blocked_distance_m(pose.0 + c * x - s * y, pose.1 + s * x + c * y)
             })
             .fold(FAR_M, f32::min)
+    }
+
+    /// The free distance along the arc of commanded `(v, w)` from `pose` (the curvature
+    /// `w / v`; straight for `v <= 0`), at most `max_m`: where the footprint's outline first
+    /// comes nearer than `margin_m` to a blocked cell, and nearer than it is at `pose` (the
+    /// k_s rule's swept corridor, on the fused map). After [`Planner::prepare_distances`].
+    pub fn free_distance_along(
+        &self,
+        pose: Pose,
+        v_mps: f32,
+        w_radps: f32,
+        margin_m: f32,
+        max_m: f32,
+    ) -> ArcFree {
+        let kappa = if v_mps > 1.0e-3 {
+            f64::from(w_radps / v_mps)
+        } else {
+            0.0
+        };
+        let (s0, c0) = pose.2.sin_cos();
+        let step = 0.025f64;
+        let n = (f64::from(max_m.max(0.0)) / step).ceil() as usize;
+        let start_d = |i: usize| {
+            let (x, y) = self.outline[i];
+            let (x, y) = (f64::from(x), f64::from(y));
+            self.blocked_distance_m(pose.0 + c0 * x - s0 * y, pose.1 + s0 * x + c0 * y)
+        };
+        for k in 1..=n {
+            let sdist = k as f64 * step;
+            let yaw = pose.2 + kappa * sdist;
+            let (x, y) = if kappa.abs() < 1.0e-6 {
+                (pose.0 + sdist * c0, pose.1 + sdist * s0)
+            } else {
+                (
+                    pose.0 + (yaw.sin() - s0) / kappa,
+                    pose.1 - (yaw.cos() - c0) / kappa,
+                )
+            };
+            let (s, c) = yaw.sin_cos();
+            for (i, &(px, py)) in self.outline.iter().enumerate() {
+                let (px, py) = (f64::from(px), f64::from(py));
+                let (wx, wy) = (x + c * px - s * py, y + s * px + c * py);
+                let d = self.blocked_distance_m(wx, wy);
+                if d < margin_m && d < start_d(i) - 1.0e-4 {
+                    let obstacle = self
+                        .slot_of(wx, wy)
+                        .is_none_or(|k| self.occupied_m[k] < margin_m);
+                    return ArcFree {
+                        distance_m: ((k - 1) as f64 * step) as f32,
+                        obstacle,
+                    };
+                }
+            }
+        }
+        ArcFree {
+            distance_m: max_m,
+            obstacle: false,
+        }
     }
 
     /// Step 3 and 4: the best trajectory of `motions` from `pose`, with the applied speed
@@ -368,8 +489,13 @@ impl Planner {
                     }
                 }
             }
-            Motions::TurnInPlace => {
-                for fw in [-0.5f32, 0.5] {
+            Motions::TurnInPlace | Motions::TurnLeft | Motions::TurnRight => {
+                let ways: &[f32] = match motions {
+                    Motions::TurnLeft => &[0.5],
+                    Motions::TurnRight => &[-0.5],
+                    _ => &[-0.5, 0.5],
+                };
+                for &fw in ways {
                     let w = fw * cfg.max_yaw_rate_radps;
                     consider(self.rollout(pose, (v0, w0), (0.0, w), w_prev));
                 }
@@ -436,7 +562,13 @@ impl Planner {
             }
         }
         let ctg = best_ctg;
+        // heading at the end against the way the cost to go falls there
+        let align = match self.descent_rad(x, y) {
+            Some(g) => crate::tracks::wrap_angle_rad(yaw - g).abs() as f32,
+            None => 0.0,
+        };
         let score = ctg
+            + ALIGN_WEIGHT_M * align
             + TIME_WEIGHT_MPS * best_t
             + 2.0 * (cfg.preferred_clearance_m - clearance).max(0.0)
             + 0.1 * (cmd.1 - w_prev).abs();
@@ -448,6 +580,16 @@ impl Planner {
             score,
         })
     }
+}
+
+/// How far the chair can go along an arc before its outline, grown by a margin, meets the
+/// occupied or the unknown.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArcFree {
+    /// distance along the arc, metres (the cap when nothing is met)
+    pub distance_m: f32,
+    /// what was met first: an obstacle (true) or the unknown (false); false when nothing
+    pub obstacle: bool,
 }
 
 /// Two-pass chamfer distance transform in place: 0 cells are the sources, the rest hold
@@ -497,7 +639,7 @@ fn chamfer(d: &mut [f32]) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     use crate::local_map::tests::FP;
@@ -540,7 +682,7 @@ mod tests {
     /// Where the exact rectangle of the footprint at `pose` comes nearest a set of
     /// axis-aligned boxes `(x0, y0, x1, y1)`: the smallest distance of its corners and
     /// edge samples to any box, metres.
-    fn exact_clearance(pose: Pose, boxes: &[(f64, f64, f64, f64)]) -> f64 {
+    pub(crate) fn exact_clearance(pose: Pose, boxes: &[(f64, f64, f64, f64)]) -> f64 {
         let (s, c) = pose.2.sin_cos();
         let mut best = f64::MAX;
         let (f, r, h) = (0.85, -0.25, 0.32);

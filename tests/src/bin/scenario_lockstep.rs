@@ -65,6 +65,22 @@ struct Cli {
     /// and the drop-off cells of every map.
     #[arg(long)]
     debug: bool,
+
+    /// Write the estimator's fused local map as a PNG into this directory every
+    /// --map-png-every-s seconds (map-TTT.TT.png: 8 m a side around the chair, +x right;
+    /// free white, assumed free pale blue, unknown grey, obstacles black, steps down red,
+    /// the chair's footprint green)
+    #[arg(long, value_name = "DIR")]
+    map_png: Option<std::path::PathBuf>,
+
+    /// What steers the autonomous mode ("law" or "planner"), instead of the run config's
+    /// [estimation.estimator] steering
+    #[arg(long, value_parser = parse_steering)]
+    steering: Option<estimation::Steering>,
+
+    /// Seconds between two --map-png pictures
+    #[arg(long, default_value_t = 1.0)]
+    map_png_every_s: f64,
 }
 
 /// `MIN,MAX` in milliseconds.
@@ -74,6 +90,16 @@ fn parse_range_ms(text: &str) -> Result<(f64, f64), String> {
     let a: f64 = a.trim().parse().map_err(|_| bad())?;
     let b: f64 = b.trim().parse().map_err(|_| bad())?;
     Ok((a, b))
+}
+
+fn parse_steering(text: &str) -> Result<estimation::Steering, String> {
+    match text {
+        "law" => Ok(estimation::Steering::Law),
+        "planner" => Ok(estimation::Steering::Planner),
+        other => Err(format!(
+            "steering {other:?} is neither \"law\" nor \"planner\""
+        )),
+    }
 }
 
 fn main() -> ExitCode {
@@ -89,8 +115,16 @@ fn main() -> ExitCode {
             min_ms,
             max_ms,
         }),
+        steering: cli.steering,
     };
     let mut last_print = -1.0;
+    let mut last_map_png = -1.0;
+    if let Some(dir) = &cli.map_png {
+        if let Err(e) = std::fs::create_dir_all(dir) {
+            eprintln!("scenario-lockstep: cannot create {}: {e}", dir.display());
+            return ExitCode::from(2);
+        }
+    }
     let result = run_lockstep(&cli.config, &cli.scenario, &opts, |f| {
         let (t, out, map) = (f.t_s, f.output, f.map);
         if cli.debug {
@@ -118,10 +152,34 @@ fn main() -> ExitCode {
                 }
             }
         }
+        if let Some(dir) = &cli.map_png {
+            if t - last_map_png >= cli.map_png_every_s {
+                last_map_png = t;
+                let est = f.estimator;
+                let fp = estimation::estimator::footprint_of(est.config());
+                let side = estimation::local_map::SIDE_CELLS as u32;
+                let px = est.local_map().picture_rgb(f.pose, &fp);
+                let path = dir.join(format!("map-{:06.2}.png", t));
+                match image::RgbImage::from_raw(side, side, px) {
+                    Some(img) => {
+                        let img = image::imageops::resize(
+                            &img,
+                            side * 4,
+                            side * 4,
+                            image::imageops::FilterType::Nearest,
+                        );
+                        if let Err(e) = img.save(&path) {
+                            eprintln!("scenario-lockstep: cannot write {}: {e}", path.display());
+                        }
+                    }
+                    None => eprintln!("scenario-lockstep: local map picture has the wrong size"),
+                }
+            }
+        }
         if t - last_print >= 0.5 {
             last_print = t;
             println!(
-                "{t:5.1} x {:+.2} y {:+.2} yaw {:+6.1} v {:+.2} | mode {:?} {:?} cmd {:+.2} {:+.2} p_user {:.2} p_pass {:.2} theta {:+.1} d_f {:.2} (path {:.2} safe {:.2}) W_d {:.2}{} tracks {} chosen {}",
+                "{t:5.1} x {:+.2} y {:+.2} yaw {:+6.1} v {:+.2} | mode {:?} {:?} cmd {:+.2} {:+.2} p_user {:.2} p_pass {:.2} theta {:+.1} d_f {:.2} (path {:.2} safe {:.2}) W_d {:.2}{} tracks {} chosen {} | {:?}",
                 f.pose.0,
                 f.pose.1,
                 f.pose.2.to_degrees(),
@@ -143,6 +201,7 @@ fn main() -> ExitCode {
                     "#{} ({:.2},{:+.2}) w {:.2} h {:.2} p {:.2}",
                     e.id, e.centre_x_m, e.centre_y_m, e.width_mean_m, e.height_mean_m, e.p_pass
                 )),
+                f.estimator.recovery().phase(),
             );
         }
     });
