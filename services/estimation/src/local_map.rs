@@ -181,9 +181,7 @@ impl LocalMap {
 
     /// Forgets everything.
     pub fn clear(&mut self) {
-        self.log_odds.fill(0.0);
-        self.flags.fill(0);
-        self.hit_frame.fill(0);
+        self.forget_all();
         self.frame = 0;
         self.centred = false;
     }
@@ -265,16 +263,6 @@ impl LocalMap {
             let dst = &mut out[r * n..(r + 1) * n];
             dst[..n - shift].copy_from_slice(&src[shift..]);
             dst[n - shift..].copy_from_slice(&src[..shift]);
-        }
-    }
-
-    /// The states of the window, row-major from its lower-left corner (rows along +y,
-    /// columns along +x), into `out` (`SIDE_CELLS^2` entries; a shorter slice is filled as
-    /// far as it goes).
-    pub fn states_into(&self, out: &mut [CellState]) {
-        for (k, o) in out.iter_mut().enumerate().take(SIDE_CELLS * SIDE_CELLS) {
-            let (r, c) = ((k / SIDE_CELLS) as i64, (k % SIDE_CELLS) as i64);
-            *o = self.state_at_index(self.min_ix + c, self.min_iy + r);
         }
     }
 

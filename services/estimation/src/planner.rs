@@ -197,11 +197,6 @@ impl Planner {
         }
     }
 
-    /// The configuration.
-    pub fn config(&self) -> &PlannerConfig {
-        &self.cfg
-    }
-
     /// Steps 1 and 2 of the module documentation, for `map` and a target at world
     /// `target`, seen from `pose`. Call before [`Planner::best`].
     pub fn prepare(&mut self, map: &LocalMap, pose: Pose, target: (f64, f64)) {
@@ -411,11 +406,12 @@ impl Planner {
         let (s0, c0) = pose.2.sin_cos();
         let step = 0.025f64;
         let n = (f64::from(max_m.max(0.0)) / step).ceil() as usize;
-        let start_d = |i: usize| {
-            let (x, y) = self.outline[i];
+        // each outline point's distance at `pose`, once
+        let mut start_d = [0.0f32; MAX_OUTLINE];
+        for (d, &(x, y)) in start_d.iter_mut().zip(&self.outline) {
             let (x, y) = (f64::from(x), f64::from(y));
-            self.blocked_distance_m(pose.0 + c0 * x - s0 * y, pose.1 + s0 * x + c0 * y)
-        };
+            *d = self.blocked_distance_m(pose.0 + c0 * x - s0 * y, pose.1 + s0 * x + c0 * y);
+        }
         for k in 1..=n {
             let sdist = k as f64 * step;
             let yaw = pose.2 + kappa * sdist;
@@ -432,7 +428,7 @@ impl Planner {
                 let (px, py) = (f64::from(px), f64::from(py));
                 let (wx, wy) = (x + c * px - s * py, y + s * px + c * py);
                 let d = self.blocked_distance_m(wx, wy);
-                if d < margin_m && d < start_d(i) - 1.0e-4 {
+                if d < margin_m && d < start_d[i] - 1.0e-4 {
                     let obstacle = self
                         .slot_of(wx, wy)
                         .is_none_or(|k| self.occupied_m[k] < margin_m);
