@@ -613,6 +613,123 @@ impl DistanceMap {
 }
 
 // ---------------------------------------------------------------------------------------------
+// map/local
+// ---------------------------------------------------------------------------------------------
+
+/// Side of the fused local map, cells (8 m at 5 cm).
+pub const LOCAL_MAP_SIDE: usize = 160;
+
+/// Cell codes of [`LocalMap`].
+pub mod local_cell {
+    /// no evidence either way (never seen, or in view and unseen)
+    pub const UNKNOWN: u8 = 0;
+    /// floor seen free
+    pub const FREE: u8 = 1;
+    /// free by a stated assumption only (the blind zone in front of floor seen, the
+    /// start-up ring round the chair); never over evidence
+    pub const ASSUMED_FREE: u8 = 2;
+    /// an obstacle (standing, or hanging lower than the chair)
+    pub const OCCUPIED: u8 = 3;
+    /// a step down
+    pub const DROP_OFF: u8 = 4;
+    /// the largest code
+    pub const MAX: u8 = DROP_OFF;
+}
+
+/// `map/local`: estimation's fused local map, the rolling occupancy grid around the chair
+/// in the odometry frame that the planner drives on, one per distance map.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("freespace.v3.LocalMap")]
+#[repr(C)]
+pub struct LocalMap {
+    /// common header; `source_stamp_ns` = the capture stamp of the distance map's frame
+    pub header: Header,
+    /// cell side, metres
+    pub cell_m: f32,
+    /// cells per side, [`LOCAL_MAP_SIDE`]
+    pub side_cells: u32,
+    /// odometry-frame x of the grid's first column's left edge, metres
+    pub origin_x_m: f64,
+    /// odometry-frame y of the grid's first row's lower edge, metres
+    pub origin_y_m: f64,
+    /// the chair's pose at the update: x of `base` in the odometry frame, metres
+    pub pose_x_m: f64,
+    /// y of `base` in the odometry frame, metres
+    pub pose_y_m: f64,
+    /// yaw of `base` in the odometry frame, radians
+    pub pose_yaw_rad: f64,
+    /// cell codes ([`local_cell`]), row-major: row 0 at the smallest y, columns from the
+    /// smallest x
+    pub cells: [u8; LOCAL_MAP_SIDE * LOCAL_MAP_SIDE],
+}
+assert_layout!(
+    LocalMap,
+    size = 32 + 8 + 40 + LOCAL_MAP_SIDE * LOCAL_MAP_SIDE,
+    align = 8
+);
+
+impl Default for LocalMap {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            cell_m: 0.05,
+            side_cells: LOCAL_MAP_SIDE as u32,
+            origin_x_m: 0.0,
+            origin_y_m: 0.0,
+            pose_x_m: 0.0,
+            pose_y_m: 0.0,
+            pose_yaw_rad: 0.0,
+            cells: [local_cell::UNKNOWN; LOCAL_MAP_SIDE * LOCAL_MAP_SIDE],
+        }
+    }
+}
+
+impl LocalMap {
+    /// The code of the cell at odometry-frame `(x, y)`; `None` outside the grid.
+    pub fn cell_at(&self, x_m: f64, y_m: f64) -> Option<u8> {
+        let c = f64::from(self.cell_m);
+        let col = ((x_m - self.origin_x_m) / c).floor();
+        let row = ((y_m - self.origin_y_m) / c).floor();
+        let n = LOCAL_MAP_SIDE as f64;
+        (col >= 0.0 && row >= 0.0 && col < n && row < n)
+            .then(|| self.cells[row as usize * LOCAL_MAP_SIDE + col as usize])
+    }
+
+    /// Validates every field.
+    pub fn validate(&self) -> Result<(), MessageError> {
+        self.header.validate()?;
+        in_range("cell_m", self.cell_m, 0.01, 1.0)?;
+        in_range_u32(
+            "side_cells",
+            self.side_cells,
+            LOCAL_MAP_SIDE as u32,
+            LOCAL_MAP_SIDE as u32,
+        )?;
+        for (field, v) in [
+            ("origin_x_m", self.origin_x_m),
+            ("origin_y_m", self.origin_y_m),
+            ("pose_x_m", self.pose_x_m),
+            ("pose_y_m", self.pose_y_m),
+            ("pose_yaw_rad", self.pose_yaw_rad),
+        ] {
+            if !v.is_finite() {
+                return Err(MessageError::NotFinite {
+                    field,
+                    value: v as f32,
+                });
+            }
+        }
+        if let Some(&code) = self.cells.iter().find(|&&c| c > local_cell::MAX) {
+            return Err(MessageError::UnknownCode {
+                field: "cells",
+                value: u32::from(code),
+            });
+        }
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
 // input/head
 // ---------------------------------------------------------------------------------------------
 
@@ -1380,6 +1497,45 @@ impl ControlResponse {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn a_local_map_with_a_bad_field_is_refused_and_named() {
+        let m = LocalMap {
+            header: Header::new(0, 10, 5),
+            ..Default::default()
+        };
+        assert_eq!(m.validate(), Ok(()));
+        let mut bad = m;
+        bad.pose_yaw_rad = f64::NAN;
+        assert!(matches!(
+            bad.validate(),
+            Err(MessageError::NotFinite {
+                field: "pose_yaw_rad",
+                ..
+            })
+        ));
+        let mut bad = m;
+        bad.cells[17] = 9;
+        assert_eq!(
+            bad.validate(),
+            Err(MessageError::UnknownCode {
+                field: "cells",
+                value: 9
+            })
+        );
+        let mut bad = m;
+        bad.side_cells = 100;
+        assert!(matches!(
+            bad.validate(),
+            Err(MessageError::OutOfRange {
+                field: "side_cells",
+                ..
+            })
+        ));
+        let mut bad = m;
+        bad.cell_m = 0.0;
+        assert!(bad.validate().is_err());
+    }
     use super::*;
 
     fn header() -> Header {

@@ -61,6 +61,18 @@ pub const MAP_DISTANCE: TopicQos = TopicQos {
     publisher_loaned: 2,
 };
 
+/// `map/local`: the fused local map (25.7 kB), from estimation, for observers (the
+/// snapshot, the recorder); history 1 so a late observer sees the newest at once.
+pub const MAP_LOCAL: TopicQos = TopicQos {
+    name: "freespace/map/local",
+    max_publishers: 2,
+    max_subscribers: 4,
+    subscriber_buffer: 2,
+    subscriber_borrowed: 1,
+    history: 1,
+    publisher_loaned: 2,
+};
+
 /// `input/head`: head-sensor readings and commands, from user-input.
 pub const INPUT_HEAD: TopicQos = TopicQos {
     name: "freespace/input/head",
@@ -134,10 +146,11 @@ pub const FAULT_REQUEST: TopicQos = TopicQos {
 pub const LAUNCHER_CONTROL: &str = "freespace/launcher/control";
 
 /// Every publish-subscribe topic, for tools that list them.
-pub const ALL_TOPICS: [TopicQos; 9] = [
+pub const ALL_TOPICS: [TopicQos; 10] = [
     STEREO_FRAME,
     STEREO_DISPARITY,
     MAP_DISTANCE,
+    MAP_LOCAL,
     INPUT_HEAD,
     CONTROL_DRIVE,
     CHAIR_STATE,

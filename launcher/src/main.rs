@@ -196,7 +196,8 @@ enum Cmd {
         #[arg(long, requires = "left")]
         right: Option<PathBuf>,
         /// Snapshot of the running system: the newest stereo/disparity map of the run with
-        /// the stereo/frame it came from (read as a subscriber; the run is not disturbed).
+        /// the stereo/frame it came from (read as a subscriber; the run is not disturbed),
+        /// and estimation's fused local map (map/local) as local.png.
         #[arg(long)]
         live: bool,
         /// With --live: the run's iceoryx2 prefix (default: the most recent run's, from

@@ -28,7 +28,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use ipc_types::{
     DisparityFrameHeader, DistanceMap, StereoFrameHeader, StereoGeometry, TopicQos,
-    DISPARITY_FRACTION_BITS, DISPARITY_INVALID, STEREO_DISPARITY, STEREO_FRAME,
+    DISPARITY_FRACTION_BITS, DISPARITY_INVALID, MAP_LOCAL, STEREO_DISPARITY, STEREO_FRAME,
 };
 use mapping::pictures::{self, ChairFootprint, Panel, PictureError, PictureStyle, RgbImage};
 use mapping::service::MappingServiceConfig;
@@ -370,6 +370,8 @@ pub struct SnapshotFrame {
     pub pose: Option<ChairPose>,
     /// scenario time, seconds, when known
     pub t_s: Option<f64>,
+    /// estimation's fused local map (`map/local`) of a live run, when it publishes one
+    pub local_map: Option<Box<ipc_types::LocalMap>>,
 }
 
 /// One freespace as `freespaces.json` lists it (frame: `base`, metres and radians).
@@ -457,6 +459,8 @@ pub struct SnapshotSummary {
     pub record: SnapshotRecord,
     /// the mapper's statistics
     pub stats: FrameStats,
+    /// whether the fused local map's picture ([`LOCAL_MAP_FILE`]) was written
+    pub local_map: bool,
 }
 
 impl fmt::Display for SnapshotSummary {
@@ -497,9 +501,14 @@ impl fmt::Display for SnapshotSummary {
                 )?;
             }
         }
+        let local = if self.local_map {
+            format!(", {LOCAL_MAP_FILE}")
+        } else {
+            String::new()
+        };
         write!(
             f,
-            "wrote {} to {}",
+            "wrote {}{local} to {}",
             FILES.join(", "),
             self.out_dir.display()
         )
@@ -662,6 +671,7 @@ fn match_pair(
         source: String::new(),
         pose: None,
         t_s: None,
+        local_map: None,
     })
 }
 
@@ -768,6 +778,71 @@ pub(crate) fn subscribe<T: fmt::Debug + ZeroCopySend, H: fmt::Debug + ZeroCopySe
                 message: format!("{e:?}"),
             },
         })
+}
+
+/// How long a live snapshot waits at least for the fused local map once it has its frame.
+const LOCAL_MAP_WAIT: Duration = Duration::from_millis(300);
+
+/// The newest valid `map/local` of the run, when estimation publishes one (the topic has
+/// a history of one, so a new subscriber gets it on connecting), waiting until `deadline`
+/// (at least [`LOCAL_MAP_WAIT`]). Never an error: a run without it, or a full topic, gives
+/// a snapshot without the local map, and says why.
+fn newest_local_map(
+    node: &Node<ipc::Service>,
+    prefix: &str,
+    deadline: Instant,
+) -> Option<Box<ipc_types::LocalMap>> {
+    let name: ServiceName = MAP_LOCAL.name.try_into().ok()?;
+    let topic = match apply_qos(
+        node.service_builder(&name)
+            .publish_subscribe::<ipc_types::LocalMap>(),
+        &MAP_LOCAL,
+    )
+    .open()
+    {
+        Ok(t) => t,
+        Err(e) => {
+            tracing::info!(prefix, error = ?e, "no local map in this snapshot: map/local not open");
+            return None;
+        }
+    };
+    let sub = match topic
+        .subscriber_builder()
+        .buffer_size(MAP_LOCAL.subscriber_buffer)
+        .create()
+    {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!(prefix, error = ?e, "no local map in this snapshot: cannot subscribe to map/local");
+            return None;
+        }
+    };
+    let deadline = deadline.max(Instant::now() + LOCAL_MAP_WAIT);
+    let mut newest: Option<Box<ipc_types::LocalMap>> = None;
+    loop {
+        loop {
+            match sub.receive() {
+                Ok(Some(sample)) => match sample.validate() {
+                    Ok(()) => newest = Some(Box::new(*sample)),
+                    Err(e) => tracing::warn!(error = %e, "rejected a local map"),
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "map/local receive failed");
+                    break;
+                }
+            }
+        }
+        if newest.is_some()
+            || Instant::now() >= deadline
+            || node.wait(Duration::from_millis(5)).is_err()
+        {
+            if newest.is_none() {
+                tracing::info!(prefix, "no local map in this snapshot: none arrived");
+            }
+            return newest;
+        }
+    }
 }
 
 /// Waits for the newest `stereo/disparity` map of the run on `prefix` whose
@@ -888,6 +963,7 @@ pub fn live_frame(prefix: &str, timeout: Duration) -> Result<SnapshotFrame, Snap
                 waited_ms = start.elapsed().as_millis() as u64,
                 "live pair found"
             );
+            let local_map = newest_local_map(&node, prefix, deadline);
             return Ok(SnapshotFrame {
                 width_px: dh.width_px,
                 height_px: dh.height_px,
@@ -903,6 +979,7 @@ pub fn live_frame(prefix: &str, timeout: Duration) -> Result<SnapshotFrame, Snap
                     yaw_rad: f64::from(fh.pose_in_world[2]),
                 }),
                 t_s: None,
+                local_map,
             });
         }
         if Instant::now() >= deadline {
@@ -942,6 +1019,36 @@ fn save_png(out_dir: &Path, file: &str, img: &RgbImage) -> Result<(), SnapshotEr
 
 fn picture(what: &'static str) -> impl FnOnce(PictureError) -> SnapshotError {
     move |source| SnapshotError::Picture { what, source }
+}
+
+/// The picture of the fused local map a live snapshot adds (when the run publishes
+/// `map/local`).
+pub const LOCAL_MAP_FILE: &str = "local.png";
+
+const LOCAL_MAP_TITLE: &str = "fused local map, 8 m around the chair, +x right (white free, \
+pale blue assumed, grey unknown, black obstacle, red step down)";
+
+/// Pixels per local-map cell in the picture.
+const LOCAL_MAP_SCALE: u32 = 3;
+
+/// The fused local map as a picture: [`estimation::local_map::message_picture_rgb`], each
+/// cell `LOCAL_MAP_SCALE` pixels, the chair outlined at the map's pose.
+fn local_map_picture(m: &ipc_types::LocalMap, chair: &ChairFootprint) -> RgbImage {
+    let footprint = estimation::local_map::Footprint {
+        front_m: chair.front_m,
+        rear_m: chair.length_m - chair.front_m,
+        half_width_m: 0.5 * chair.width_m,
+    };
+    let n = ipc_types::LOCAL_MAP_SIDE as u32;
+    let rgb = estimation::local_map::message_picture_rgb(
+        m,
+        (m.pose_x_m, m.pose_y_m, m.pose_yaw_rad),
+        &footprint,
+    );
+    RgbImage::from_fn(n * LOCAL_MAP_SCALE, n * LOCAL_MAP_SCALE, |x, y| {
+        let k = ((y / LOCAL_MAP_SCALE) * n + x / LOCAL_MAP_SCALE) as usize * 3;
+        image::Rgb([rgb[k], rgb[k + 1], rgb[k + 2]])
+    })
 }
 
 /// Maps `frame` with `mapping` and writes every file of [`FILES`] into `out_dir`
@@ -1008,33 +1115,40 @@ pub fn write_snapshot(
         "disparity, 0..{:.0} px (near is red, black: none)",
         frame.max_disparity_px
     );
-    let sheet = pictures::contact_sheet(
-        &title,
-        &[
-            Panel {
-                title: "left image",
-                image: &left,
-            },
-            Panel {
-                title: &disparity_title,
-                image: &disparity,
-            },
-            Panel {
-                title: "3D point map, front",
-                image: &front,
-            },
-            Panel {
-                title: "3D point map, right side",
-                image: &side,
-            },
-            Panel {
-                title: "2D distance map",
-                image: &top,
-            },
-        ],
-        &Default::default(),
-    )
-    .map_err(picture("contact sheet"))?;
+    let local = frame
+        .local_map
+        .as_deref()
+        .map(|m| local_map_picture(m, &chair));
+    let mut panels = vec![
+        Panel {
+            title: "left image",
+            image: &left,
+        },
+        Panel {
+            title: &disparity_title,
+            image: &disparity,
+        },
+        Panel {
+            title: "3D point map, front",
+            image: &front,
+        },
+        Panel {
+            title: "3D point map, right side",
+            image: &side,
+        },
+        Panel {
+            title: "2D distance map",
+            image: &top,
+        },
+    ];
+    if let Some(img) = &local {
+        panels.push(Panel {
+            title: LOCAL_MAP_TITLE,
+            image: img,
+        });
+    }
+    let sheet = pictures::contact_sheet(&title, &panels, &Default::default())
+        .map_err(picture("contact sheet"))?;
     for (file, img) in [
         (FILES[0], &left),
         (FILES[1], &disparity),
@@ -1044,6 +1158,9 @@ pub fn write_snapshot(
         (FILES[5], &sheet),
     ] {
         save_png(out_dir, file, img)?;
+    }
+    if let Some(img) = &local {
+        save_png(out_dir, LOCAL_MAP_FILE, img)?;
     }
 
     let record = SnapshotRecord {
@@ -1081,6 +1198,7 @@ pub fn write_snapshot(
         out_dir: out_dir.to_owned(),
         record,
         stats,
+        local_map: local.is_some(),
     })
 }
 

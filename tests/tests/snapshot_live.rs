@@ -23,7 +23,7 @@ fn live_snapshot_of_a_running_default_run() {
         &default_config(run_dir.path()),
         &["--scenario", "exp4-1"],
     );
-    for service in ["capture", "stereo", "mapping"] {
+    for service in ["capture", "stereo", "mapping", "estimation"] {
         run.wait_event(0, WAIT, |e| {
             kind(e) == "service_started" && e["service"] == service
         });
@@ -88,6 +88,38 @@ fn live_snapshot_of_a_running_default_run() {
     }
     let left = image::open(out_dir.path().join("left.png")).expect("left.png decodes");
     assert_eq!((left.width(), left.height()), (640, 480));
+    // estimation's fused local map (map/local), drawn: floor seen free ahead, the chair
+    // outlined in the middle, unknown round about
+    assert!(
+        said.contains("local.png"),
+        "the summary lists the local map: {said}"
+    );
+    let local = image::open(out_dir.path().join("local.png"))
+        .expect("local.png decodes")
+        .to_rgb8();
+    assert_eq!((local.width(), local.height()), (480, 480));
+    let count = |rgb: [u8; 3]| local.pixels().filter(|p| p.0 == rgb).count();
+    let (free, chair, unknown) = (
+        count(estimation::local_map::palette::FREE),
+        count(estimation::local_map::palette::CHAIR),
+        count(estimation::local_map::palette::UNKNOWN),
+    );
+    assert!(
+        free > 1000 && chair > 100 && unknown > 1000,
+        "free {free}, chair {chair}, unknown {unknown}"
+    );
+    let centre = local.get_pixel(240, 240).0;
+    assert_ne!(
+        centre,
+        estimation::local_map::palette::UNKNOWN,
+        "the chair's own cell is known"
+    );
+    // ahead (+x is right): floor seen free in front of the chair, up to 3 m, on the row
+    // through its centre (a cell is 3 pixels)
+    let free_ahead = (0..60u32)
+        .filter(|k| local.get_pixel(240 + 3 * k, 240).0 == estimation::local_map::palette::FREE)
+        .count();
+    assert!(free_ahead >= 10, "{free_ahead} cells free in 3 m ahead");
     let json: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(out_dir.path().join("freespaces.json")).expect("read"),
     )

@@ -337,6 +337,18 @@ impl Estimator {
         &self.local_map
     }
 
+    /// The fused local map as `map/local` carries it, with the pose of the last update,
+    /// into `out`; the caller stamps the header. False (and `out` untouched) before the
+    /// first map.
+    pub fn local_map_message_into(&self, out: &mut ipc_types::LocalMap) -> bool {
+        let Some(pose) = self.last_pose else {
+            return false;
+        };
+        self.local_map.message_cells_into(out);
+        (out.pose_x_m, out.pose_y_m, out.pose_yaw_rad) = pose;
+        true
+    }
+
     /// The recovery's state.
     pub fn recovery(&self) -> &Recovery {
         &self.recovery

@@ -244,6 +244,38 @@ impl LocalMap {
             .is_some_and(|s| self.flags[s] & (ASSUMED | VIEWED) == ASSUMED)
     }
 
+    /// The window as `map/local` carries it: the cell codes ([`ipc_types::local_cell`]),
+    /// row-major from its lower-left corner (rows along +y, columns along +x), and its
+    /// corner in the odometry frame, into `out` (the header and pose are the caller's).
+    pub fn message_cells_into(&self, out: &mut ipc_types::LocalMap) {
+        use ipc_types::local_cell;
+        const _: () = assert!(SIDE_CELLS == ipc_types::LOCAL_MAP_SIDE);
+        let n = SIDE_CELLS;
+        out.cell_m = CELL_M as f32;
+        out.side_cells = n as u32;
+        let (ox, oy) = self.origin_m();
+        out.origin_x_m = ox;
+        out.origin_y_m = oy;
+        for r in 0..n {
+            let iy = self.min_iy + r as i64;
+            for c in 0..n {
+                let ix = self.min_ix + c as i64;
+                out.cells[r * n + c] = match self.slot(ix, iy) {
+                    None => local_cell::UNKNOWN,
+                    Some(s) => match classify(self.log_odds[s]) {
+                        CellState::Unknown => local_cell::UNKNOWN,
+                        CellState::Free if self.flags[s] & (ASSUMED | VIEWED) == ASSUMED => {
+                            local_cell::ASSUMED_FREE
+                        }
+                        CellState::Free => local_cell::FREE,
+                        CellState::Occupied if self.flags[s] & DROP != 0 => local_cell::DROP_OFF,
+                        CellState::Occupied => local_cell::OCCUPIED,
+                    },
+                };
+            }
+        }
+    }
+
     /// The log-odds of the window, row-major from its lower-left corner (rows along +y,
     /// columns along +x), into `out` (`SIDE_CELLS^2` entries; nothing when shorter): each
     /// row is its ring row rotated, two copies.
@@ -618,35 +650,47 @@ impl LocalMap {
     /// the footprint at `pose` outlined: free white, assumed free pale blue, unknown grey,
     /// obstacles black, steps down red, the chair green.
     pub fn picture_rgb(&self, pose: Pose, footprint: &Footprint) -> Vec<u8> {
-        let n = SIDE_CELLS;
-        let mut px = vec![0u8; n * n * 3];
-        let (s, c) = pose.2.sin_cos();
-        for row in 0..n {
-            let iy = self.min_iy + (n - 1 - row) as i64;
-            for col in 0..n {
-                let ix = self.min_ix + col as i64;
-                let mut rgb = match self.state_at_index(ix, iy) {
-                    CellState::Free if self.is_assumed_at_index(ix, iy) => palette::ASSUMED,
-                    CellState::Free => palette::FREE,
-                    CellState::Unknown => palette::UNKNOWN,
-                    CellState::Occupied if self.is_drop_at_index(ix, iy) => palette::DROP,
-                    CellState::Occupied => palette::OCCUPIED,
-                };
-                // the footprint's outline: cells inside it with a neighbour outside
-                let (wx, wy) = (
-                    (ix as f64 + 0.5) * CELL_M - pose.0,
-                    (iy as f64 + 0.5) * CELL_M - pose.1,
-                );
-                let (x, y) = ((c * wx + s * wy) as f32, (-s * wx + c * wy) as f32);
-                let cell = CELL_M as f32;
-                if footprint.contains(x, y, 0.0) && !footprint.contains(x, y, -cell) {
-                    rgb = palette::CHAIR;
-                }
-                px[(row * n + col) * 3..(row * n + col) * 3 + 3].copy_from_slice(&rgb);
-            }
-        }
-        px
+        let mut msg = ipc_types::LocalMap::default();
+        self.message_cells_into(&mut msg);
+        message_picture_rgb(&msg, pose, footprint)
     }
+}
+
+/// A `map/local` message as an RGB picture (`side_cells` pixels a side, +x to the right, +y
+/// up; [`palette`]), the footprint at `pose` (odometry frame) outlined.
+pub fn message_picture_rgb(
+    msg: &ipc_types::LocalMap,
+    pose: Pose,
+    footprint: &Footprint,
+) -> Vec<u8> {
+    use ipc_types::local_cell;
+    let n = ipc_types::LOCAL_MAP_SIDE;
+    let cell = f64::from(msg.cell_m);
+    let mut px = vec![0u8; n * n * 3];
+    let (s, c) = pose.2.sin_cos();
+    for row in 0..n {
+        let r = n - 1 - row;
+        for col in 0..n {
+            let mut rgb = match msg.cells[r * n + col] {
+                local_cell::FREE => palette::FREE,
+                local_cell::ASSUMED_FREE => palette::ASSUMED,
+                local_cell::OCCUPIED => palette::OCCUPIED,
+                local_cell::DROP_OFF => palette::DROP,
+                _ => palette::UNKNOWN,
+            };
+            // the footprint's outline: cells inside it with a neighbour outside
+            let (wx, wy) = (
+                msg.origin_x_m + (col as f64 + 0.5) * cell - pose.0,
+                msg.origin_y_m + (r as f64 + 0.5) * cell - pose.1,
+            );
+            let (x, y) = ((c * wx + s * wy) as f32, (-s * wx + c * wy) as f32);
+            if footprint.contains(x, y, 0.0) && !footprint.contains(x, y, -(cell as f32)) {
+                rgb = palette::CHAIR;
+            }
+            px[(row * n + col) * 3..(row * n + col) * 3 + 3].copy_from_slice(&rgb);
+        }
+    }
+    px
 }
 
 /// The state of a log-odds value.
@@ -948,6 +992,60 @@ pub(crate) mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_message_carries_every_cell_where_the_odometry_frame_puts_it() {
+        let mut lm = LocalMap::new();
+        let boxed = frame(|x, y| (2.4..2.7).contains(&x) && y.abs() < 0.2);
+        let p = (1.37, -2.11, 0.3);
+        lm.update(&boxed, p, &FP);
+        lm.update(&boxed, (1.41, -2.05, 0.31), &FP);
+        let mut msg = ipc_types::LocalMap::default();
+        lm.message_cells_into(&mut msg);
+        msg.header = ipc_types::Header::new(0, 10, 5);
+        assert_eq!(msg.validate(), Ok(()));
+        let (ox, oy) = lm.origin_index();
+        let mut seen = [0usize; 5];
+        for r in 0..SIDE_CELLS {
+            for c in 0..SIDE_CELLS {
+                let (ix, iy) = (ox + c as i64, oy + r as i64);
+                let want = match lm.state_at_index(ix, iy) {
+                    CellState::Unknown => ipc_types::local_cell::UNKNOWN,
+                    CellState::Free if lm.is_assumed_at_index(ix, iy) => {
+                        ipc_types::local_cell::ASSUMED_FREE
+                    }
+                    CellState::Free => ipc_types::local_cell::FREE,
+                    CellState::Occupied if lm.is_drop_at_index(ix, iy) => {
+                        ipc_types::local_cell::DROP_OFF
+                    }
+                    CellState::Occupied => ipc_types::local_cell::OCCUPIED,
+                };
+                let code = msg.cells[r * SIDE_CELLS + c];
+                assert_eq!(code, want, "cell ({ix}, {iy})");
+                seen[usize::from(code)] += 1;
+                // and the message's own lookup finds it at the cell's centre
+                let (x, y) = ((ix as f64 + 0.5) * CELL_M, (iy as f64 + 0.5) * CELL_M);
+                assert_eq!(msg.cell_at(x, y), Some(code));
+            }
+        }
+        assert!(
+            seen[usize::from(ipc_types::local_cell::OCCUPIED)] > 0,
+            "{seen:?}"
+        );
+        assert!(
+            seen[usize::from(ipc_types::local_cell::FREE)] > 0,
+            "{seen:?}"
+        );
+        assert!(
+            seen[usize::from(ipc_types::local_cell::UNKNOWN)] > 0,
+            "{seen:?}"
+        );
+        // the box, in the odometry frame
+        let (s, c) = 0.31f64.sin_cos();
+        let (bx, by) = (1.41 + c * 2.55, -2.05 + s * 2.55);
+        assert_eq!(msg.cell_at(bx, by), Some(ipc_types::local_cell::OCCUPIED));
+        assert_eq!(msg.cell_at(1.0e3, 0.0), None);
     }
 
     #[test]

@@ -23,7 +23,7 @@ use std::time::Duration;
 
 use ipc_types::{
     ChairState, DistanceMap, DriveCommand, DriveMode, DriveReason, HeadCommand, HeadQuality,
-    Header, CHAIR_STATE, CONTROL_DRIVE, DEADMAN_NS, INPUT_HEAD, MAP_DISTANCE,
+    Header, CHAIR_STATE, CONTROL_DRIVE, DEADMAN_NS, INPUT_HEAD, MAP_DISTANCE, MAP_LOCAL,
 };
 use serde::Deserialize;
 use service_runtime::config::check_range;
@@ -379,6 +379,7 @@ struct Logs {
     bad_head: Throttle,
     failed: Throttle,
     not_sent: Throttle,
+    local_not_sent: Throttle,
 }
 
 /// Runs the estimation stage until SIGTERM/SIGINT.
@@ -422,6 +423,17 @@ pub fn run(
             .create()
     })
     .map_err(|e| anyhow::anyhow!("publish {}: {e:?}", CONTROL_DRIVE.name))?;
+    // the fused local map, for observers: nothing waits for it, and it is skipped (never
+    // the decision) when it cannot be sent
+    let local_svc = open_topic::<ipc_types::LocalMap>(node, &MAP_LOCAL)?;
+    let local_publisher = create_publisher_with_retry(node, || {
+        local_svc
+            .publisher_builder()
+            .max_loaned_samples(MAP_LOCAL.publisher_loaned)
+            .create()
+    })
+    .map_err(|e| anyhow::anyhow!("publish {}: {e:?}", MAP_LOCAL.name))?;
+    let mut local_seq = 0u64;
     tracing::info!(
         rate_hz = cfg.rate_hz,
         staleness_limit_ms = cfg.estimator.staleness_limit_ms,
@@ -594,6 +606,26 @@ pub fn run(
             };
             send(&out, chair.as_ref(), now, &mut logs, &mut next_hold_ns);
             last = Some(out);
+            match local_publisher.loan() {
+                Ok(mut sample) => {
+                    if est.local_map_message_into(&mut sample) {
+                        sample.header = Header::new(local_seq, monotonic_ns().max(src), src);
+                        match sample.send() {
+                            Ok(_) => local_seq += 1,
+                            Err(e) => {
+                                if let Some(held) = logs.local_not_sent.ready(now) {
+                                    tracing::warn!(error = ?e, held, "map/local not sent");
+                                }
+                            }
+                        }
+                    }
+                }
+                Err(e) => {
+                    if let Some(held) = logs.local_not_sent.ready(now) {
+                        tracing::warn!(error = ?e, held, "map/local not loaned");
+                    }
+                }
+            }
         }
 
         // between maps: repeat the last decision while its inputs are fresh, else stop

@@ -135,6 +135,14 @@ impl Extremes {
 /// surface).
 const MOUTH_HIDDEN_CELLS: f32 = 2.0;
 
+/// The share of a gap's mouth over which something must hang in the approach (from the
+/// base to the corridor before the mouth) to bound the gap's height.
+const APPROACH_SHARE: f32 = 0.5;
+
+/// The most strips of one cell across a gap's mouth that the approach is measured in
+/// (wider mouths count their first strips only: 256 cells of 5 cm are 12.8 m).
+const APPROACH_STRIPS: usize = 256;
+
 /// Height step of the rows through a gap's mouth that [`Mapper::unseen_height_m`] samples,
 /// metres (also the sigma of a height cut there).
 const UNSEEN_ROW_M: f32 = 0.05;
@@ -332,6 +340,10 @@ struct GapInfo {
     left_bin: usize,
     left: EdgePoint,
     right: EdgePoint,
+    /// where a gap lower than the chair is blocked, across the mouth (negative: nearer the
+    /// base), metres: the mouth (0), or where the approach is lower than the chair, its
+    /// nearest cell lower than the chair
+    low_offset_m: f32,
 }
 
 /// The camera rays in `base` per metre of depth, per row and per column, for one
@@ -1202,7 +1214,7 @@ pub struct Mapper {
     /// where each found freespace lies in the scan, parallel to `found`
     found_gaps: Vec<GapInfo>,
     /// (height, sigma) of the cells over one gap's corridor
-    gap_heights: Vec<(f32, f32)>,
+    gap_heights: Vec<(f32, f32, f32)>,
     /// which cells' floor the camera can see, for the last geometry and search
     view: ViewTable,
     /// this frame's floor walk per polar bin
@@ -1924,7 +1936,8 @@ impl Mapper {
                     continue;
                 }
                 let mut heights = std::mem::take(&mut self.gap_heights);
-                let mut f = self.measure_gap(edge_left, edge_right, fx_px, &mut heights);
+                let (mut f, low_offset_m) =
+                    self.measure_gap(edge_left, edge_right, fx_px, &mut heights);
                 self.gap_heights = heights;
                 if let Some(h) = self.unseen_height_m(out, disparity, &edge_left, &edge_right) {
                     if h < f.height_m {
@@ -1939,6 +1952,7 @@ impl Mapper {
                     left_bin: left.first_bin,
                     left: edge_left,
                     right: edge_right,
+                    low_offset_m,
                 });
             }
         }
@@ -2224,43 +2238,47 @@ impl Mapper {
         (denom.abs() > 1.0e-6).then(|| (a.x_m * my - a.y_m * mx) / denom)
     }
 
-    /// Width, height and the rest of one gap between its left and right edge points.
+    /// Width, height and the rest of one gap between its left and right edge points, and
+    /// where a gap lower than the chair is blocked across its mouth (see
+    /// [`GapInfo::low_offset_m`]).
+    ///
+    /// The height is a low quantile of the overhead cells in the corridor from
+    /// `corridor_before_m` before the mouth to `corridor_beyond_m` beyond it. The chair also
+    /// passes under everything between it and the mouth, and between parallel walls the
+    /// mouth is merely where the walls first come into view, so a table top can stand
+    /// nearer than that: the approach, from the base to the corridor, bounds the height
+    /// too, where something hangs over at least half of the mouth's width
+    /// ([`APPROACH_SHARE`]; a few stray points beside a door frame do not).
     fn measure_gap(
         &self,
         left: EdgePoint,
         right: EdgePoint,
         fx_px: f32,
-        heights: &mut Vec<(f32, f32)>,
-    ) -> Freespace {
+        heights: &mut Vec<(f32, f32, f32)>,
+    ) -> (Freespace, f32) {
         let width = left.dist_m(&right);
         let (cx, cy) = (0.5 * (left.x_m + right.x_m), 0.5 * (left.y_m + right.y_m));
-        // along the mouth (left to right) and across it, away from the base
-        let (mx, my) = if width > 1.0e-6 {
-            (
-                (right.x_m - left.x_m) / width,
-                (right.y_m - left.y_m) / width,
-            )
-        } else {
-            (0.0, -1.0)
-        };
-        let (mut nx, mut ny) = (-my, mx);
-        if nx * cx + ny * cy < 0.0 {
-            nx = -nx;
-            ny = -ny;
-        }
+        let (mx, my, nx, ny) = mouth_axes(&left, &right);
         let inset = self.cfg.corridor_inset_m;
         let before = self.cfg.corridor_before_m;
+        let approach = before.max(cx * nx + cy * ny);
         let beyond = self.cfg.corridor_beyond_m;
         let min_standing = self.cfg.min_points_per_cell;
         heights.clear();
+        // the approach: per strip of the mouth one cell wide, its lowest overhead cell, and
+        // the nearest cell lower than the chair
+        let c = self.cfg.grid_cell_m;
+        let mut strips = [f32::INFINITY; APPROACH_STRIPS];
+        let strip_count =
+            (((width - 2.0 * inset) / c).ceil().max(0.0) as usize).min(APPROACH_STRIPS);
+        let mut approach_low_across = 0.0f32;
         // the corridor's bounding box on the grid
         let corners = [
-            (left.x_m - before * nx, left.y_m - before * ny),
+            (left.x_m - approach * nx, left.y_m - approach * ny),
             (left.x_m + beyond * nx, left.y_m + beyond * ny),
-            (right.x_m - before * nx, right.y_m - before * ny),
+            (right.x_m - approach * nx, right.y_m - approach * ny),
             (right.x_m + beyond * nx, right.y_m + beyond * ny),
         ];
-        let c = self.cfg.grid_cell_m;
         let ox = self.cfg.grid_origin_x_m;
         let oy = self.cfg.grid_origin_y_m();
         let to_row = |x: f32| ((x - ox) / c).floor().clamp(0.0, GRID_ROWS as f32 - 1.0) as usize;
@@ -2288,31 +2306,57 @@ impl Mapper {
                 }
                 let along = (hp.x_m - left.x_m) * mx + (hp.y_m - left.y_m) * my;
                 let across = (hp.x_m - cx) * nx + (hp.y_m - cy) * ny;
-                if along >= inset && along <= width - inset && across >= -before && across <= beyond
-                {
+                if !(along >= inset && along <= width - inset && across <= beyond) {
+                    continue;
+                }
+                if across >= -before {
                     heights.push((
                         value,
                         hp.sigma_height_m(self.translation_m[2], self.rays.geometry.fy_px),
+                        across,
                     ));
+                } else if across >= -approach && strip_count > 0 {
+                    let strip = (((along - inset) / c) as usize).min(strip_count - 1);
+                    strips[strip] = strips[strip].min(value);
+                    if value < self.cfg.chair_height_m {
+                        approach_low_across = approach_low_across.min(across);
+                    }
                 }
             }
         }
         // a low quantile over the corridor's cells, not the minimum: the minimum of
         // thousands of noisy points lies several sigmas below the surface
-        let (height, height_sigma) = if heights.is_empty() {
+        let (mut height, mut height_sigma) = if heights.is_empty() {
             (f32::INFINITY, 0.0)
         } else {
             let k = ((heights.len() - 1) as f32 * self.cfg.height_quantile).floor() as usize;
             let (_, &mut nth, _) = heights.select_nth_unstable_by(k, |a, b| a.0.total_cmp(&b.0));
-            nth
+            (nth.0, nth.1)
         };
+        // a gap lower than the chair is blocked at its mouth, or nearer where the approach
+        // is lower than the chair
+        let mut low_offset_m = 0.0f32;
+        // the approach: the height under which at least APPROACH_SHARE of the strips hang
+        if strip_count > 0 {
+            let strips = &mut strips[..strip_count];
+            let k = ((strip_count as f32 * (1.0 - APPROACH_SHARE)).floor() as usize)
+                .min(strip_count - 1);
+            let (_, &mut over, _) = strips.select_nth_unstable_by(k, f32::total_cmp);
+            if over < height {
+                height = over;
+                height_sigma = height_sigma.max(c);
+                if over < self.cfg.chair_height_m {
+                    low_offset_m = approach_low_across;
+                }
+            }
+        }
         let edge_sigma = |p: &EdgePoint| {
             let r = p.range_m().max(1.0e-6);
             let along_ray = ((p.x_m * mx + p.y_m * my) / r).abs();
             let pixel_m = p.depth_m / fx_px;
             pixel_m * pixel_m + (p.sigma_z_m * along_ray).powi(2)
         };
-        Freespace {
+        let f = Freespace {
             width_m: width,
             height_m: if height.is_finite() { height } else { f32::MAX },
             centre_x_m: cx,
@@ -2323,7 +2367,8 @@ impl Mapper {
             // estimator's filters learn nothing from it
             width_sigma_m: clamp_sigma((edge_sigma(&left) + edge_sigma(&right)).sqrt()),
             height_sigma_m: clamp_sigma(height_sigma),
-        }
+        };
+        (f, low_offset_m)
     }
 
     /// A gap lower than the chair is an obstacle: its mouth goes into the grid and the
@@ -2335,8 +2380,11 @@ impl Mapper {
             if f.height_m >= h {
                 continue;
             }
-            let (lx, ly) = (g.left.x_m, g.left.y_m);
-            let (rx, ry) = (g.right.x_m, g.right.y_m);
+            // the line where it is blocked: the mouth, or nearer (a table top before it)
+            let (_, _, nx, ny) = mouth_axes(&g.left, &g.right);
+            let (ox, oy) = (g.low_offset_m * nx, g.low_offset_m * ny);
+            let (lx, ly) = (g.left.x_m + ox, g.left.y_m + oy);
+            let (rx, ry) = (g.right.x_m + ox, g.right.y_m + oy);
             let steps = ((f.width_m / (0.5 * c)).ceil() as usize).max(1);
             for s in 0..=steps {
                 let a = s as f32 / steps as f32;
@@ -2355,6 +2403,27 @@ impl Mapper {
             }
         }
     }
+}
+
+/// The unit vectors along a gap's mouth (left to right) and across it (away from the
+/// base): `(mx, my, nx, ny)`.
+fn mouth_axes(left: &EdgePoint, right: &EdgePoint) -> (f32, f32, f32, f32) {
+    let width = left.dist_m(right);
+    let (cx, cy) = (0.5 * (left.x_m + right.x_m), 0.5 * (left.y_m + right.y_m));
+    let (mx, my) = if width > 1.0e-6 {
+        (
+            (right.x_m - left.x_m) / width,
+            (right.y_m - left.y_m) / width,
+        )
+    } else {
+        (0.0, -1.0)
+    };
+    let (mut nx, mut ny) = (-my, mx);
+    if nx * cx + ny * cy < 0.0 {
+        nx = -nx;
+        ny = -ny;
+    }
+    (mx, my, nx, ny)
 }
 
 /// Where the ray at `theta_rad` from the base origin meets a gap's mouth, the segment from

@@ -468,6 +468,86 @@ to = [12.05, {w}]
     capture::scenario::parse_scenario(&text, "scenes::low_bar_scenario").unwrap()
 }
 
+/// Parallel walls `2 half_m` apart and, across them, a table top 0.6 m deep whose underside
+/// is at `underside_m`, its front face `face_m` ahead of the start.
+fn table_across_scenario(
+    half_m: f64,
+    face_m: f64,
+    underside_m: f64,
+) -> capture::scenario::Scenario {
+    let text = format!(
+        r#"
+[scenario]
+name = "table-across"
+description = "a table top across parallel walls"
+
+[world]
+floor_texture_seed = 43
+
+[[world.walls]]
+from = [-2.0, {half_m}]
+to = [9.0, {half_m}]
+texture_seed = 431
+
+[[world.walls]]
+from = [-2.0, {nh}]
+to = [9.0, {nh}]
+texture_seed = 432
+
+[[world.bars]]
+from = [{xb}, {top}]
+to = [{xb}, {ntop}]
+height_m = {underside_m}
+thickness_m = 0.6
+texture_seed = 433
+"#,
+        xb = face_m + 0.3,
+        nh = -half_m,
+        top = half_m - 0.05,
+        ntop = 0.05 - half_m,
+    );
+    capture::scenario::parse_scenario(&text, "scenes::table_across_scenario").unwrap()
+}
+
+/// Between parallel walls the gap's mouth is where the walls first come into view, which
+/// can lie beyond a table top across the path: its height is still the top's, and the scan
+/// is closed no farther than the mouth, at every distance of the approach.
+#[test]
+fn a_table_top_across_parallel_walls_bounds_the_height_before_the_mouth() {
+    let mut scene = Scene::new();
+    let mut m = mapper();
+    let h = m.config().chair_height_m;
+    let mut failures = Vec::new();
+    for (half_m, face_m, underside_m) in [(1.25, 3.0, 0.75), (1.6, 2.4, 0.9), (1.45, 2.6, 0.7)] {
+        let scenario = table_across_scenario(half_m, face_m, underside_m);
+        for k in 0..=12 {
+            let x_m = 0.1 * f64::from(k);
+            let pose = ChairPose {
+                x_m,
+                y_m: 0.0,
+                yaw_rad: 0.0,
+            };
+            let (map, _) = scene.map_at(&mut m, &scenario, pose, 0.0);
+            let face_base_m = (face_m - x_m) as f32;
+            for f in freespaces(&map) {
+                // a freespace at or beyond the face is reached only under the top
+                if f.centre_x_m >= face_base_m - 0.05 && f.height_m >= h {
+                    failures.push(format!(
+                        "top at {underside_m} m, face {face_base_m:.2} m ahead: freespace {f:?}"
+                    ));
+                }
+            }
+            let r = range_at(&map, 0.0);
+            if r > face_base_m + 1.0 {
+                failures.push(format!(
+                    "top at {underside_m} m, face {face_base_m:.2} m ahead: scan straight ahead open to {r} m"
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
 #[test]
 fn a_low_bar_over_a_narrow_gap_is_low_on_the_approach() {
     let mut scene = Scene::new();
