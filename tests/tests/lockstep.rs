@@ -25,6 +25,11 @@
 //! the seven stand before a 0.86-0.9 m gap between weakly textured boxes until the time
 //! limit: issue 19's local map and planner). The realistic corridor runs in CI. The plain dead end also runs under two
 //! seeds of the drawn-latency model (BENCHMARKS.md: twenty).
+//!
+//! Issue 19's new kinds: `table-across` (a table top across the path, free floor below:
+//! stop) must meet its criteria; `door-angled`, `staggered-boxes` and `corner-turn` must be
+//! safe, and their verdicts are printed (the per-frame steering does not yet get through
+//! them; the four took 152 s together in the test build on a 2-core machine).
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test helpers: a panic is how a test fails
 
@@ -109,6 +114,31 @@ fn plain_box_corridor_is_safe() {
     );
 }
 
+/// Issue 19's new kinds the per-frame steering does not yet get through (a door off the
+/// line behind a wall turned 20 degrees, boxes staggered left and right, a corridor's
+/// 90-degree turn): safe, whatever the verdict (printed).
+macro_rules! safe_tests {
+    ($($test:ident => $name:literal,)*) => {
+        $(
+            #[test]
+            fn $test() {
+                let opts = LockstepOptions {
+                    command_delay_frames: 1,
+                    ..LockstepOptions::default()
+                };
+                let r = safe($name, &opts);
+                println!("{}: verdict {:?} (safe; the verdict is not asserted)", $name, r.verdict);
+            }
+        )*
+    };
+}
+
+safe_tests! {
+    door_angled_is_safe => "door-angled",
+    staggered_boxes_are_safe => "staggered-boxes",
+    corner_turn_is_safe => "corner-turn",
+}
+
 /// The plain dead end under the drawn-latency model, two seeds: a standstill before the
 /// wall at k_s or earlier every time.
 #[test]
@@ -168,4 +198,5 @@ scenario_tests! {
     glossy_window => "glossy-window",
     dim_room => "dim-room",
     realistic_corridor => "realistic-corridor",
+    table_across => "table-across",
 }
