@@ -27,9 +27,10 @@
 //! seeds of the drawn-latency model (BENCHMARKS.md: twenty).
 //!
 //! Issue 19's new kinds: `table-across` (a table top across the path, free floor below:
-//! stop) must meet its criteria; `door-angled`, `staggered-boxes` and `corner-turn` must be
-//! safe, and their verdicts are printed (the per-frame steering does not yet get through
-//! them; the four took 152 s together in the test build on a 2-core machine).
+//! stop) must meet its criteria; `door-angled`, `staggered-boxes`, `corner-turn`,
+//! `wall-oblique` and `person-toward` must be safe, and their verdicts are printed (the
+//! per-frame steering does not yet get through them; the first four took 152 s together in
+//! the test build on a 2-core machine).
 
 #![allow(clippy::expect_used, clippy::unwrap_used)] // test helpers: a panic is how a test fails
 
@@ -116,7 +117,8 @@ fn plain_box_corridor_is_safe() {
 
 /// Issue 19's new kinds the per-frame steering does not yet get through (a door off the
 /// line behind a wall turned 20 degrees, boxes staggered left and right, a corridor's
-/// 90-degree turn): safe, whatever the verdict (printed).
+/// 90-degree turn, a wall across the room at 50 degrees, a person walking toward the
+/// chair): safe, whatever the verdict (printed).
 macro_rules! safe_tests {
     ($($test:ident => $name:literal,)*) => {
         $(
@@ -137,6 +139,8 @@ safe_tests! {
     door_angled_is_safe => "door-angled",
     staggered_boxes_are_safe => "staggered-boxes",
     corner_turn_is_safe => "corner-turn",
+    wall_oblique_is_safe => "wall-oblique",
+    person_toward_is_safe => "person-toward",
 }
 
 /// The plain dead end under the drawn-latency model, two seeds: a standstill before the
