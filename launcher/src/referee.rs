@@ -31,6 +31,9 @@ use crate::config::RefereeSection;
 pub const SWEEP_STEP_M: f64 = 0.02;
 /// Below this speed the chair stands still, m/s.
 pub const STANDSTILL_MPS: f64 = 0.01;
+/// Below this yaw rate (from consecutive poses) a chair that stands still does not turn
+/// either, rad/s (about 1 degree a second).
+pub const STILL_YAW_RADPS: f64 = 0.02;
 /// The most checked poses between two chair states (a 200 m jump at 2 cm steps); a longer
 /// jump is checked at coarser steps.
 const MAX_SUBSTEPS: usize = 10_000;
@@ -197,6 +200,17 @@ pub struct Stop {
     pub reason: String,
 }
 
+/// A time the chair stood still, neither driving nor turning, while estimation said it was
+/// heading for a freespace (`auto`, reason `freespace`) and the gate drove: a standstill
+/// no stop reason explains, which a user can do nothing about.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Standstill {
+    /// when it began, scenario seconds
+    pub from_t_s: f64,
+    /// how long it lasted (to the newest state while it goes on), seconds
+    pub duration_s: f64,
+}
+
 /// Everything the referee found.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RefereeReport {
@@ -219,6 +233,8 @@ pub struct RefereeReport {
     /// `stop_before`: the footprint's distance to the obstacle when its standstill counted,
     /// metres
     pub stop_distance_m: Option<f64>,
+    /// the longest standstill without a stop reason ([`Standstill`])
+    pub longest_unexplained_standstill: Option<Standstill>,
     /// chair states seen
     pub samples: u64,
     /// the newest scenario time seen, seconds
@@ -243,6 +259,8 @@ pub struct Referee {
     prev: Option<ChairSample>,
     prev_stop_key: Option<(GateState, StopReason)>,
     standstill_since_s: Option<f64>,
+    /// when the current standstill without a stop reason began
+    unexplained_since_s: Option<f64>,
     solids: Vec<Solid>,
     report: RefereeReport,
 }
@@ -264,6 +282,7 @@ impl Referee {
             prev: None,
             prev_stop_key: None,
             standstill_since_s: None,
+            unexplained_since_s: None,
             solids: Vec::new(),
             report: RefereeReport {
                 verdict: Verdict::Undecided,
@@ -275,6 +294,7 @@ impl Referee {
                 min_goal_distance_m: None,
                 stops: Vec::new(),
                 stop_distance_m: None,
+                longest_unexplained_standstill: None,
                 samples: 0,
                 last_t_s: 0.0,
             },
@@ -330,6 +350,7 @@ impl Referee {
             return Ok(&self.report.verdict);
         }
         self.note_stop(s);
+        self.note_unexplained_standstill(s);
         let from = self.prev.map_or((s.t_s, s.pose), |p| (p.t_s, p.pose));
         let steps = self.substeps(from.1, s.pose);
         let mut prev_base = [from.1.x_m, from.1.y_m];
@@ -407,6 +428,32 @@ impl Referee {
             self.report.stops.push(Stop { t_s: s.t_s, reason });
         }
         self.prev_stop_key = Some(key);
+    }
+
+    /// Tracks the standstills no stop reason explains ([`Standstill`]).
+    fn note_unexplained_standstill(&mut self, s: &ChairSample) {
+        let turning = self.prev.is_some_and(|p| {
+            let dt = s.t_s - p.t_s;
+            dt > 0.0 && angle_diff(p.pose.yaw_rad, s.pose.yaw_rad).abs() > STILL_YAW_RADPS * dt
+        });
+        let unexplained = s.speed_mps.abs() < STANDSTILL_MPS
+            && !turning
+            && s.gate == GateState::Driving
+            && s.stop_reason == StopReason::None
+            && s.drive_reason == Some(DriveReason::Freespace);
+        if !unexplained {
+            self.unexplained_since_s = None;
+            return;
+        }
+        let from_t_s = *self.unexplained_since_s.get_or_insert(s.t_s);
+        let duration_s = s.t_s - from_t_s;
+        let longest = &mut self.report.longest_unexplained_standstill;
+        if longest.is_none_or(|l| duration_s > l.duration_s) {
+            *longest = Some(Standstill {
+                from_t_s,
+                duration_s,
+            });
+        }
     }
 
     fn collect_solids(&mut self, t_s: f64) {
@@ -1268,6 +1315,82 @@ height_m = 1.2
         assert_eq!(r.verdict(), &Verdict::Undecided);
         drive(&mut r, t, x, 0.0, 0.5, t + 5.0);
         assert!(failure_reasons(&r)[0].starts_with("collision with 'bar' (world.bars[0])"));
+    }
+
+    #[test]
+    fn a_standstill_only_a_reason_explains_is_kept_with_its_length() {
+        let mut r = referee(BOX_AHEAD);
+        // 50 states a second; state k at t = k / 50 s
+        let t = |k: u32| f64::from(k) * 0.02;
+        let mut feed = |ks: std::ops::Range<u32>,
+                        yaw: &dyn Fn(f64) -> f64,
+                        gate: GateState,
+                        stop_reason: StopReason,
+                        why: DriveReason| {
+            for k in ks {
+                r.observe(&ChairSample {
+                    gate,
+                    stop_reason,
+                    drive_reason: Some(why),
+                    ..sample(t(k), 0.0, 0.0, yaw(t(k)), 0.0)
+                })
+                .unwrap();
+            }
+        };
+        let (driving, none, freespace) =
+            (GateState::Driving, StopReason::None, DriveReason::Freespace);
+        let turned = 0.3 * 5.0;
+        // 0-2 s heading for a freespace, standing: unexplained (the state at 2 s is the
+        // last still one)
+        feed(0..100, &|_| 0.0, driving, none, freespace);
+        // 2-7 s turning in place at 0.3 rad/s: not a standstill
+        feed(100..350, &|t| 0.3 * (t - 2.0), driving, none, freespace);
+        // 7-13 s stopped for an obstacle: a named stop
+        let (stopped, obstacle) = (GateState::Stopped, DriveReason::ObstacleTooClose);
+        feed(
+            350..650,
+            &|_| turned,
+            stopped,
+            StopReason::CommandedStop,
+            obstacle,
+        );
+        // 13-17 s in user mode, the user holding still: the user's choice
+        feed(
+            650..850,
+            &|_| turned,
+            driving,
+            none,
+            DriveReason::UserCommand,
+        );
+        // 17-20.5 s heading for a freespace again, standing: the longest
+        feed(850..1025, &|_| turned, driving, none, freespace);
+        let l = r.report().longest_unexplained_standstill.unwrap();
+        assert!((l.from_t_s - 17.0).abs() < 1e-9, "{l:?}");
+        assert!((l.duration_s - 3.48).abs() < 1e-9, "{l:?}");
+    }
+
+    #[test]
+    fn a_standstill_is_as_long_as_it_lasted() {
+        let mut r = referee(BOX_AHEAD);
+        for k in 0..=100u32 {
+            r.observe(&ChairSample {
+                drive_reason: Some(DriveReason::Freespace),
+                ..sample(f64::from(k) * 0.02, 0.0, 0.0, 0.0, 0.0)
+            })
+            .unwrap();
+        }
+        let l = r.report().longest_unexplained_standstill.unwrap();
+        assert!(
+            l.from_t_s == 0.0 && (l.duration_s - 2.0).abs() < 1e-9,
+            "{l:?}"
+        );
+        // a drive ends it; the longest is kept
+        r.observe(&ChairSample {
+            drive_reason: Some(DriveReason::Freespace),
+            ..sample(2.04, 0.01, 0.0, 0.0, 0.3)
+        })
+        .unwrap();
+        assert_eq!(r.report().longest_unexplained_standstill, Some(l));
     }
 
     #[test]

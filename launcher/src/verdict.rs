@@ -174,6 +174,15 @@ impl RunVerdict {
                     .join(", ")
             },
         );
+        row(
+            "unexplained standstill",
+            r.longest_unexplained_standstill.map_or("none".into(), |l| {
+                format!(
+                    "{:.1} s from t = {:.1} s (standing in auto, reason freespace, no stop)",
+                    l.duration_s, l.from_t_s
+                )
+            }),
+        );
         row("restarts", self.restarts.to_string());
         let p = |x: &Option<crate::closed_loop::Percentiles>| {
             x.map_or("-".into(), |p| {

@@ -6,6 +6,7 @@
 //! run is stopped (SIGTERM, then SIGKILL) when the value is dropped, and the test checks
 //! that no shared-memory file of its prefix remains.
 
+pub mod bench;
 pub mod intention;
 pub mod joystick_emulator;
 pub mod lockstep;

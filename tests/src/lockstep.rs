@@ -154,6 +154,31 @@ pub struct FrameRecord<'a> {
     pub estimator: &'a Estimator,
 }
 
+/// `MIN,MAX` in milliseconds (a command-line value: `--latency-ms 40,65`).
+pub fn parse_range_ms(text: &str) -> Result<(f64, f64), String> {
+    let bad = || format!("'{text}' is not MIN,MAX in milliseconds (say 40,65)");
+    let (a, b) = text.split_once(',').ok_or_else(bad)?;
+    let a: f64 = a.trim().parse().map_err(|_| bad())?;
+    let b: f64 = b.trim().parse().map_err(|_| bad())?;
+    if !(a.is_finite() && b.is_finite() && 0.0 <= a && a <= b) {
+        return Err(format!(
+            "latency {a},{b} ms: MIN and MAX must be 0 <= MIN <= MAX"
+        ));
+    }
+    Ok((a, b))
+}
+
+/// What steers the autonomous mode, by name (a command-line value: `--steering planner`).
+pub fn parse_steering(text: &str) -> Result<Steering, String> {
+    match text {
+        "law" => Ok(Steering::Law),
+        "planner" => Ok(Steering::Planner),
+        other => Err(format!(
+            "steering {other:?} is neither \"law\" nor \"planner\""
+        )),
+    }
+}
+
 /// The end of a lockstep run.
 #[derive(Debug, Clone)]
 pub struct LockstepResult {
@@ -216,9 +241,12 @@ impl LockstepResult {
                 .join(", ")
         };
         format!(
-            "{}: {verdict} | min clearance {clearance} | time to goal {goal} | contact {} | stops {stops} | density {} (lowest {}) | unknown {} (highest {}) | phantom freespaces {} | {} frames, {:.1} s | final pose ({:.2}, {:.2}, {:.1} deg)",
+            "{}: {verdict} | min clearance {clearance} | time to goal {goal} | contact {} | stops {stops} | unexplained standstill {} | density {} (lowest {}) | unknown {} (highest {}) | phantom freespaces {} | {} frames, {:.1} s | final pose ({:.2}, {:.2}, {:.1} deg)",
             self.scenario,
             if self.report.first_contact.is_some() { "yes" } else { "none" },
+            self.report
+                .longest_unexplained_standstill
+                .map_or("none".to_owned(), |l| format!("{:.1} s at {:.1} s", l.duration_s, l.from_t_s)),
             pct(self.seen.density_mean),
             pct(self.seen.density_min),
             pct(self.seen.unknown_share_mean),

@@ -296,11 +296,12 @@ fn checked(name: &str) -> Outcome {
     let r = &v["referee"];
     println!(
         "{name}: outcome {} | min clearance {} m | time to goal {} s | \
-         stops {} | restarts {} | end to end p50 {} / p99 {} ms | rate {} Hz | stereo drops {} at {} s | frames before stereo's first map {} | density {} | unknown {}",
+         stops {} | unexplained standstill {} s | restarts {} | end to end p50 {} / p99 {} ms | rate {} Hz | stereo drops {} at {} s | frames before stereo's first map {} | density {} | unknown {}",
         r["verdict"]["outcome"],
         r["min_clearance"]["distance_m"],
         r["time_to_goal_s"],
         r["stops"].as_array().map_or(0, Vec::len),
+        r["longest_unexplained_standstill"]["duration_s"],
         v["restarts"],
         v["latency"]["end_to_end"]["p50_ms"],
         v["latency"]["end_to_end"]["p99_ms"],

@@ -16,7 +16,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use freespace_tests::lockstep::{run_lockstep, Latency, LockstepOptions};
+use freespace_tests::lockstep::{
+    parse_range_ms, parse_steering, run_lockstep, Latency, LockstepOptions,
+};
 use launcher::referee::Verdict;
 
 #[derive(Debug, Parser)]
@@ -81,25 +83,6 @@ struct Cli {
     /// Seconds between two --map-png pictures
     #[arg(long, default_value_t = 1.0)]
     map_png_every_s: f64,
-}
-
-/// `MIN,MAX` in milliseconds.
-fn parse_range_ms(text: &str) -> Result<(f64, f64), String> {
-    let bad = || format!("'{text}' is not MIN,MAX in milliseconds (say 35,65)");
-    let (a, b) = text.split_once(',').ok_or_else(bad)?;
-    let a: f64 = a.trim().parse().map_err(|_| bad())?;
-    let b: f64 = b.trim().parse().map_err(|_| bad())?;
-    Ok((a, b))
-}
-
-fn parse_steering(text: &str) -> Result<estimation::Steering, String> {
-    match text {
-        "law" => Ok(estimation::Steering::Law),
-        "planner" => Ok(estimation::Steering::Planner),
-        other => Err(format!(
-            "steering {other:?} is neither \"law\" nor \"planner\""
-        )),
-    }
 }
 
 fn main() -> ExitCode {
