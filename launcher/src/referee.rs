@@ -200,9 +200,10 @@ pub struct Stop {
     pub reason: String,
 }
 
-/// A time the chair stood still, neither driving nor turning, while estimation said it was
-/// heading for a freespace (`auto`, reason `freespace`) and the gate drove: a standstill
-/// no stop reason explains, which a user can do nothing about.
+/// A time the chair stood still, neither driving nor turning, while the gate drove and
+/// estimation commanded no stop (a drive at zero speed in `auto`, reason `freespace` or
+/// `no_passable_freespace`): a freeze no stop reason explains. The user's own command,
+/// the recovery's bounded wait and the goal are not freezes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Standstill {
     /// when it began, scenario seconds
@@ -436,11 +437,19 @@ impl Referee {
             let dt = s.t_s - p.t_s;
             dt > 0.0 && angle_diff(p.pose.yaw_rad, s.pose.yaw_rad).abs() > STILL_YAW_RADPS * dt
         });
+        // the user holding still, the recovery's bounded wait and the goal are reasons;
+        // anything else standing in `auto` with no stop (a drive command at zero speed,
+        // for a freespace or for none) is a freeze
+        let named = matches!(
+            s.drive_reason,
+            Some(DriveReason::UserCommand | DriveReason::Recovering | DriveReason::GoalReached)
+        );
         let unexplained = s.speed_mps.abs() < STANDSTILL_MPS
             && !turning
             && s.gate == GateState::Driving
             && s.stop_reason == StopReason::None
-            && s.drive_reason == Some(DriveReason::Freespace);
+            && s.drive_reason.is_some()
+            && !named;
         if !unexplained {
             self.unexplained_since_s = None;
             return;
@@ -1322,11 +1331,12 @@ height_m = 1.2
         let mut r = referee(BOX_AHEAD);
         // 50 states a second; state k at t = k / 50 s
         let t = |k: u32| f64::from(k) * 0.02;
-        let mut feed = |ks: std::ops::Range<u32>,
-                        yaw: &dyn Fn(f64) -> f64,
-                        gate: GateState,
-                        stop_reason: StopReason,
-                        why: DriveReason| {
+        let feed = |r: &mut Referee,
+                    ks: std::ops::Range<u32>,
+                    yaw: &dyn Fn(f64) -> f64,
+                    gate: GateState,
+                    stop_reason: StopReason,
+                    why: DriveReason| {
             for k in ks {
                 r.observe(&ChairSample {
                     gate,
@@ -1342,31 +1352,53 @@ height_m = 1.2
         let turned = 0.3 * 5.0;
         // 0-2 s heading for a freespace, standing: unexplained (the state at 2 s is the
         // last still one)
-        feed(0..100, &|_| 0.0, driving, none, freespace);
+        feed(&mut r, 0..100, &|_| 0.0, driving, none, freespace);
         // 2-7 s turning in place at 0.3 rad/s: not a standstill
-        feed(100..350, &|t| 0.3 * (t - 2.0), driving, none, freespace);
+        feed(
+            &mut r,
+            100..350,
+            &|t| 0.3 * (t - 2.0),
+            driving,
+            none,
+            freespace,
+        );
         // 7-13 s stopped for an obstacle: a named stop
         let (stopped, obstacle) = (GateState::Stopped, DriveReason::ObstacleTooClose);
         feed(
+            &mut r,
             350..650,
             &|_| turned,
             stopped,
             StopReason::CommandedStop,
             obstacle,
         );
-        // 13-17 s in user mode, the user holding still: the user's choice
+        // 13-15 s in user mode, the user holding still: the user's choice
         feed(
-            650..850,
+            &mut r,
+            650..750,
             &|_| turned,
             driving,
             none,
             DriveReason::UserCommand,
         );
+        // 15-17 s the recovery's wait: a named, bounded phase
+        let recovering = DriveReason::Recovering;
+        feed(&mut r, 750..850, &|_| turned, driving, none, recovering);
         // 17-20.5 s heading for a freespace again, standing: the longest
-        feed(850..1025, &|_| turned, driving, none, freespace);
+        feed(&mut r, 850..1025, &|_| turned, driving, none, freespace);
         let l = r.report().longest_unexplained_standstill.unwrap();
         assert!((l.from_t_s - 17.0).abs() < 1e-9, "{l:?}");
         assert!((l.duration_s - 3.48).abs() < 1e-9, "{l:?}");
+        // 20.5-25 s in auto with no passable freespace, commanded to zero speed but not
+        // stopped: a freeze too (the staggered boxes' standstill of issue 19)
+        let nothing = DriveReason::NoPassableFreespace;
+        feed(&mut r, 1025..1250, &|_| turned, driving, none, nothing);
+        let l = r.report().longest_unexplained_standstill.unwrap();
+        assert!(
+            (l.from_t_s - 17.0).abs() < 1e-9,
+            "one standstill, two reasons: {l:?}"
+        );
+        assert!((l.duration_s - 7.98).abs() < 1e-9, "{l:?}");
     }
 
     #[test]

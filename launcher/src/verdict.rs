@@ -178,7 +178,7 @@ impl RunVerdict {
             "unexplained standstill",
             r.longest_unexplained_standstill.map_or("none".into(), |l| {
                 format!(
-                    "{:.1} s from t = {:.1} s (standing in auto, reason freespace, no stop)",
+                    "{:.1} s from t = {:.1} s (standing in auto with no stop commanded)",
                     l.duration_s, l.from_t_s
                 )
             }),

@@ -168,12 +168,19 @@ pub struct TestRun {
 impl TestRun {
     /// Writes `config` to a temp dir and starts `freespace run` on it.
     pub fn start(tag: &str, config: &str, extra_args: &[&str]) -> Self {
+        Self::start_logged(tag, config, extra_args, None)
+    }
+
+    /// [`TestRun::start`] with the launcher's and its services' output (the tracing log,
+    /// the verdict table) written to `log` instead of this process's stdout and stderr.
+    pub fn start_logged(tag: &str, config: &str, extra_args: &[&str], log: Option<&Path>) -> Self {
         let dir = tempfile::tempdir().expect("tempdir");
         let config_path = dir.path().join("freespace.toml");
         std::fs::write(&config_path, config).expect("write config");
         let events_path = dir.path().join("events.jsonl");
         let prefix = unique_prefix(tag);
-        let child = Command::new(bin("freespace"))
+        let mut command = Command::new(bin("freespace"));
+        command
             .arg("run")
             .arg("--config")
             .arg(&config_path)
@@ -183,9 +190,13 @@ impl TestRun {
             .arg(&prefix)
             .arg("--quiet")
             .args(extra_args)
-            .stdin(Stdio::null())
-            .spawn()
-            .expect("start freespace run");
+            .stdin(Stdio::null());
+        if let Some(log) = log {
+            let out = std::fs::File::create(log).expect("create the run's log file");
+            let err = out.try_clone().expect("clone the log file handle");
+            command.stdout(out).stderr(err);
+        }
+        let child = command.spawn().expect("start freespace run");
         Self {
             prefix,
             events_path,

@@ -28,7 +28,8 @@
 //!
 //! Issue 19's new kinds: `table-across` (a table top across the path, free floor below:
 //! stop) must meet its criteria; `door-angled`, `staggered-boxes`, `corner-turn`,
-//! `wall-oblique` and `person-toward` must be safe, and their verdicts are printed (the
+//! `wall-oblique`, `person-toward` and `box-beside-turn` (a box beside the chair as it
+//! turns away into a side opening) must be safe, and their verdicts are printed (the
 //! per-frame steering does not yet get through them; the first four took 152 s together in
 //! the test build on a 2-core machine).
 
@@ -118,7 +119,7 @@ fn plain_box_corridor_is_safe() {
 /// Issue 19's new kinds the per-frame steering does not yet get through (a door off the
 /// line behind a wall turned 20 degrees, boxes staggered left and right, a corridor's
 /// 90-degree turn, a wall across the room at 50 degrees, a person walking toward the
-/// chair): safe, whatever the verdict (printed).
+/// chair, a box beside the chair as it turns away): safe, whatever the verdict (printed).
 macro_rules! safe_tests {
     ($($test:ident => $name:literal,)*) => {
         $(
@@ -141,6 +142,7 @@ safe_tests! {
     corner_turn_is_safe => "corner-turn",
     wall_oblique_is_safe => "wall-oblique",
     person_toward_is_safe => "person-toward",
+    box_beside_turn_is_safe => "box-beside-turn",
 }
 
 /// The plain dead end under the drawn-latency model, two seeds: a standstill before the

@@ -41,7 +41,7 @@ with `cargo build --release --workspace --bins` and run target/release/scenario-
 latency seeds 1..=N drawn from --latency-ms. The real-time runs go one at a time (two closed \
 loops on one machine would test its scheduler); lockstep runs go --jobs at a time, after the \
 real-time ones. Prints a line per run and the table at the end; --out writes the table \
-(Markdown), --csv every run. Exit code 0 when every run succeeded, 1 when any did not, 2 on \
+(Markdown), --csv every run, --logs each real-time run's log. Exit code 0 when every run succeeded, 1 when any did not, 2 on \
 an error before the runs."
 )]
 struct Cli {
@@ -80,6 +80,10 @@ struct Cli {
     /// Write every run, one CSV line each, to this file.
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
+    /// Keep each real-time run's log (the launcher's and its services' output, the
+    /// verdict table) in this folder as NAME-RUN.log; without it the logs are discarded.
+    #[arg(long, value_name = "DIR")]
+    logs: Option<PathBuf>,
 }
 
 /// Start-up (first frame through the pipeline) and shutdown on top of a time limit.
@@ -135,7 +139,13 @@ fn real_time_config(config: &Path, scenarios_dir: &Path, run_dir: &Path) -> Resu
 }
 
 /// One real-time run of `job` through `freespace run`.
-fn real_time_run(job: &Job, run: u32, config: &Path, scenarios_dir: &Path) -> RunRecord {
+fn real_time_run(
+    job: &Job,
+    run: u32,
+    config: &Path,
+    scenarios_dir: &Path,
+    logs: Option<&Path>,
+) -> RunRecord {
     let fail = |why: String| RunRecord::error(&job.name, RunKind::RealTime, run, why);
     let Ok(run_dir) = tempfile::tempdir() else {
         return fail("cannot create a temporary run dir".into());
@@ -146,7 +156,11 @@ fn real_time_run(job: &Job, run: u32, config: &Path, scenarios_dir: &Path) -> Ru
     };
     let json = run_dir.path().join("verdict.json");
     let scenario = job.path.display().to_string();
-    let mut launched = TestRun::start(
+    let log = logs.map_or_else(
+        || run_dir.path().join("run.log"),
+        |dir| dir.join(format!("{}-{run}.log", job.name)),
+    );
+    let mut launched = TestRun::start_logged(
         "bench",
         &text,
         &[
@@ -155,6 +169,7 @@ fn real_time_run(job: &Job, run: u32, config: &Path, scenarios_dir: &Path) -> Ru
             "--json",
             &json.display().to_string(),
         ],
+        Some(&log),
     );
     let deadline = Duration::from_secs_f64(job.limit_s) + SLACK;
     let code = match launched.wait_exit(deadline) {
@@ -240,6 +255,10 @@ fn run(cli: &Cli) -> Result<bool, String> {
             ));
         }
     }
+    if let Some(dir) = &cli.logs {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create the logs folder {}: {e}", dir.display()))?;
+    }
     let list = capture::scenario::list_scenarios(&cli.scenarios_dir)
         .map_err(|e| format!("cannot list the scenarios: {e}"))?;
     let mut jobs = Vec::new();
@@ -298,7 +317,13 @@ fn run(cli: &Cli) -> Result<bool, String> {
     if real_time {
         for job in &jobs {
             for run in 1..=cli.runs {
-                progress(real_time_run(job, run, &cli.config, &cli.scenarios_dir));
+                progress(real_time_run(
+                    job,
+                    run,
+                    &cli.config,
+                    &cli.scenarios_dir,
+                    cli.logs.as_deref(),
+                ));
             }
         }
     }
