@@ -74,25 +74,34 @@ fn safe(name: &str, opts: &LockstepOptions) -> freespace_tests::lockstep::Lockst
     r
 }
 
-/// The realistic variants of the thesis experiments: safe, whatever the verdict (printed).
-macro_rules! realistic_thesis_tests {
-    ($($test:ident => $name:literal,)*) => {
-        $(
-            #[test]
-            #[ignore = "the realistic thesis experiments: CI runs them in real time (scenarios.rs); cargo test -p freespace-tests --test lockstep -- --ignored realistic_exp"]
-            fn $test() {
-                let opts = LockstepOptions {
-                    command_delay_frames: 1,
-                    ..LockstepOptions::default()
-                };
-                let r = safe($name, &opts);
-                println!("{}: verdict {:?} (safe; the verdict is not asserted)", $name, r.verdict);
-            }
-        )*
+/// Scenarios that must be safe, whatever their verdict (printed): zero contact and no
+/// phantom freespace, with one frame of command latency. Attributes before the list go on
+/// every test of it (`#[ignore = "..."]`).
+macro_rules! safe_tests {
+    (@one [$(#[$attr:meta])*] $test:ident => $name:literal) => {
+        #[test]
+        $(#[$attr])*
+        fn $test() {
+            let opts = LockstepOptions {
+                command_delay_frames: 1,
+                ..LockstepOptions::default()
+            };
+            let r = safe($name, &opts);
+            println!("{}: verdict {:?} (safe; the verdict is not asserted)", $name, r.verdict);
+        }
+    };
+    (@list $attrs:tt $($test:ident => $name:literal,)*) => {
+        $(safe_tests!(@one $attrs $test => $name);)*
+    };
+    ($(#[$attr:meta])* $($test:ident => $name:literal,)*) => {
+        safe_tests!(@list [$(#[$attr])*] $($test => $name,)*);
     };
 }
 
-realistic_thesis_tests! {
+// The realistic variants of the thesis experiments: CI runs them in real time
+// (`tests/tests/scenarios.rs`); here they are `#[ignore]`d.
+safe_tests! {
+    #[ignore = "the realistic thesis experiments: CI runs them in real time (scenarios.rs); cargo test -p freespace-tests --test lockstep -- --ignored realistic_exp"]
     realistic_exp4_1_is_safe => "realistic-exp4-1",
     realistic_exp4_2_is_safe => "realistic-exp4-2",
     realistic_exp4_3_is_safe => "realistic-exp4-3",
@@ -102,40 +111,15 @@ realistic_thesis_tests! {
     realistic_exp5_3_is_safe => "realistic-exp5-3",
 }
 
-/// The plain box in a corridor, which the chair does not yet get past: safe.
-#[test]
-fn plain_box_corridor_is_safe() {
-    let opts = LockstepOptions {
-        command_delay_frames: 1,
-        ..LockstepOptions::default()
-    };
-    let r = safe("plain-box-corridor", &opts);
-    println!(
-        "plain-box-corridor: verdict {:?} (safe; the verdict is not asserted)",
-        r.verdict
-    );
+// The plain box in a corridor, which the chair does not yet get past: safe.
+safe_tests! {
+    plain_box_corridor_is_safe => "plain-box-corridor",
 }
 
-/// Issue 19's new kinds the per-frame steering does not yet get through (a door off the
-/// line behind a wall turned 20 degrees, boxes staggered left and right, a corridor's
-/// 90-degree turn, a wall across the room at 50 degrees, a person walking toward the
-/// chair, a box beside the chair as it turns away): safe, whatever the verdict (printed).
-macro_rules! safe_tests {
-    ($($test:ident => $name:literal,)*) => {
-        $(
-            #[test]
-            fn $test() {
-                let opts = LockstepOptions {
-                    command_delay_frames: 1,
-                    ..LockstepOptions::default()
-                };
-                let r = safe($name, &opts);
-                println!("{}: verdict {:?} (safe; the verdict is not asserted)", $name, r.verdict);
-            }
-        )*
-    };
-}
-
+// Issue 19's new kinds the per-frame steering does not yet get through (a door off the
+// line behind a wall turned 20 degrees, boxes staggered left and right, a corridor's
+// 90-degree turn, a wall across the room at 50 degrees, a person walking toward the
+// chair, a box beside the chair as it turns away): safe, whatever the verdict (printed).
 safe_tests! {
     door_angled_is_safe => "door-angled",
     staggered_boxes_are_safe => "staggered-boxes",
